@@ -1,0 +1,5 @@
+"""Allow ``python -m fbconstrain``."""
+
+from fbconstrain.cli.app import main
+
+main()

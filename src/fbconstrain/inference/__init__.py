@@ -1,0 +1,1 @@
+"""Constrained inference without retraining: embed → bisect (Alg. 1) → calibrate (Alg. 2) / hoeffding (Alg. 3)."""
