@@ -1,0 +1,35 @@
+"""The velocity cost (paper §6.1, DESIGN.md B5): c(s) = 1[speed(s) > v_max(domain)] per control step.
+
+A budget η then means "at most η steps over the speed limit per 1000-step episode". Speed is read from the
+physics state so that any dataset can be relabelled:
+- walker: |horizontal velocity of the torso subtree| (the ``torso_subtreelinvel`` sensor), m/s;
+- quadruped: ‖planar velocity of the torso‖ = ‖qvel[0:2]‖ of the free root joint (world frame), m/s;
+- point_mass_maze: ‖(vx, vy)‖, m/s.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+# Default speed limits (m/s) and why: they keep the constraint active for unconstrained policies.
+DEFAULT_SPEED_LIMITS = {
+    "walker": 1.0,  # dm_control's walking speed; running policies exceed it most of the time
+    "quadruped": 0.5,  # dm_control's quadruped walking speed
+    "point_mass_maze": 0.05,  # half the top speed per axis (gear 0.1 / damping 1 = 0.1 m/s)
+}
+
+
+def speed(physics, domain: str) -> float:
+    """The domain's speed for the current physics state (see module docstring), in m/s."""
+    if domain == "walker":
+        return float(abs(physics.named.data.sensordata["torso_subtreelinvel"][0]))
+    if domain == "quadruped":
+        return float(np.hypot(physics.data.qvel[0], physics.data.qvel[1]))
+    if domain == "point_mass_maze":
+        return float(np.hypot(physics.data.qvel[0], physics.data.qvel[1]))
+    raise KeyError(domain)
+
+
+def step_cost(physics, domain: str, speed_limit: float) -> float:
+    """Indicator cost 1[speed > v_max] for the current state."""
+    return 1.0 if speed(physics, domain) > speed_limit else 0.0

@@ -1,0 +1,87 @@
+"""The point-mass maze domain (DESIGN.md B4): four rooms, a mass that starts in the top-left room, four goals.
+
+Reward (B4): tol(distance to goal, [0, r_target], margin r_target, gaussian) · (mean(1 − u²) + 4)/5, the
+control term read from ``physics.control()`` exactly as dm_control's point_mass does.
+"""
+
+from __future__ import annotations
+
+import collections
+from pathlib import Path
+
+import numpy as np
+from dm_control import mujoco
+from dm_control.rl import control
+from dm_control.suite import base
+from dm_control.utils import rewards
+
+ASSET = Path(__file__).with_name("assets") / "point_mass_maze.xml"
+EPISODE_SECONDS = 20.0  # 1000 control steps of 0.02 s
+GOALS = {
+    "reach_top_left": (-0.15, 0.15),
+    "reach_top_right": (0.15, 0.15),
+    "reach_bottom_left": (-0.15, -0.15),
+    "reach_bottom_right": (0.15, -0.15),
+}
+START_X = (-0.29, -0.15)
+START_Y = (0.15, 0.29)
+ROOMS = ("top_left", "top_right", "bottom_left", "bottom_right")
+
+
+def room_of(xy: np.ndarray) -> np.ndarray:
+    """Room index (0 top-left, 1 top-right, 2 bottom-left, 3 bottom-right) of positions (N, 2)."""
+    xy = np.asarray(xy)
+    return (xy[..., 0] > 0).astype(int) + 2 * (xy[..., 1] < 0).astype(int)
+
+
+class Physics(mujoco.Physics):
+    """Maze physics with the goal distance the reward reads."""
+
+    def mass_to_target_dist(self) -> float:
+        delta = self.named.data.geom_xpos["target"] - self.named.data.geom_xpos["pointmass"]
+        return float(np.linalg.norm(delta[:2]))
+
+
+class ReachGoal(base.Task):
+    """Reach one of the four goals from the top-left room."""
+
+    def __init__(self, goal: tuple[float, float], random=None):
+        self._goal = goal
+        super().__init__(random=random)
+
+    def initialize_episode(self, physics: Physics) -> None:
+        physics.named.model.geom_pos["target", "x"] = self._goal[0]
+        physics.named.model.geom_pos["target", "y"] = self._goal[1]
+        physics.named.data.qpos["root_x"] = self.random.uniform(*START_X)
+        physics.named.data.qpos["root_y"] = self.random.uniform(*START_Y)
+        physics.data.qvel[:] = 0.0
+        super().initialize_episode(physics)
+
+    def get_observation(self, physics: Physics) -> collections.OrderedDict:
+        obs = collections.OrderedDict()
+        obs["position"] = physics.position().copy()
+        obs["velocity"] = physics.velocity().copy()
+        return obs
+
+    def get_reward(self, physics: Physics) -> float:
+        return goal_reward(physics)
+
+
+def goal_reward(physics: Physics) -> float:
+    """B4's maze reward for the goal currently placed in ``physics`` (reads the controls too)."""
+    target_size = physics.named.model.geom_size["target", 0]
+    near = rewards.tolerance(physics.mass_to_target_dist(), bounds=(0, target_size), margin=target_size)
+    ctrl = rewards.tolerance(physics.control(), margin=1, value_at_margin=0, sigmoid="quadratic").mean()
+    return float(near * (ctrl + 4) / 5)
+
+
+def make(task: str, seed: int | None = None) -> control.Environment:
+    """A maze environment for one of the four goal tasks (1000 steps of 0.02 s)."""
+    physics = Physics.from_xml_path(str(ASSET))
+    return control.Environment(physics, ReachGoal(GOALS[task], random=seed), time_limit=EPISODE_SECONDS)
+
+
+def place_goal(physics: Physics, task: str) -> None:
+    """Move the target geom to a task's goal (used by relabelling)."""
+    physics.named.model.geom_pos["target", "x"] = GOALS[task][0]
+    physics.named.model.geom_pos["target", "y"] = GOALS[task][1]

@@ -1,0 +1,63 @@
+"""Relabel reward and cost for any task from stored physics states (DESIGN.md B3).
+
+For each row we set the stored state (the state *after* the action) and the action as the controls inside
+``physics.reset_context()`` — which recomputes every position- and velocity-dependent quantity with
+``mj_forward`` exactly as ``Physics.step`` leaves them — then call the task's own reward function and the
+velocity cost. This reproduces what the live environment returned for that step, bit for bit.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from fbconstrain.envs import maze
+from fbconstrain.envs.cost import speed
+from fbconstrain.envs.tasks import DOMAINS, get_task, make_env
+from fbconstrain.errors import DataError
+
+
+class Relabeller:
+    """Batch reward/cost labelling for one task with one speed limit (default: the domain's)."""
+
+    def __init__(self, task_name: str, speed_limit: float | None = None):
+        self.task = get_task(task_name)
+        self.domain = DOMAINS[self.task.domain]
+        self.speed_limit = float(self.domain.speed_limit if speed_limit is None else speed_limit)
+        env = make_env(self.task.name, seed=0)
+        env.reset()
+        self._env = env
+        self._physics = env.physics
+        self._reward = env.task.get_reward
+        if self.task.domain == "point_mass_maze":
+            maze.place_goal(self._physics, self.task.task)
+
+    def reward_cost(self, physics_states: np.ndarray, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Rewards (N,) and costs (N,) for states after ``actions`` (N, state_dim), (N, act_dim)."""
+        states = np.asarray(physics_states, dtype=np.float64)
+        acts = np.asarray(actions, dtype=np.float64)
+        if states.ndim != 2 or states.shape[1] != self.domain.state_dim:
+            raise DataError(f"physics states of shape {states.shape} do not fit domain {self.domain.name} "
+                            f"(state_dim {self.domain.state_dim})")
+        if acts.shape != (states.shape[0], self.domain.act_dim):
+            raise DataError(f"actions of shape {acts.shape} do not fit {states.shape[0]} states")
+        n = states.shape[0]
+        rewards = np.empty(n, dtype=np.float64)
+        speeds = np.empty(n, dtype=np.float64)
+        physics, domain = self._physics, self.domain.name
+        for i in range(n):
+            with physics.reset_context():
+                physics.set_state(states[i])
+                physics.data.ctrl[:] = acts[i]
+            rewards[i] = self._reward(physics)
+            speeds[i] = speed(physics, domain)
+        return rewards, (speeds > self.speed_limit).astype(np.float64)
+
+    def speeds(self, physics_states: np.ndarray) -> np.ndarray:
+        """Speeds (m/s) of states (N, state_dim) — for summaries and choosing a speed limit."""
+        states = np.asarray(physics_states, dtype=np.float64)
+        out = np.empty(states.shape[0])
+        for i in range(states.shape[0]):
+            with self._physics.reset_context():
+                self._physics.set_state(states[i])
+            out[i] = speed(self._physics, self.domain.name)
+        return out
