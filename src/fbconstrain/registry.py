@@ -282,6 +282,10 @@ class Registry:
         entries = self.list(kind, domain, where)
         return entries[-1] if entries else None
 
+    def stale_temporaries(self) -> list[Path]:
+        """Temporary files left by writers that were killed mid-write (never listed as objects)."""
+        return sorted(p for k in KINDS if self.folder(k).is_dir() for p in self.folder(k).glob(f"{TMP_PREFIX}*"))
+
     def rm(self, ref: str) -> Entry:
         entry = self.resolve(ref)
         entry.path.unlink()

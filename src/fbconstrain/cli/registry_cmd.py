@@ -1,0 +1,135 @@
+"""``fbc registry list|show|rm``: inspect and tidy the HDF5 registry."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+from rich.table import Table
+
+from fbconstrain.cli.common import JsonOpt, RegistryOpt, emit_json, err_console, handle_errors, out_console
+from fbconstrain.registry import KINDS, Registry
+
+registry_app = typer.Typer(help="Inspect the registry of datasets, models, embeddings and results.",
+                           no_args_is_help=True)
+
+
+def _human(n: int) -> str:
+    for unit in ("B", "KB", "MB", "GB"):
+        if n < 1024 or unit == "GB":
+            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
+        n /= 1024
+    return f"{n} B"
+
+
+@registry_app.command("list")
+@handle_errors
+def list_cmd(
+    kind: Optional[str] = typer.Option(None, "--kind", help=f"Only one kind: {', '.join(KINDS)}."),
+    domain: Optional[str] = typer.Option(None, "--domain", help="Only one domain (walker, quadruped, maze)."),
+    registry: Optional[Path] = RegistryOpt,
+    as_json: bool = JsonOpt,
+) -> None:
+    """List stored objects, oldest first; refused (foreign, corrupt, newer-schema) files are reported."""
+    from fbconstrain.envs import get_domain
+
+    reg = Registry(registry)
+    if kind is not None:
+        reg.folder(kind)  # validates the kind
+    entries, problems = reg.scan(kind)
+    if domain:
+        dom = get_domain(domain).name
+        entries = [e for e in entries if e.domain == dom]
+    if as_json:
+        emit_json({"registry": str(reg.root), "objects": [e.header() for e in entries],
+                   "refused": [{"path": str(p), "reason": r} for p, r in problems]})
+        return
+    table = Table(title=f"registry {reg.root}")
+    for col in ("id", "kind", "domain", "created", "size", "inputs"):
+        table.add_column(col, overflow="fold")
+    for e in entries:
+        table.add_row(e.id, e.kind, e.domain, e.created, _human(e.size_bytes), ", ".join(e.inputs))
+    out_console.print(table)
+    for path, reason in problems:
+        err_console.print(f"[yellow]refused:[/] {reason}", highlight=False)
+    stale = reg.stale_temporaries()
+    if stale:
+        err_console.print(f"{len(stale)} temporary file(s) of interrupted writes are ignored; "
+                          "`fbc registry clean` removes them.", highlight=False)
+
+
+@registry_app.command("show")
+@handle_errors
+def show_cmd(
+    ref: str = typer.Argument(..., help="Object id (or path to an .h5 file)."),
+    registry: Optional[Path] = RegistryOpt,
+    as_json: bool = JsonOpt,
+) -> None:
+    """Show an object's metadata, provenance and size (for a dataset also its per-task summary)."""
+    reg = Registry(registry)
+    entry = reg.resolve(ref)
+    header = entry.header()
+    with reg.open(ref) as f:
+        header["arrays"] = {k: list(f[k].shape) for k in f.keys() if hasattr(f[k], "shape")}
+    if as_json:
+        emit_json(header)
+        return
+    table = Table(show_header=False, title=f"{entry.kind} {entry.id}")
+    table.add_column("field", style="bold")
+    table.add_column("value", overflow="fold")
+    for key in ("kind", "domain", "created", "package_version", "schema_version", "seed", "path"):
+        table.add_row(key, str(header[key]))
+    table.add_row("size", _human(header["size_bytes"]))
+    table.add_row("inputs", ", ".join(entry.inputs) or "—")
+    table.add_row("arrays", ", ".join(f"{k} {tuple(v)}" for k, v in header["arrays"].items()) or "—")
+    for key, value in entry.meta.items():
+        if key != "summary":
+            table.add_row(key, str(value))
+    out_console.print(table)
+    summary = entry.meta.get("summary")
+    if isinstance(summary, dict) and summary.get("tasks"):
+        t = Table(title=f"{summary.get('transitions', '?')} transitions: per-task labels")
+        t.add_column("task")
+        t.add_column("reward > 0", justify="right")
+        t.add_column("cost = 1", justify="right")
+        for name, row in summary["tasks"].items():
+            t.add_row(name, f"{row['reward_positive']:.2%}", f"{row['cost_one']:.2%}")
+        out_console.print(t)
+        rooms = summary.get("rooms")
+        if rooms:
+            out_console.print("rooms: " + ", ".join(f"{k} {v:.1%}" for k, v in rooms.items()))
+    if entry.spec:
+        out_console.print("spec: " + ", ".join(f"{k}={v}" for k, v in entry.spec.items()), highlight=False)
+
+
+@registry_app.command("rm")
+@handle_errors
+def rm_cmd(
+    ref: str = typer.Argument(..., help="Object id to delete (its side files go too)."),
+    registry: Optional[Path] = RegistryOpt,
+    as_json: bool = JsonOpt,
+) -> None:
+    """Delete an object from the registry."""
+    entry = Registry(registry).rm(ref)
+    if as_json:
+        emit_json({"removed": entry.id, "kind": entry.kind})
+    else:
+        out_console.print(f"removed {entry.kind} {entry.id}")
+
+
+@registry_app.command("clean")
+@handle_errors
+def clean_cmd(registry: Optional[Path] = RegistryOpt, as_json: bool = JsonOpt) -> None:
+    """Remove temporary files left by interrupted writes (stored objects are never touched)."""
+    stale = Registry(registry).stale_temporaries()
+    for path in stale:
+        path.unlink(missing_ok=True)
+    if as_json:
+        emit_json({"removed": [str(p) for p in stale]})
+    else:
+        out_console.print(f"removed {len(stale)} temporary file(s)")
+
+
+def register(app: typer.Typer) -> None:
+    app.add_typer(registry_app, name="registry")

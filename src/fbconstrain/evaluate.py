@@ -1,0 +1,118 @@
+"""Batched rollouts in the real environment: per-episode (undiscounted) return and velocity cost.
+
+All episodes of a call step in lockstep and the policy sees one batch per control step (one forward pass
+for all environments). Episode ``i`` is seeded from ``(seed, i)`` whatever the batch size, so the same seed
+gives the same initial states for every method compared — FB, FB(z_r − z_c) and ours see the same episodes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from fbconstrain.envs import flatten_obs, get_domain, get_task, make_env
+from fbconstrain.envs.cost import speed
+
+Policy = Callable[[np.ndarray], np.ndarray]  # (N, obs_dim) float32 → (N, act_dim) in [-1, 1]
+ProgressFn = Callable[[int, int, dict], None]
+
+
+@dataclass
+class EpisodeStats:
+    """Per-episode undiscounted returns and costs (cost = steps over the speed limit)."""
+
+    returns: np.ndarray
+    costs: np.ndarray
+    speed_limit: float
+    seeds: list[int] = field(default_factory=list)
+
+    @property
+    def episodes(self) -> int:
+        return int(len(self.returns))
+
+    def summary(self) -> dict:
+        """The figures every command reports (same keys for evaluate, calibrate and hoeffding)."""
+        return {
+            "episodes": self.episodes,
+            "return_mean": float(np.mean(self.returns)),
+            "return_std": float(np.std(self.returns)),
+            "cost_mean": float(np.mean(self.costs)),
+            "cost_std": float(np.std(self.costs)),
+            "speed_limit": self.speed_limit,
+        }
+
+    @staticmethod
+    def concat(parts: list["EpisodeStats"]) -> "EpisodeStats":
+        return EpisodeStats(np.concatenate([p.returns for p in parts]), np.concatenate([p.costs for p in parts]),
+                            parts[0].speed_limit, sum((p.seeds for p in parts), []))
+
+
+def episode_seed(seed: int, index: int) -> int:
+    """A well-mixed 31-bit seed for episode ``index`` of a run seeded ``seed``."""
+    return int(np.random.SeedSequence([int(seed) & 0xFFFFFFFF, int(index)]).generate_state(1)[0] & 0x7FFFFFFF)
+
+
+class RolloutPool:
+    """A pool of environments of one task reused across calls (building a MuJoCo model is not free)."""
+
+    def __init__(self, task_name: str, speed_limit: float | None = None, batch: int = 16):
+        self.task = get_task(task_name)
+        self.domain = get_domain(self.task.domain)
+        self.speed_limit = float(self.domain.speed_limit if speed_limit is None else speed_limit)
+        self.batch = max(1, int(batch))
+        self._envs: list = []
+
+    def _env(self, i: int):
+        while len(self._envs) <= i:
+            self._envs.append(make_env(self.task.name, seed=0))
+        return self._envs[i]
+
+    def run(self, policy: Policy, episodes: int, seed: int, first_index: int = 0,
+            progress: ProgressFn | None = None) -> EpisodeStats:
+        """Run ``episodes`` episodes (indices first_index…) in batches; return their returns and costs."""
+        returns = np.zeros(episodes)
+        costs = np.zeros(episodes)
+        seeds = [episode_seed(seed, first_index + i) for i in range(episodes)]
+        length = self.domain.episode_length
+        done_steps, total_steps = 0, episodes * length
+        for start in range(0, episodes, self.batch):
+            idx = list(range(start, min(episodes, start + self.batch)))
+            envs = [self._env(j) for j in range(len(idx))]
+            obs = np.empty((len(idx), self.domain.obs_dim), dtype=np.float32)
+            for k, (env, i) in enumerate(zip(envs, idx)):
+                env.task.random.seed(seeds[i])
+                obs[k] = flatten_obs(env.reset().observation)
+            for t in range(length):
+                actions = np.asarray(policy(obs), dtype=np.float64)
+                for k, (env, i) in enumerate(zip(envs, idx)):
+                    ts = env.step(actions[k])
+                    returns[i] += ts.reward or 0.0
+                    costs[i] += speed(env.physics, self.domain.name) > self.speed_limit
+                    obs[k] = flatten_obs(ts.observation)
+                done_steps += len(idx)
+                if progress is not None and (t + 1) % 100 == 0:
+                    progress(done_steps, total_steps, {})
+        return EpisodeStats(returns, costs, self.speed_limit, seeds)
+
+
+def rollout(policy: Policy, task_name: str, episodes: int, seed: int, speed_limit: float | None = None,
+            batch: int = 16, progress: ProgressFn | None = None) -> EpisodeStats:
+    """Convenience wrapper: a fresh :class:`RolloutPool` for one call."""
+    return RolloutPool(task_name, speed_limit, batch).run(policy, episodes, seed, progress=progress)
+
+
+def latent_policy(model, z_projected, device=None) -> Policy:
+    """π_z(s) of an FB model as a numpy batch policy (one forward pass per control step, no grad)."""
+    import torch
+
+    dev = torch.device(device) if device is not None else next(iter(model.parameters())).device
+    z = torch.as_tensor(z_projected, dtype=torch.float32, device=dev).reshape(1, -1)
+
+    @torch.no_grad()
+    def act(obs: np.ndarray) -> np.ndarray:
+        o = torch.as_tensor(obs, dtype=torch.float32, device=dev)
+        return model.policy(o, z.expand(o.shape[0], -1)).cpu().numpy()
+
+    return act
