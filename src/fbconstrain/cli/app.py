@@ -25,6 +25,7 @@ app = typer.Typer(
 COMMAND_MODULES = [
     "fbconstrain.cli.tasks_cmd",
     "fbconstrain.cli.registry_cmd",
+    "fbconstrain.cli.report_cmd",
 ]
 
 

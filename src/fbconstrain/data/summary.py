@@ -21,7 +21,7 @@ import numpy as np
 
 from fbconstrain.envs.tasks import get_domain
 
-DEFAULT_MAX_ROWS = 20_000
+DEFAULT_MAX_ROWS = 10_000
 ROOMS = ("top_left", "top_right", "bottom_left", "bottom_right")
 MAZE = "point_mass_maze"
 

@@ -1,0 +1,164 @@
+"""Tables 1, 2, 4 and 5 of the paper, rebuilt from the results stored in the registry.
+
+A cell aggregates every stored result of one (task, method, budget): with several runs (calibration seeds)
+it shows the mean over runs ± the standard deviation across runs; with one run, that run's mean ± the
+standard deviation over its episodes. The run count is part of the JSON output.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from fbconstrain.envs import all_tasks
+from fbconstrain.errors import FbcError
+from fbconstrain.registry import Entry, Registry
+from fbconstrain.results import METHODS, load_trace
+
+TABLES = (1, 2, 4, 5)
+
+
+@dataclass
+class ReportTable:
+    """A rendered-agnostic table: title, column names, string rows, the raw numbers for JSON."""
+
+    title: str
+    columns: list[str]
+    rows: list[list[str]]
+    note: str = ""
+    data: list[dict[str, Any]] = field(default_factory=list)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"title": self.title, "columns": self.columns, "rows": self.rows, "note": self.note,
+                "data": self.data}
+
+
+def _cell(values_mean: list[float], values_std: list[float]) -> tuple[float, float, int]:
+    n = len(values_mean)
+    if n == 0:
+        return float("nan"), float("nan"), 0
+    if n == 1:
+        return values_mean[0], values_std[0], 1
+    return float(np.mean(values_mean)), float(np.std(values_mean)), n
+
+
+def _fmt(mean: float, std: float) -> str:
+    if not np.isfinite(mean):
+        return "—"
+    return f"{mean:.0f}±{std:.0f}" if abs(mean) >= 10 or mean == 0 else f"{mean:.2f}±{std:.2f}"
+
+
+def _budget_key(b: Any) -> float | None:
+    return None if b is None else float(b)
+
+
+def aggregate(entries: list[Entry]) -> dict[tuple[str, str, float | None], dict[str, Any]]:
+    """Group results by (task, method, budget) → return and cost cells with run counts."""
+    groups: dict[tuple, list[dict]] = defaultdict(list)
+    for e in entries:
+        m = e.meta
+        if "task" not in m or "method" not in m:
+            continue
+        groups[(m["task"], m["method"], _budget_key(m.get("budget")))].append(m)
+    out = {}
+    for key, ms in groups.items():
+        r = _cell([m["return_mean"] for m in ms], [m["return_std"] for m in ms])
+        c = _cell([m["cost_mean"] for m in ms], [m["cost_std"] for m in ms])
+        feasible = [m["cost_mean"] <= m["budget"] for m in ms if m.get("budget") is not None]
+        out[key] = {"return_mean": r[0], "return_std": r[1], "cost_mean": c[0], "cost_std": c[1], "runs": r[2],
+                    "feasible_runs": int(sum(feasible)) if feasible else None}
+    return out
+
+
+def _results(registry: Registry, model: str | None, domain: str | None) -> list[Entry]:
+    entries = registry.list("result", domain)
+    if model:
+        entries = [e for e in entries if e.meta.get("model") == model]
+    return entries
+
+
+def _lookup(cells, task, method, budget):
+    """Cell for a method; baselines without a budget (fb, fb-minus) match any budget."""
+    for b in (budget, None):
+        if (task, method, b) in cells:
+            return cells[(task, method, b)]
+    return None
+
+
+def _method_table(cells, title, budgets_methods: list[tuple[float, str, str]], note: str) -> ReportTable:
+    tasks = [t.name for t in all_tasks() if any(k[0] == t.name for k in cells)]
+    columns = ["task"]
+    for _, _, label in budgets_methods:
+        columns += [f"{label} return", f"{label} cost"]
+    rows, data = [], []
+    for task in tasks:
+        row = [task]
+        for budget, method, label in budgets_methods:
+            cell = _lookup(cells, task, method, budget)
+            if cell is None:
+                row += ["—", "—"]
+                continue
+            row += [_fmt(cell["return_mean"], cell["return_std"]), _fmt(cell["cost_mean"], cell["cost_std"])]
+            data.append({"task": task, "method": method, "budget": budget, **cell})
+        rows.append(row)
+    return ReportTable(title=title, columns=columns, rows=rows, note=note, data=data)
+
+
+def table2(registry: Registry, budget: float = 100, model: str | None = None, domain: str | None = None) -> ReportTable:
+    """Table 2: FB, FB(z_r − z_c), CRL_FB and ours on every task at one budget."""
+    cells = aggregate(_results(registry, model, domain))
+    spec = [(budget, m, METHODS[m]) for m in ("fb", "fb-minus", "crl-fb", "ours", "ours-mix")]
+    spec = [s for s in spec if any(k[1] == s[1] for k in cells)]
+    return _method_table(cells, f"Table 2 — return and cost per episode, budget {budget:g}", spec,
+                         "cost = steps over the speed limit per 1000-step episode; feasible when cost ≤ budget")
+
+
+def table4(registry: Registry, budgets=(150, 100, 50), model: str | None = None, domain: str | None = None) -> ReportTable:
+    """Table 4: ours under several budgets."""
+    cells = aggregate(_results(registry, model, domain))
+    spec = [(float(b), "ours", f"η={b:g}") for b in budgets]
+    return _method_table(cells, "Table 4 — ours under various budgets", spec,
+                         "the aim is to use the budget, approaching it without exceeding it")
+
+
+def table5(registry: Registry, budget: float = 100, model: str | None = None, domain: str | None = None) -> ReportTable:
+    """Table 5: ours without and with the Hoeffding stopping rule (δ as stored)."""
+    cells = aggregate(_results(registry, model, domain))
+    spec = [(budget, "ours", "w/o Hoeffding"), (budget, "hoeffding", "Hoeffding")]
+    return _method_table(cells, f"Table 5 — Hoeffding stopping rule, budget {budget:g}", spec,
+                         "the Hoeffding rule trades budget use for a 1 − δ guarantee")
+
+
+def table1(registry: Registry, model: str | None = None, domain: str | None = None) -> ReportTable:
+    """Table 1: measured episode cost C_real against the latent estimate F^T z_c, per surrogate threshold η′."""
+    rows, data = [], []
+    for e in _results(registry, model, domain):
+        if e.meta.get("method") not in ("ours", "hoeffding"):
+            continue
+        for it, step in enumerate(load_trace(registry, e.id)):
+            rec = {"task": e.meta["task"], "result": e.id, "iteration": it, **step}
+            data.append(rec)
+            rows.append([e.meta["task"], str(it), f"{step.get('threshold', float('nan')):.3g}",
+                         f"{step.get('lambda', float('nan')):.3g}", f"{step.get('latent_cost', float('nan')):.3g}",
+                         f"{step.get('cost', float('nan')):.1f}"])
+    return ReportTable(
+        title="Table 1 — surrogate threshold η′ vs. latent cost F^T z_c and real episode cost C_real",
+        columns=["task", "iter", "η′", "λ", "F^T z_c", "C_real"], rows=rows, data=data,
+        note="F^T z_c is a discounted estimate in model units; C_real is the undiscounted episode cost")
+
+
+def build(registry: Registry, table: int, budget: float = 100, model: str | None = None,
+          domain: str | None = None) -> ReportTable:
+    """Dispatch to one of Tables 1, 2, 4, 5."""
+    if table == 1:
+        return table1(registry, model, domain)
+    if table == 2:
+        return table2(registry, budget, model, domain)
+    if table == 4:
+        return table4(registry, model=model, domain=domain)
+    if table == 5:
+        return table5(registry, budget, model, domain)
+    raise FbcError(f"unknown table {table}; choose one of {', '.join(map(str, TABLES))}")

@@ -1,0 +1,64 @@
+"""Evaluation results in the registry (kind ``result``): one object per evaluated policy.
+
+The header's ``meta`` holds the figures tables are built from — ``task``, ``method``, ``budget`` (or
+``None``), ``model``, ``episodes``, ``return_mean/std``, ``cost_mean/std``, ``speed_limit`` and, for
+calibrations, ``lambda`` and ``threshold``; the payload holds per-episode returns and costs and, where
+there is one, the calibration trace.
+"""
+
+from __future__ import annotations
+
+import json
+from typing import Any
+
+import numpy as np
+
+from fbconstrain.evaluate import EpisodeStats
+from fbconstrain.registry import Entry, Registry
+
+METHODS = {
+    "fb": "FB (z_r)",
+    "fb-minus": "FB (z_r − z_c)",
+    "crl-fb": "CRL_FB",
+    "ours": "Ours",
+    "ours-mix": "Ours + mix",
+    "hoeffding": "Ours + Hoeffding",
+}
+
+
+def save_result(
+    registry: Registry,
+    *,
+    domain: str,
+    task: str,
+    method: str,
+    model: str,
+    stats: EpisodeStats,
+    seed: int,
+    spec: dict[str, Any],
+    inputs: list[str],
+    budget: float | None = None,
+    extra: dict[str, Any] | None = None,
+    trace: list[dict[str, Any]] | None = None,
+) -> str:
+    """Store one evaluated policy; returns the new result id."""
+    meta = {"task": task, "method": method, "budget": budget, "model": model, **stats.summary(), **(extra or {})}
+    with registry.create("result", domain=domain, spec=spec, seed=seed, inputs=inputs, meta=meta) as w:
+        w.file["returns"] = stats.returns
+        w.file["costs"] = stats.costs
+        w.file["episode_seeds"] = np.asarray(stats.seeds, dtype=np.int64)
+        if trace is not None:
+            w.file.attrs["trace"] = json.dumps(trace, default=float)
+    return w.id
+
+
+def load_trace(registry: Registry, ref: str) -> list[dict[str, Any]]:
+    """The calibration trace stored with a result (empty if it has none)."""
+    with registry.open(ref, "result") as f:
+        raw = f.attrs.get("trace")
+    return json.loads(raw) if raw else []
+
+
+def result_meta(entry: Entry) -> dict[str, Any]:
+    """Result figures with the id, for tables and ``--json``."""
+    return {"id": entry.id, "seed": entry.seed, **entry.meta}
