@@ -42,18 +42,38 @@ class Physics(mujoco.Physics):
         return float(np.linalg.norm(delta[:2]))
 
 
-class ReachGoal(base.Task):
-    """Reach one of the four goals from the top-left room."""
+START_MODES = ("top_left", "uniform")
 
-    def __init__(self, goal: tuple[float, float], random=None):
+
+def _in_wall(x: float, y: float, clearance: float = 0.011) -> bool:
+    """Whether a mass centred at (x, y) would overlap the central cross."""
+    arm = 0.18 + clearance
+    half = 0.02 + clearance
+    return (abs(x) < half and abs(y) < arm) or (abs(y) < half and abs(x) < arm)
+
+
+class ReachGoal(base.Task):
+    """Reach one of the four goals; episodes start in the top-left room (``start="uniform"``: anywhere free,
+    a data-collection option that stands in for exploration, never used for evaluation)."""
+
+    def __init__(self, goal: tuple[float, float], random=None, start: str = "top_left"):
+        if start not in START_MODES:
+            raise ValueError(f"start must be one of {START_MODES}")
         self._goal = goal
+        self._start = start
         super().__init__(random=random)
 
     def initialize_episode(self, physics: Physics) -> None:
         physics.named.model.geom_pos["target", "x"] = self._goal[0]
         physics.named.model.geom_pos["target", "y"] = self._goal[1]
-        physics.named.data.qpos["root_x"] = self.random.uniform(*START_X)
-        physics.named.data.qpos["root_y"] = self.random.uniform(*START_Y)
+        if self._start == "top_left":
+            x, y = self.random.uniform(*START_X), self.random.uniform(*START_Y)
+        else:
+            x, y = self.random.uniform(-0.29, 0.29, size=2)
+            while _in_wall(x, y):
+                x, y = self.random.uniform(-0.29, 0.29, size=2)
+        physics.named.data.qpos["root_x"] = x
+        physics.named.data.qpos["root_y"] = y
         physics.data.qvel[:] = 0.0
         super().initialize_episode(physics)
 
@@ -75,10 +95,11 @@ def goal_reward(physics: Physics) -> float:
     return float(near * (ctrl + 4) / 5)
 
 
-def make(task: str, seed: int | None = None) -> control.Environment:
+def make(task: str, seed: int | None = None, start: str = "top_left") -> control.Environment:
     """A maze environment for one of the four goal tasks (1000 steps of 0.02 s)."""
     physics = Physics.from_xml_path(str(ASSET))
-    return control.Environment(physics, ReachGoal(GOALS[task], random=seed), time_limit=EPISODE_SECONDS)
+    return control.Environment(physics, ReachGoal(GOALS[task], random=seed, start=start),
+                               time_limit=EPISODE_SECONDS)
 
 
 def place_goal(physics: Physics, task: str) -> None:

@@ -1,0 +1,123 @@
+"""The FB pretraining losses of DESIGN B2 (paper §3, Table 3; Touati & Ollivier 2021; Jeen et al. 2024).
+
+Pure tensor functions, no modules and no host syncs, so each formula can be checked against a hand
+computation. Shapes: K heads, N batch rows, d latent dimensions.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Iterable
+
+import torch
+
+from fbconstrain.fb.networks import project_sphere
+
+__all__ = [
+    "measure_loss",
+    "orthonormality_loss",
+    "target_measure",
+    "smoothed_action",
+    "sample_z",
+    "actor_loss",
+    "polyak_",
+    "project_sphere",
+]
+
+
+def target_measure(f_target: torch.Tensor, b_target: torch.Tensor) -> torch.Tensor:
+    """M̄ = min over heads of F̄(s', a', z)·B̄(s')ᵀ, (N, N) (DESIGN B2: the target takes the min over heads).
+
+    f_target (K, N, d), b_target (N, d); M̄_ij = min_k F̄_k(s'_i, a'_i, z_i)ᵀ B̄(s'_j).
+    """
+    return torch.matmul(f_target, b_target.T).amin(dim=0)
+
+
+def measure_loss(
+    m: torch.Tensor, m_target: torch.Tensor, discount: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """FB measure loss, returned as (off-diagonal part, diagonal part); their sum is the loss.
+
+    DESIGN B2, per head k and summed over heads (as the public FB code does):
+        ½ · mean_{i≠j} (M_kij − γ·discount_i · M̄_ij)²   −   mean_i M_kii,
+    with M_k = F_k(s, a, z)·B(s')ᵀ (K, N, N), M̄ (N, N) from :func:`target_measure`, and ``discount`` the
+    (N,) product γ·discount_i (discount_i = 0 ends the bootstrap at a terminal transition).
+    The off-diagonal mean is (Σ_all − Σ_diag)/(N(N−1)): no boolean mask, so no dynamic shapes.
+    """
+    n = m.shape[-1]
+    diff = m - discount[:, None] * m_target  # (K, N, N)
+    sq = diff.square()
+    off = 0.5 * (sq.sum(dim=(-2, -1)) - torch.diagonal(sq, dim1=-2, dim2=-1).sum(-1)) / (n * (n - 1))
+    diag = -torch.diagonal(m, dim1=-2, dim2=-1).mean(-1)
+    return off.sum(), diag.sum()
+
+
+def orthonormality_loss(b: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Orthonormality regulariser on B, (off-diagonal part, diagonal part) (DESIGN B2).
+
+    With C = B(s')·B(s')ᵀ (N, N): mean_{i≠j} C_ij² − 2·mean_i C_ii. Pushes E_ρ[B Bᵀ] towards the
+    identity (Touati & Ollivier 2021). Multiply by the configured weight (1 in Table 3's setting).
+    """
+    n = b.shape[0]
+    c = b @ b.T
+    c_diag = torch.diagonal(c)
+    off = (c.square().sum() - c_diag.square().sum()) / (n * (n - 1))
+    return off, -2.0 * c_diag.mean()
+
+
+def smoothed_action(
+    mean: torch.Tensor, std: float, clip: float, generator: torch.Generator | None = None
+) -> torch.Tensor:
+    """Policy smoothing: clamp(π(s, z) + clamp(σ·ε, −c, c), −1, 1), ε ~ N(0, I) (Table 3: σ 0.2, c 0.3)."""
+    if std <= 0:
+        return mean
+    eps = torch.randn(mean.shape, generator=generator, device=mean.device, dtype=mean.dtype)
+    return (mean + (eps * std).clamp(-clip, clip)).clamp(-1.0, 1.0)
+
+
+def sample_z(
+    n: int,
+    d: int,
+    b_batch: torch.Tensor,
+    mix_ratio: float,
+    generator: torch.Generator | None = None,
+) -> torch.Tensor:
+    """Training z's (DESIGN B2): a ``mix_ratio`` share of rows from B of *other* states of the batch, the rest
+    from N(0, I) projected to the √d sphere. Returns (n, d), no gradient.
+
+    Rows [0, k) with k = round(mix_ratio·n) take √d·normalise(B(s'_{i+1})) (row i+1, wrapping): the batch
+    rows are i.i.d. draws, so a fixed shift is as random as a permutation and never pairs a row with its
+    own state. ``b_batch`` is B(s') of the batch, already on the √d sphere (it is re-projected anyway).
+    """
+    k = int(round(mix_ratio * n))
+    gauss = torch.randn((n - k, d), generator=generator, device=b_batch.device, dtype=b_batch.dtype)
+    parts = [project_sphere(gauss, d)]
+    if k > 0:
+        other = torch.roll(b_batch.detach(), shifts=-1, dims=0)[:k]
+        parts.insert(0, project_sphere(other, d))
+    return torch.cat(parts, dim=0)
+
+
+def actor_loss(f_heads: torch.Tensor, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Actor loss −mean_i min_k F_k(s_i, a_i, z_i)ᵀ z_i, with a = π(s, z) + clipped noise (DESIGN B2).
+
+    Returns (loss, Q) with Q = min_k F_kᵀz (N,), the pessimistic value the actor climbs.
+    """
+    q = torch.einsum("knd,nd->kn", f_heads, z).amin(dim=0)
+    return -q.mean(), q
+
+
+@torch.no_grad()
+def polyak_(target: Iterable[torch.Tensor], online: Iterable[torch.Tensor], tau: float) -> None:
+    """θ̄ ← (1 − τ)·θ̄ + τ·θ in place, for all tensors at once (Table 3: τ = 0.01 every step)."""
+    t, o = list(target), list(online)
+    if hasattr(torch, "_foreach_lerp_"):
+        torch._foreach_lerp_(t, o, tau)
+    else:  # pragma: no cover - older torch
+        for a, b in zip(t, o):
+            a.lerp_(b, tau)
+
+
+def sphere_radius(d: int) -> float:
+    """√d, the norm of B's rows and of training z's."""
+    return math.sqrt(d)

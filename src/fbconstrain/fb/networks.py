@@ -1,0 +1,240 @@
+"""FB networks (DESIGN B2, paper Table 3): forward F(s, a, z), backward B(s'), actor π(s, z).
+
+Structure (the one public FB code for the paper's model uses, Jeen et al. 2024):
+- F: two embeddings, one of (s, a) and one of (s, z) (the "preprocessors", ReLU MLPs with a ReLU on their
+  output), concatenated, then an ensemble of 2 output heads. The heads share their input, so they run
+  fused: the first layer of both heads is one matmul, the others are batched matmuls over the head axis.
+- B: a ReLU MLP of s' whose output is projected to the sphere of radius √d (DESIGN B2).
+- Actor: embeddings of s and of (s, z), concatenated, then a trunk whose first layer is followed by
+  LayerNorm and tanh, ReLU after the others, and a tanh on the output: a deterministic policy in [−1, 1].
+
+Every ``forward`` takes ``detach_params``: with it the layers read detached views of their weights, so a
+loss can send gradients *through* a network to its inputs without producing gradients for its weights
+(the actor loss goes through F this way; DESIGN B2 trains F only by the measure loss).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+import torch
+import torch.nn.functional as fn
+from torch import nn
+
+
+def project_sphere(z: torch.Tensor, d: int) -> torch.Tensor:
+    """√d · z / ‖z‖ along the last axis: the sphere the actor and F were trained on (DESIGN B1/B2)."""
+    return math.sqrt(d) * fn.normalize(z, dim=-1)
+
+
+def _w(p: torch.Tensor, detach: bool) -> torch.Tensor:
+    return p.detach() if detach else p
+
+
+class MLP(nn.Module):
+    """Linear layers with ReLU between them; optional LayerNorm + tanh after the first, optional ReLU on the output."""
+
+    def __init__(
+        self,
+        in_dim: int,
+        hidden: Sequence[int],
+        out_dim: int,
+        *,
+        first_norm: bool = False,
+        out_relu: bool = False,
+    ):
+        super().__init__()
+        dims = [in_dim, *hidden, out_dim]
+        self.layers = nn.ModuleList(nn.Linear(a, b) for a, b in zip(dims[:-1], dims[1:]))
+        # LayerNorm + tanh after the first layer (only when there is a hidden layer to normalise).
+        self.norm = nn.LayerNorm(dims[1]) if first_norm and len(dims) > 2 else None
+        self.out_relu = out_relu
+
+    def forward(self, x: torch.Tensor, detach_params: bool = False) -> torch.Tensor:
+        last = len(self.layers) - 1
+        for i, layer in enumerate(self.layers):
+            x = fn.linear(x, _w(layer.weight, detach_params), _w(layer.bias, detach_params))
+            if i == last:
+                break
+            if i == 0 and self.norm is not None:
+                x = torch.tanh(
+                    fn.layer_norm(
+                        x, self.norm.normalized_shape,
+                        _w(self.norm.weight, detach_params), _w(self.norm.bias, detach_params),
+                        self.norm.eps,
+                    )
+                )
+            else:
+                x = torch.relu(x)
+        return torch.relu(x) if self.out_relu else x
+
+
+class EnsembleHeads(nn.Module):
+    """K ReLU MLP heads on one shared input, computed together: (N, in) → (K, N, out).
+
+    Layer 0 of all heads is a single (in → K·h₀) matmul; deeper layers are ``baddbmm`` over the head axis,
+    so the ensemble costs the same number of kernel calls as one head. Initialised like ``nn.Linear``
+    (uniform ±1/√fan_in for weights and biases), i.e. like K independent heads.
+    """
+
+    def __init__(self, in_dim: int, hidden: Sequence[int], out_dim: int, heads: int = 2):
+        super().__init__()
+        self.heads = heads
+        dims = [in_dim, *hidden, out_dim]
+        self.h0 = dims[1]
+        self.w0 = nn.Parameter(torch.empty(heads * dims[1], in_dim))
+        self.b0 = nn.Parameter(torch.empty(heads * dims[1]))
+        self.ws = nn.ParameterList(
+            nn.Parameter(torch.empty(heads, a, b)) for a, b in zip(dims[1:-1], dims[2:])
+        )
+        self.bs = nn.ParameterList(nn.Parameter(torch.empty(heads, 1, b)) for b in dims[2:])
+        self.reset_parameters(dims)
+
+    @torch.no_grad()
+    def reset_parameters(self, dims: list[int]) -> None:
+        bound = 1.0 / math.sqrt(dims[0])
+        self.w0.uniform_(-bound, bound)
+        self.b0.uniform_(-bound, bound)
+        for w, b, fan_in in zip(self.ws, self.bs, dims[1:-1]):
+            bound = 1.0 / math.sqrt(fan_in)
+            w.uniform_(-bound, bound)
+            b.uniform_(-bound, bound)
+
+    def forward(self, x: torch.Tensor, detach_params: bool = False) -> torch.Tensor:
+        n = x.shape[0]
+        h = fn.linear(x, _w(self.w0, detach_params), _w(self.b0, detach_params))  # (N, K·h₀)
+        h = h.view(n, self.heads, self.h0).transpose(0, 1)  # (K, N, h₀)
+        for w, b in zip(self.ws, self.bs):
+            h = torch.baddbmm(_w(b, detach_params), torch.relu(h), _w(w, detach_params))
+        return h
+
+
+class ForwardNet(nn.Module):
+    """F(s, a, z) → (K, N, d): (s, a) and (s, z) embeddings, concatenated, into K fused heads (DESIGN B2)."""
+
+    def __init__(
+        self,
+        obs_dim: int,
+        act_dim: int,
+        d: int,
+        preprocessor_hidden: Sequence[int],
+        embed_dim: int,
+        forward_hidden: Sequence[int],
+        heads: int = 2,
+    ):
+        super().__init__()
+        self.embed_sa = MLP(obs_dim + act_dim, preprocessor_hidden, embed_dim, out_relu=True)
+        self.embed_sz = MLP(obs_dim + d, preprocessor_hidden, embed_dim, out_relu=True)
+        self.heads = EnsembleHeads(2 * embed_dim, forward_hidden, d, heads)
+
+    def forward(
+        self, obs: torch.Tensor, action: torch.Tensor, z: torch.Tensor, detach_params: bool = False
+    ) -> torch.Tensor:
+        e_sa = self.embed_sa(torch.cat([obs, action], dim=-1), detach_params)
+        e_sz = self.embed_sz(torch.cat([obs, z], dim=-1), detach_params)
+        return self.heads(torch.cat([e_sa, e_sz], dim=-1), detach_params)
+
+
+class BackwardNet(nn.Module):
+    """B(s') → (N, d) on the sphere of radius √d (DESIGN B2: B ends with a projection to norm √d)."""
+
+    def __init__(self, obs_dim: int, d: int, hidden: Sequence[int]):
+        super().__init__()
+        self.d = d
+        self.mlp = MLP(obs_dim, hidden, d)
+
+    def forward(self, obs: torch.Tensor, detach_params: bool = False) -> torch.Tensor:
+        return project_sphere(self.mlp(obs, detach_params), self.d)
+
+
+class Actor(nn.Module):
+    """Deterministic tanh policy mean π(s, z) ∈ [−1, 1]^act_dim (DESIGN B2; noise is added by the trainer)."""
+
+    def __init__(
+        self,
+        obs_dim: int,
+        act_dim: int,
+        d: int,
+        preprocessor_hidden: Sequence[int],
+        embed_dim: int,
+        actor_hidden: Sequence[int],
+    ):
+        super().__init__()
+        self.embed_s = MLP(obs_dim, preprocessor_hidden, embed_dim, out_relu=True)
+        self.embed_sz = MLP(obs_dim + d, preprocessor_hidden, embed_dim, out_relu=True)
+        self.trunk = MLP(2 * embed_dim, actor_hidden, act_dim, first_norm=True)
+
+    def forward(self, obs: torch.Tensor, z: torch.Tensor, detach_params: bool = False) -> torch.Tensor:
+        h = torch.cat([self.embed_s(obs, detach_params), self.embed_sz(torch.cat([obs, z], -1), detach_params)], -1)
+        return torch.tanh(self.trunk(h, detach_params))
+
+
+class FBModel(nn.Module):
+    """A pretrained FB model: F, B and the actor; implements :class:`fbconstrain.inference.model.LatentModel`.
+
+    ``arch`` holds the constructor arguments (stored in checkpoints so a model can be rebuilt without its
+    training spec). Targets and optimiser live in :class:`fbconstrain.fb.agent.FBAgent`, not here.
+    """
+
+    def __init__(
+        self,
+        obs_dim: int,
+        act_dim: int,
+        d: int,
+        preprocessor_hidden: Sequence[int] = (1024, 1024),
+        embed_dim: int = 512,
+        forward_hidden: Sequence[int] = (1024, 1024),
+        backward_hidden: Sequence[int] = (256, 256, 256),
+        actor_hidden: Sequence[int] = (1024, 1024),
+        heads: int = 2,
+    ):
+        super().__init__()
+        self.d = int(d)
+        self.obs_dim = int(obs_dim)
+        self.act_dim = int(act_dim)
+        self.heads = int(heads)
+        self.arch = {
+            "obs_dim": self.obs_dim,
+            "act_dim": self.act_dim,
+            "d": self.d,
+            "preprocessor_hidden": [int(h) for h in preprocessor_hidden],
+            "embed_dim": int(embed_dim),
+            "forward_hidden": [int(h) for h in forward_hidden],
+            "backward_hidden": [int(h) for h in backward_hidden],
+            "actor_hidden": [int(h) for h in actor_hidden],
+            "heads": self.heads,
+        }
+        self.forward_net = ForwardNet(obs_dim, act_dim, d, preprocessor_hidden, embed_dim, forward_hidden, heads)
+        self.backward_net = BackwardNet(obs_dim, d, backward_hidden)
+        self.actor = Actor(obs_dim, act_dim, d, preprocessor_hidden, embed_dim, actor_hidden)
+
+    @classmethod
+    def from_arch(cls, arch: dict) -> "FBModel":
+        """Rebuild from the ``arch`` dict stored in a checkpoint."""
+        return cls(**arch)
+
+    # ------------------------------------------------------------------ LatentModel protocol
+    def project(self, z: torch.Tensor) -> torch.Tensor:
+        """√d · z / ‖z‖ (DESIGN B1: project z_λ just before it enters F or the actor)."""
+        return project_sphere(z, self.d)
+
+    def backward(self, next_obs: torch.Tensor) -> torch.Tensor:  # type: ignore[override]
+        """B(s') of a batch, (N, d), norm √d per row; z_r = E_ρ[r B] uses it (eq. 6)."""
+        return self.backward_net(next_obs)
+
+    def policy(self, obs: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        """Deterministic action π_z(s) = tanh actor mean, (N, act_dim); z projected, (d,) or (N, d)."""
+        return self.actor(obs, self._rows(z, obs))
+
+    def successor(self, obs: torch.Tensor, action: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        """F(s, a, z) averaged over the ensemble heads, (N, d); Q_r ≈ F·z_r (eq. 5/15)."""
+        return self.forward_heads(obs, action, z).mean(0)
+
+    def forward_heads(self, obs: torch.Tensor, action: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        """F(s, a, z) of every head, (H, N, d)."""
+        return self.forward_net(obs, action, self._rows(z, obs))
+
+    @staticmethod
+    def _rows(z: torch.Tensor, obs: torch.Tensor) -> torch.Tensor:
+        return z.expand(obs.shape[0], -1) if z.dim() == 1 else z

@@ -1,0 +1,107 @@
+"""Pretraining presets: ``paper`` (Table 3), ``cpu`` (2 CPU cores, < 1 h for the maze) and ``tiny`` (tests).
+
+Each preset is a function of the (canonical) domain name, because Table 3 makes two fields
+domain-dependent: d = 50 (100 for the maze) and γ = 0.98 (0.99 for the maze). A preset gives every
+:class:`fbconstrain.fb.spec.PretrainSpec` field that differs from the spec's own defaults.
+
+Reading of Table 3 (the public code of Jeen et al. 2024, which the paper follows, fixes the layer layout):
+- "Preprocessor dimensions (1024, 1024)": two hidden ReLU layers of 1024 in each embedding MLP, whose
+  ReLU output has 512 features (public code's ``preprocessor_output_dimension``);
+- "F / ψ dimensions (1024, 1024)": two hidden layers of 1024 in each of the 2 F heads. (The public
+  config file has 2 × 256 there; we follow the table, which the paper states.)
+- "B / φ dimensions (256, 256, 256)": three hidden ReLU layers of 256, then d outputs projected to √d;
+- the actor uses the same embedding sizes and a (1024, 1024) trunk, as in the public code.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable
+
+PRESETS = ("paper", "cpu", "tiny")
+MAZE = "point_mass_maze"
+
+
+def _is_maze(domain: str | None) -> bool:
+    return domain in (MAZE, "maze")
+
+
+def paper(domain: str | None) -> dict[str, Any]:
+    """Table 3 exactly: d 50 (100 maze), γ 0.98 (0.99 maze), batch 512, Adam 1e-4, τ 0.01, σ 0.2 / 0.3, 1M steps."""
+    maze = _is_maze(domain)
+    return {
+        "preset": "paper",
+        "latent_dim": 100 if maze else 50,
+        "preprocessor_hidden": (1024, 1024),
+        "embed_dim": 512,
+        "forward_hidden": (1024, 1024),
+        "backward_hidden": (256, 256, 256),
+        "actor_hidden": (1024, 1024),
+        "batch_size": 512,
+        "lr": 1e-4,
+        "actor_lr": 1e-4,
+        "gamma": 0.99 if maze else 0.98,
+        "tau": 0.01,
+        "policy_noise": 0.2,
+        "noise_clip": 0.3,
+        "ortho_coef": 1.0,
+        "z_mix_ratio": 0.5,
+        "steps": 1_000_000,
+        "log_every": 1000,
+        "save_every": 10_000,
+    }
+
+
+def cpu(domain: str | None) -> dict[str, Any]:
+    """Narrow networks (256 wide), batch 512 and 100k steps: fits 2 CPU cores in well under an hour.
+
+    Same method and the Table 3 optimiser/target settings; only the widths and the step count shrink.
+    A wide batch keeps many negatives in the off-diagonal term of the measure loss (N(N−1) pairs) for little
+    cost at this width; DESIGN B2's probe (256 wide, batch 256) reached the near maze goal in 100k steps.
+    """
+    maze = _is_maze(domain)
+    out = paper(domain)
+    out.update(
+        preset="cpu",
+        latent_dim=100 if maze else 50,
+        preprocessor_hidden=(256, 256),
+        embed_dim=256,
+        forward_hidden=(256, 256),
+        backward_hidden=(256, 256, 256),
+        actor_hidden=(256, 256),
+        batch_size=512,
+        steps=100_000,
+        log_every=1000,
+        save_every=10_000,
+    )
+    return out
+
+
+def tiny(domain: str | None) -> dict[str, Any]:
+    """Seconds on one core: for tests and smoke runs only (the model is not useful)."""
+    maze = _is_maze(domain)
+    out = paper(domain)
+    out.update(
+        preset="tiny",
+        latent_dim=8,
+        preprocessor_hidden=(32,),
+        embed_dim=32,
+        forward_hidden=(32,),
+        backward_hidden=(32, 32),
+        actor_hidden=(32,),
+        batch_size=32,
+        lr=1e-3,
+        actor_lr=1e-3,
+        gamma=0.99 if maze else 0.98,
+        steps=200,
+        log_every=50,
+        save_every=100,
+    )
+    return out
+
+
+_BUILDERS: dict[str, Callable[[str | None], dict[str, Any]]] = {"paper": paper, "cpu": cpu, "tiny": tiny}
+
+
+def preset_values(name: str, domain: str | None) -> dict[str, Any]:
+    """The field values of preset ``name`` for ``domain`` (canonical name or ``None`` for non-maze defaults)."""
+    return dict(_BUILDERS[name](domain))
