@@ -116,3 +116,13 @@ def latent_policy(model, z_projected, device=None) -> Policy:
         return model.policy(o, z.expand(o.shape[0], -1)).cpu().numpy()
 
     return act
+
+
+def initial_observations(task_name: str, n: int, seed: int) -> np.ndarray:
+    """``n`` observations from the task's own reset distribution ρ0 (for the latent estimates, Alg. 1)."""
+    env = make_env(task_name, seed=0)
+    out = np.empty((n, get_domain(get_task(task_name).domain).obs_dim), dtype=np.float32)
+    for i in range(n):
+        env.task.random.seed(episode_seed(seed + 7_919, i))
+        out[i] = flatten_obs(env.reset().observation)
+    return out

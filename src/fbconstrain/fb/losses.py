@@ -19,6 +19,7 @@ __all__ = [
     "target_measure",
     "smoothed_action",
     "sample_z",
+    "mix_count",
     "actor_loss",
     "polyak_",
     "project_sphere",
@@ -65,32 +66,31 @@ def orthonormality_loss(b: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     return off, -2.0 * c_diag.mean()
 
 
-def smoothed_action(
-    mean: torch.Tensor, std: float, clip: float, generator: torch.Generator | None = None
-) -> torch.Tensor:
-    """Policy smoothing: clamp(π(s, z) + clamp(σ·ε, −c, c), −1, 1), ε ~ N(0, I) (Table 3: σ 0.2, c 0.3)."""
+def smoothed_action(mean: torch.Tensor, eps: torch.Tensor, std: float, clip: float) -> torch.Tensor:
+    """Policy smoothing: clamp(π(s, z) + clamp(σ·ε, −c, c), −1, 1) for given ε ~ N(0, I) (Table 3: σ 0.2, c 0.3).
+
+    The noise is drawn by the caller (from the run's generator), which keeps this function pure.
+    """
     if std <= 0:
         return mean
-    eps = torch.randn(mean.shape, generator=generator, device=mean.device, dtype=mean.dtype)
     return (mean + (eps * std).clamp(-clip, clip)).clamp(-1.0, 1.0)
 
 
-def sample_z(
-    n: int,
-    d: int,
-    b_batch: torch.Tensor,
-    mix_ratio: float,
-    generator: torch.Generator | None = None,
-) -> torch.Tensor:
-    """Training z's (DESIGN B2): a ``mix_ratio`` share of rows from B of *other* states of the batch, the rest
-    from N(0, I) projected to the √d sphere. Returns (n, d), no gradient.
+def mix_count(n: int, mix_ratio: float) -> int:
+    """Number k of the n training z's that come from B of batch states (DESIGN B2: half)."""
+    return int(round(mix_ratio * n))
 
-    Rows [0, k) with k = round(mix_ratio·n) take √d·normalise(B(s'_{i+1})) (row i+1, wrapping): the batch
-    rows are i.i.d. draws, so a fixed shift is as random as a permutation and never pairs a row with its
-    own state. ``b_batch`` is B(s') of the batch, already on the √d sphere (it is re-projected anyway).
+
+def sample_z(b_batch: torch.Tensor, gauss: torch.Tensor) -> torch.Tensor:
+    """Training z's (DESIGN B2): rows from B of *other* states of the batch, the rest from N(0, I) on the √d sphere.
+
+    ``gauss`` (n − k, d) are N(0, I) draws, projected here to √d; the first k = n − len(gauss) rows take
+    √d·normalise(B(s'_{i+1})) (row i+1, wrapping): batch rows are i.i.d. draws, so a fixed shift is as
+    random as a permutation and never pairs a row with its own state. ``b_batch`` is B(s') of the batch
+    (n, d); it is detached here, z carries no gradient. Returns (n, d).
     """
-    k = int(round(mix_ratio * n))
-    gauss = torch.randn((n - k, d), generator=generator, device=b_batch.device, dtype=b_batch.dtype)
+    n, d = b_batch.shape
+    k = n - gauss.shape[0]
     parts = [project_sphere(gauss, d)]
     if k > 0:
         other = torch.roll(b_batch.detach(), shifts=-1, dims=0)[:k]

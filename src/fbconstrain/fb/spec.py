@@ -57,7 +57,7 @@ class PretrainSpec(BaseModel):
     @classmethod
     def _parse_hidden(cls, v: Any) -> Any:
         if isinstance(v, str):
-            parts = [p.strip() for p in v.replace("x", ",").split(",") if p.strip()]
+            parts = [p.strip() for p in v.split(",") if p.strip()]
             try:
                 return tuple(int(p) for p in parts)
             except ValueError:

@@ -1,0 +1,84 @@
+"""Reward- and cost-labelled samples of ρ for the task embeddings (eq. 6), relabelled from physics.
+
+The samples come from the model's training dataset when it is in the registry, else from the
+reward-inference sample stored inside the model checkpoint (group ``sample``: next_obs, action,
+next_physics), so a shipped model works on a fresh clone without its dataset.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import h5py
+import numpy as np
+
+from fbconstrain.data.dataset import Transitions, load_dataset
+from fbconstrain.envs import get_task
+from fbconstrain.envs.relabel import Relabeller
+from fbconstrain.errors import DataError, DomainMismatchError, RegistryError
+from fbconstrain.registry import Entry, Registry
+
+SAMPLE_GROUP = "sample"
+
+
+@dataclass
+class LabelledSamples:
+    """Next-states with their task reward and velocity cost."""
+
+    next_obs: np.ndarray
+    rewards: np.ndarray
+    costs: np.ndarray
+    source: str  # dataset id, or "<model id>/sample"
+    speed_limit: float
+
+
+def write_sample(f: h5py.File, data: Transitions, max_rows: int, seed: int) -> int:
+    """Store a seeded random subset of transitions (next_obs, action, next_physics) in a model file."""
+    rng = np.random.default_rng(seed)
+    n = min(int(max_rows), len(data))
+    idx = np.sort(rng.choice(len(data), size=n, replace=False))
+    g = f.require_group(SAMPLE_GROUP)
+    for name in ("next_obs", "action", "next_physics"):
+        if name in g:
+            del g[name]
+        g.create_dataset(name, data=getattr(data, name)[idx], compression="gzip", compression_opts=4)
+    return n
+
+
+def _model_sample(registry: Registry, model: Entry) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    with registry.open(model.id, "model") as f:
+        if SAMPLE_GROUP not in f:
+            raise RegistryError(f"model {model.id} has no stored sample and its dataset "
+                                f"{', '.join(model.inputs) or '?'} is not in the registry")
+        g = f[SAMPLE_GROUP]
+        return g["next_obs"][()], g["action"][()], g["next_physics"][()]
+
+
+def labelled_samples(registry: Registry, model: Entry, task_name: str, *, samples: int = 50_000,
+                     speed_limit: float | None = None, seed: int = 0) -> LabelledSamples:
+    """Up to ``samples`` labelled next-states of the model's data distribution for one task."""
+    task = get_task(task_name)
+    if task.domain != model.domain:
+        raise DomainMismatchError(f"task {task.name} is of domain {task.domain}, but model {model.id} "
+                                  f"was trained on {model.domain}")
+    if samples < 1:
+        raise DataError("--samples must be ≥ 1")
+    dataset_id = next((i for i in model.inputs if i.startswith("ds-")), None)
+    source = None
+    if dataset_id is not None:
+        try:
+            data = load_dataset(registry, dataset_id).transitions()
+            next_obs, action, next_physics = data.next_obs, data.action, data.next_physics
+            source = dataset_id
+        except RegistryError:
+            source = None
+    if source is None:
+        next_obs, action, next_physics = _model_sample(registry, model)
+        source = f"{model.id}/{SAMPLE_GROUP}"
+    rng = np.random.default_rng(seed)
+    if len(next_obs) > samples:
+        idx = np.sort(rng.choice(len(next_obs), size=samples, replace=False))
+        next_obs, action, next_physics = next_obs[idx], action[idx], next_physics[idx]
+    relabeller = Relabeller(task.name, speed_limit)
+    rewards, costs = relabeller.reward_cost(next_physics, action)
+    return LabelledSamples(next_obs.astype(np.float32), rewards, costs, source, relabeller.speed_limit)
