@@ -36,7 +36,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 from fbconstrain.data.dataset import create_dataset
 from fbconstrain.data.rnd import RNDAgent, RNDConfig
 from fbconstrain.data.summary import DEFAULT_MAX_ROWS, EpisodeSummarizer, SummaryCounts, finalize, summary_stride
-from fbconstrain.envs.tasks import flatten_obs, get_domain, make_domain_env
+from fbconstrain.envs.tasks import get_domain, make_domain_env
 from fbconstrain.errors import DataError, FbcError, SpecError
 from fbconstrain.registry import Registry
 
@@ -66,6 +66,8 @@ class CollectSpec(BaseModel):
     workers: Optional[int] = Field(None, ge=1, description="worker processes (None: cores available)")
     speed_limit: Optional[float] = Field(None, gt=0, description="v_max for the cost summary (m/s)")
     hold: tuple[int, int] = Field((1, 1), description="random agent: hold each action lo..hi steps")
+    start: Literal["default", "uniform"] = Field(
+        "default", description="reset distribution: the domain's, or (maze only) uniform over the free area")
     episode_length: Optional[int] = Field(None, ge=1, description="steps per episode (None: domain's, 1000)")
     summary_rows: int = Field(DEFAULT_MAX_ROWS, ge=0, description="max transitions relabelled for the summary")
     rnd: RNDConfig = Field(default_factory=RNDConfig)
@@ -80,6 +82,8 @@ class CollectSpec(BaseModel):
         lo, hi = self.hold
         if lo < 1 or hi < lo:
             raise ValueError(f"hold range must satisfy 1 ≤ lo ≤ hi, got {lo}-{hi}")
+        if self.start == "uniform" and self.domain != "point_mass_maze":
+            raise ValueError("start 'uniform' exists only for the maze domain")
         full = get_domain(self.domain).episode_length
         if self.episode_length is not None and self.episode_length > full:
             raise ValueError(f"episode_length {self.episode_length} exceeds the domain's {full} steps")
@@ -150,7 +154,7 @@ class _Rollout:
     def __init__(self, env: Any, length: int, obs_dim: int, act_dim: int, state_dim: int):
         self.env, self.physics = env, env.physics
         self.length, self.dims = length, (obs_dim, act_dim, state_dim)
-        self._obs_slices: list[tuple[str, slice]] | None = None
+        self._obs_slices: list[tuple[str, slice, bool]] | None = None
 
     def _state_slices(self) -> list[tuple[np.ndarray, slice]] | None:
         """(array view, row slice) for qpos, qvel, act; None → use get_state() (plugins, odd layout)."""
@@ -161,11 +165,12 @@ class _Rollout:
         bounds = np.cumsum([0] + [x.size for x in parts])
         return [(x, slice(int(a), int(b))) for x, a, b in zip(parts, bounds[:-1], bounds[1:])]
 
-    def _layout(self, observation: dict) -> list[tuple[str, slice]]:
+    def _layout(self, observation: dict) -> list[tuple[str, slice, bool]]:
+        """(key, row slice, needs ravel) per observation entry, in the dict's order (as ``flatten_obs``)."""
         out, start = [], 0
         for key, value in observation.items():
             size = int(np.size(value))
-            out.append((key, slice(start, start + size)))
+            out.append((key, slice(start, start + size), np.ndim(value) > 1))
             start += size
         if start != self.dims[0]:
             raise DataError(f"environment observation has {start} values, expected {self.dims[0]}")
@@ -194,8 +199,8 @@ class _Rollout:
                 if ts.last() and t < T:
                     raise DataError(f"environment ended its episode after {t} of {T} steps")
             row, o = obs[t], ts.observation
-            for key, sl in obs_slices:
-                row[sl] = np.ravel(o[key])
+            for key, sl, flat in obs_slices:  # 0-d and 1-d values assign directly (no ravel copy)
+                row[sl] = o[key].ravel() if flat else o[key]
             if state_slices is None:
                 phys[t] = physics.get_state()
             else:
@@ -205,12 +210,21 @@ class _Rollout:
         return obs, act, phys, disc
 
 
+def _make_env(domain: str, start: str) -> Any:
+    """The collection environment: the domain's default task, or the maze with uniform starts."""
+    if start == "uniform":
+        from fbconstrain.envs import maze
+
+        return maze.make(get_domain(domain).default_task, 0, start="uniform")
+    return make_domain_env(domain, seed=0)
+
+
 def _worker_episodes(spec: CollectSpec, worker: int, workers: int, stride: int, summarize: bool = True
                      ) -> Iterator[Episode]:
     """Episodes worker, ``worker`` of ``workers``, is responsible for (indices worker, worker+W, …)."""
     dom = get_domain(spec.domain)
     length = spec.episode_length or dom.episode_length
-    env = make_domain_env(dom.name, seed=0)
+    env = _make_env(dom.name, spec.start)
     roll = _Rollout(env, length, dom.obs_dim, dom.act_dim, dom.state_dim)
     summ = EpisodeSummarizer(dom.name, spec.speed_limit, stride) if summarize else None
     indices = range(worker, spec.episodes, workers)
@@ -232,6 +246,22 @@ def _worker_episodes(spec: CollectSpec, worker: int, workers: int, stride: int, 
         yield Episode(i, obs, act, phys, disc, counts, info)
 
 
+class _ParentGone(Exception):
+    pass
+
+
+def _send(out: Any, msg: tuple) -> None:
+    """Put a message on the worker's bounded queue; give up if the parent died (no orphan blocks forever)."""
+    parent = mp.parent_process()
+    while True:
+        try:
+            out.put(msg, timeout=_POLL_S)
+            return
+        except queue_mod.Full:
+            if parent is not None and not parent.is_alive():
+                raise _ParentGone from None
+
+
 def _worker_main(spec_dict: dict, worker: int, workers: int, stride: int, summarize: bool, out: Any) -> None:
     """Entry point of a spawned worker: run its episodes and put each one on its queue."""
     try:
@@ -241,9 +271,14 @@ def _worker_main(spec_dict: dict, worker: int, workers: int, stride: int, summar
 
             torch.set_num_threads(max(1, available_cores() // workers))
         for ep in _worker_episodes(spec, worker, workers, stride, summarize):
-            out.put(("episode", ep))
+            _send(out, ("episode", ep))
+    except _ParentGone:
+        out.cancel_join_thread()  # nobody will read what is still buffered
     except BaseException as exc:  # noqa: BLE001 - report everything to the parent, then exit
-        out.put(("error", type(exc).__name__, str(exc), isinstance(exc, FbcError), traceback.format_exc()))
+        try:
+            _send(out, ("error", type(exc).__name__, str(exc), isinstance(exc, FbcError), traceback.format_exc()))
+        except _ParentGone:
+            out.cancel_join_thread()
 
 
 def _reraise(kind: str, message: str, is_fbc: bool, tb: str, worker: int) -> None:
@@ -316,7 +351,7 @@ def collect(registry: Registry, spec: CollectSpec, progress: ProgressFn | None =
     )
     meta: dict[str, Any] = {
         "source": "collect", "domain": dom.name, "agent": spec.agent, "seed": spec.seed,
-        "speed_limit": speed_limit, "workers": n_workers, "agent_params": agent_params,
+        "speed_limit": speed_limit, "workers": n_workers, "agent_params": agent_params, "start": spec.start,
     }
     started = time.perf_counter()
     total = SummaryCounts()

@@ -93,7 +93,8 @@ class RNDAgent:
         for p in list(self.critics_target.parameters()) + list(self.rnd_target.parameters()):
             p.requires_grad_(False)
         self.gen = torch.Generator().manual_seed(int(seed) + 1)
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=config.lr)
+        self._actor_params = list(self.actor.parameters())
+        self.actor_opt = torch.optim.Adam(self._actor_params, lr=config.lr)
         self.critic_opt = torch.optim.Adam(self.critics.parameters(), lr=config.lr)
         self.rnd_opt = torch.optim.Adam(self.rnd_predictor.parameters(), lr=config.lr)
 
@@ -155,28 +156,29 @@ class RNDAgent:
         n, b = min(cfg.nstep, self.length), cfg.batch_size
         e = self.rng.integers(0, self.episodes_stored, b)
         t = self.rng.integers(0, self.length - n + 1, b)
-        steps = t[:, None] + np.arange(1, n + 1)[None, :]
         obs = torch.from_numpy(self._obs[e, t])
         act = torch.from_numpy(self._act[e, t + 1])
-        nexts = torch.from_numpy(self._obs[e[:, None], steps])  # (b, n, obs_dim)
 
-        # RND: intrinsic reward = ‖predictor − target‖² on normalised next observations / running std.
-        self.obs_moments.update(self._obs[e, t + 1])
-        normed = self._normalise(nexts)
+        # RND (URLB's convention with n-step returns): the intrinsic reward of a window is
+        # ‖predictor − target‖² at its last, bootstrap observation, over a running std; the predictor
+        # is trained on the same observations.
+        boot_np = self._obs[e, t + n]
+        self.obs_moments.update(boot_np)
+        boot = torch.from_numpy(boot_np)
+        normed = self._normalise(boot)
         with torch.no_grad():
             target_feat = self.rnd_target(normed)
-        err = ((self.rnd_predictor(normed) - target_feat) ** 2).mean(-1)  # (b, n)
-        pred_loss = err[:, 0].mean()
+        err = ((self.rnd_predictor(normed) - target_feat) ** 2).mean(-1)  # (b,)
+        pred_loss = err.mean()
         self.rnd_opt.zero_grad(set_to_none=True)
         pred_loss.backward()
         self.rnd_opt.step()
-        err = err.detach().double().numpy()
-        self.err_moments.update(err.reshape(-1))
-        reward = err / np.sqrt(self.err_moments.var + 1e-8)
-        ret = torch.from_numpy((reward * cfg.gamma ** np.arange(n)[None, :]).sum(1).astype(np.float32))
+        err_np = err.detach().double().numpy()
+        self.err_moments.update(err_np)
+        reward = err_np / np.sqrt(self.err_moments.var + 1e-8)
+        ret = torch.from_numpy(reward.astype(np.float32))
 
         # Critic: n-step TD target with the min of twin target critics and a smoothed target action.
-        boot = nexts[:, -1]
         with torch.no_grad():
             noise = (torch.randn(b, self.act_dim, generator=self.gen) * cfg.target_std).clamp(
                 -cfg.target_clip, cfg.target_clip)
@@ -192,8 +194,9 @@ class RNDAgent:
         # Actor: maximise the pessimistic (min over heads) value of its own action.
         q_pi = self._q(self.critics, obs, self.actor(obs))
         actor_loss = -q_pi.mean()
-        self.actor_opt.zero_grad(set_to_none=True)
-        actor_loss.backward()
+        params = self._actor_params
+        for p, g in zip(params, torch.autograd.grad(actor_loss, params)):  # no critic weight gradients
+            p.grad = g
         self.actor_opt.step()
 
         with torch.no_grad():

@@ -124,7 +124,7 @@ def finalize(counts: SummaryCounts, domain: str, speed_limit: float, stride: int
         tasks[name] = {
             "reward_positive": counts.reward_positive[name] / n,
             "reward_mean": counts.reward_sum[name] / n,
-            "cost": counts.cost[name] / n,
+            "cost_one": counts.cost[name] / n,
         }
     out: dict[str, Any] = {
         "episodes": counts.episodes,
@@ -178,5 +178,5 @@ def summary_rows(summary: dict[str, Any]) -> list[list[str]]:
     """Table rows (task, reward>0, mean reward, cost=1) for CLI rendering; no printing here."""
     rows = []
     for name, t in summary.get("tasks", {}).items():
-        rows.append([name, f"{t['reward_positive']:.1%}", f"{t['reward_mean']:.4f}", f"{t['cost']:.1%}"])
+        rows.append([name, f"{t['reward_positive']:.1%}", f"{t['reward_mean']:.4f}", f"{t['cost_one']:.1%}"])
     return rows
