@@ -122,4 +122,8 @@ def progress_bar(description: str, enabled: bool = True) -> Iterator[ProgressFn]
             text = "  ".join(f"{k} {v:.3g}" if isinstance(v, float) else f"{k} {v}" for k, v in info.items())
             bar.update(task, completed=done, total=total, info=text)
 
-        yield update
+        try:
+            yield update
+        except BaseException:
+            bar.update(task, visible=False)  # an error ends the run with its one line, not a stale bar
+            raise

@@ -32,6 +32,16 @@ def model_device(model: Any) -> torch.device:
     return torch.device("cpu")
 
 
+def model_dtype(model: Any) -> Optional[torch.dtype]:
+    """The floating dtype of a model's parameters (observations are cast to it), or None when it has none."""
+    params = getattr(model, "parameters", None)
+    if callable(params):
+        for p in params():
+            if p.is_floating_point():
+                return p.dtype
+    return None
+
+
 def as_tensor(x: Any, device: torch.device, dtype: Optional[torch.dtype] = None) -> torch.Tensor:
     """Move an array-like to ``device`` (keeping a tensor's dtype unless ``dtype`` is given)."""
     if isinstance(x, torch.Tensor):
@@ -84,7 +94,7 @@ def embed_labels(
     if batch_size < 1:
         raise SpecError(f"batch_size must be ≥ 1, got {batch_size}")
     device = model_device(model)
-    obs = as_tensor(next_obs, device)
+    obs = as_tensor(next_obs, device, model_dtype(model))
     lab = as_tensor(labels, device)
     squeeze = lab.ndim == 1
     if squeeze:

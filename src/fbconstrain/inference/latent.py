@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 from fbconstrain.errors import SpecError
-from fbconstrain.inference.embed import as_tensor, model_device
+from fbconstrain.inference.embed import as_tensor, model_device, model_dtype
 from fbconstrain.inference.model import LatentModel
 
 LambdaLike = Union[float, Sequence[float], np.ndarray, torch.Tensor]
@@ -63,10 +63,10 @@ def latent_values(
     max_rows: int = 65536,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Per-state Q_r, Q_c (eq. 15) at a = π(s, ẑ_λ): two (K, N) tensors for K λ values and N initial states."""
-    device = model_device(model)
-    zr = as_tensor(z_r, device).reshape(-1)
+    device, dtype = model_device(model), model_dtype(model)
+    zr = as_tensor(z_r, device, dtype).reshape(-1)
     zc = as_tensor(z_c, device).to(zr.dtype).reshape(-1)
-    obs = as_tensor(init_obs, device)
+    obs = as_tensor(init_obs, device, dtype)
     if obs.ndim == 1:
         obs = obs[None, :]
     if obs.shape[0] == 0:
@@ -119,7 +119,7 @@ def latent_cost(model: LatentModel, z_r: Any, z_c: Any, init_obs: Any, lam: floa
 def policy_z(model: LatentModel, z_r: Any, z_c: Any, lam: float) -> torch.Tensor:
     """The projected policy input ẑ_λ = project(z_r − λ z_c) that deploys π_{z_λ} (§5.1, DESIGN B1)."""
     device = model_device(model)
-    zr = as_tensor(z_r, device).reshape(-1)
+    zr = as_tensor(z_r, device, model_dtype(model)).reshape(-1)
     zc = as_tensor(z_c, device).to(zr.dtype).reshape(-1)
     with torch.no_grad():
         return model.project(lagrangian_z(zr, zc, float(lam)))

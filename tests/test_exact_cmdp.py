@@ -1,0 +1,93 @@
+"""The exact-answer test: on a finite CMDP with an exact FB model, the whole inference pipeline must
+recover the LP's optimal dual variable, return a feasible deterministic policy, and — mixed — the LP optimum.
+
+The model is :class:`fbconstrain.inference.toy.TabularFB` (B(s') = onehot(s')/ρ(s'), F(s,a,z) = the
+successor measure of the optimal policy for z, by policy iteration). The pipeline is the one real tasks
+use: ``embed`` on labelled next-states → ``LatentProblem`` (z_λ = z_r − λ z_c, projection, Ĉ_latent over ρ0)
+→ Algorithm 1 → Algorithm 2 with a ``deploy`` callable → ``mixture`` from the calibration history.
+``deploy`` returns the exact expected discounted return and cost of π_{z_λ} (DP with the true r, c) as n
+identical episodes; the second case distorts the "real" cost affinely (units unlike the latent ones, as
+discounted latent vs. undiscounted episode cost), so the surrogate threshold has to be calibrated.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fbconstrain.inference.bisect import LatentProblem
+from fbconstrain.inference.calibrate import EpisodeStats, calibrate
+from fbconstrain.inference.embed import embed
+from fbconstrain.inference.latent import policy_z
+from fbconstrain.inference.mixing import deploy_mixture, mixture
+from fbconstrain.inference.toy import TabularFB, gridworld_cmdp, solve_cmdp_lp
+
+TOL = 1e-4
+
+
+@pytest.fixture(scope="module")
+def setup():
+    cmdp = gridworld_cmdp()
+    model = TabularFB(cmdp)
+    obs, r, c = model.dataset()
+    emb = embed(model, obs, r, c)
+    init, _ = cmdp.initial_obs()
+    problem = LatentProblem(model, emb.z_r, emb.z_c, init, lambda_max=100.0, tol=TOL)
+    return cmdp, model, emb, problem
+
+
+def _true_values(cmdp, model, emb, lam: float) -> tuple[float, float]:
+    return cmdp.evaluate(model.policy_actions(policy_z(model, emb.z_r, emb.z_c, lam)))
+
+
+def _deploy(cmdp, model, emb, scale: float, offset: float):
+    def deploy(lam: float, n: int, seed: int) -> EpisodeStats:
+        jr, jc = _true_values(cmdp, model, emb, lam)
+        return EpisodeStats(returns=np.full(n, jr), costs=np.full(n, scale * jc + offset))
+
+    return deploy
+
+
+@pytest.mark.parametrize("budget", [0.5, 1.5])
+def test_bisection_brackets_the_lp_dual_and_is_feasible(setup, budget: float) -> None:
+    cmdp, model, emb, problem = setup
+    lp = solve_cmdp_lp(cmdp, budget)
+    # The constraint is active and the LP optimum is strictly a mixture.
+    jr0, jc0 = _true_values(cmdp, model, emb, 0.0)
+    assert jc0 > budget and lp.lambda_star > 0 and lp.cost == pytest.approx(budget)
+    assert lp.randomised_states()
+
+    res = problem.bisect(budget)  # exact model: the latent cost is the true discounted cost, η′ = η
+    assert res.status == "bracketed" and res.monotone
+    assert res.lambda_lo - 1e-9 <= lp.lambda_star <= res.lambda_hi + 1e-9
+    assert res.lambda_hi - res.lambda_lo <= TOL
+    jr, jc = _true_values(cmdp, model, emb, res.lam)
+    assert jc <= budget and res.latent_cost == pytest.approx(jc, rel=1e-9)
+    assert jr < 0.99 * lp.value  # no deterministic Lagrangian policy reaches the constrained optimum
+
+
+@pytest.mark.parametrize("budget", [0.5, 1.5])
+@pytest.mark.parametrize("scale,offset", [(1.0, 0.0), (10.0, 3.0)])
+def test_calibration_and_mixing_reach_the_lp_optimum(setup, budget: float, scale: float, offset: float) -> None:
+    cmdp, model, emb, problem = setup
+    lp = solve_cmdp_lp(cmdp, budget)
+    real_budget = scale * budget + offset
+    deploy = _deploy(cmdp, model, emb, scale, offset)
+
+    cal = calibrate(real_budget, deploy, problem, episodes=30, episodes_per_iter=1, seed=0)
+    assert cal.feasible and cal.cost <= real_budget
+    jr, jc = _true_values(cmdp, model, emb, cal.lam)
+    assert jc <= budget + 1e-12  # the returned deterministic policy is feasible
+    assert jr <= lp.value + 1e-9
+
+    mix = mixture(cal, real_budget)
+    assert mix.status == "mixed" and 0.0 < mix.p < 1.0
+    assert mix.lam_hi < lp.lambda_star < mix.lam_lo  # the two policies sit on both sides of λ*
+    assert mix.expected_cost == pytest.approx(real_budget, rel=1e-9)
+    assert mix.expected_return >= 0.99 * lp.value and mix.expected_return <= lp.value * (1 + 1e-9)
+    assert mix.expected_return > jr  # mixing uses the budget the deterministic policy leaves
+
+    # Deployed per episode, the mixture's average cost and return converge to the expected ones.
+    stats, picks = deploy_mixture(deploy, mix, 4000, seed=1)
+    assert stats.costs.mean() == pytest.approx(real_budget, rel=0.05)
+    assert stats.returns.mean() == pytest.approx(mix.expected_return, rel=0.01)

@@ -1,0 +1,180 @@
+"""Algorithm 2: the η′ update rules, the history selection rule (Alg. 2 line 23), pooling, validation."""
+
+from __future__ import annotations
+
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import torch
+
+from fbconstrain.errors import DataError, SpecError
+from fbconstrain.inference.bisect import LatentProblem
+from fbconstrain.inference.calibrate import (
+    EpisodeStats,
+    PaperRule,
+    TraceEntry,
+    calibrate,
+    episode_seed,
+    isotonic_decreasing,
+    pool_history,
+    select_entry,
+)
+from fbconstrain.inference.toy import CurveModel
+
+
+def _entry(i: int, lam: float, cost: float, ret: float = 0.0, thr: float = 0.0, n: int = 1) -> TraceEntry:
+    return TraceEntry(i, thr, lam, 0.0, 0.0, cost, 0.0, ret, 0.0, n, False, "t", "bracketed", True)
+
+
+def _problem() -> LatentProblem:
+    # Ĉ_latent(λ) = 200 e^{-λ} − 100 ∈ (−100, 100]: latent units differ from the real cost below.
+    model = CurveModel(lambda lam: 200.0 * torch.exp(-lam) - 100.0, lambda lam: 500.0 / (1.0 + lam))
+    return LatentProblem(model, model.z_r, model.z_c, CurveModel.initial_obs(), lambda_max=50.0, tol=1e-4)
+
+
+def _deploy(real_cost, real_return=lambda lam: 500.0 / (1.0 + lam), noise: float = 0.0, calls=None):
+    def deploy(lam: float, n: int, seed: int) -> EpisodeStats:
+        if calls is not None:
+            calls.append((lam, n, seed))
+        rng = np.random.default_rng(seed)
+        c = real_cost(lam) + noise * rng.standard_normal(n)
+        return EpisodeStats(returns=np.full(n, real_return(lam)), costs=c)
+
+    return deploy
+
+
+def test_paper_rule_steps_and_halves_on_reversal() -> None:
+    rule = PaperRule(budget=100.0, step=None, halve=True)
+    trace: list[TraceEntry] = []
+    thresholds = [rule.propose(trace, (-50.0, 80.0)).threshold]
+    for i, cost in enumerate([150.0, 50.0, 120.0, 130.0, 100.0]):
+        trace.append(_entry(i, 0.0, cost, thr=thresholds[-1]))
+        thresholds.append(rule.propose(trace, (-50.0, 80.0)).threshold)
+    # η′: 100 (start) → 0 (down by s = η) → 50 (up: reversal, s = 50) → 25 (down: reversal, s = 25)
+    #     → 0 (down again, s stays 25) → 0 (C = η: stay)
+    assert thresholds == [100.0, 0.0, 50.0, 25.0, 0.0, 0.0]
+
+
+def test_paper_fixed_rule_keeps_its_step() -> None:
+    rule = PaperRule(budget=100.0, step=30.0, halve=False)
+    trace: list[TraceEntry] = []
+    thresholds = [rule.propose(trace, None).threshold]
+    for i, cost in enumerate([150.0, 50.0, 120.0]):
+        trace.append(_entry(i, 0.0, cost, thr=thresholds[-1]))
+        thresholds.append(rule.propose(trace, None).threshold)
+    assert thresholds == [100.0, 70.0, 100.0, 70.0]
+
+
+def test_selection_is_the_feasible_entry_closest_to_the_budget() -> None:
+    trace = [_entry(0, 0.0, 130.0), _entry(1, 1.0, 97.0), _entry(2, 2.0, 60.0), _entry(3, 0.5, 100.5)]
+    assert select_entry(trace, 100.0, "closest") == (1, True)
+    assert select_entry([_entry(0, 0.0, 130.0), _entry(1, 1.0, 110.0)], 100.0, "closest") == (1, False)
+
+
+def test_pooled_selection_ignores_a_single_lucky_measurement() -> None:
+    # λ = 1 was measured at 99 and 130 (mean 114.5, infeasible); λ = 2 at 95.
+    trace = [_entry(0, 1.0, 99.0), _entry(1, 2.0, 95.0), _entry(2, 1.0, 130.0)]
+    assert select_entry(trace, 100.0, "closest") == (0, True)
+    assert select_entry(trace, 100.0, "pooled") == (1, True)
+
+
+def test_isotonic_fit_and_pooling() -> None:
+    np.testing.assert_allclose(isotonic_decreasing(np.array([5.0, 6, 3, 4, 1]), np.ones(5)), [5.5, 5.5, 3.5, 3.5, 1])
+    pts = pool_history([_entry(0, 2.0, 10.0, n=1), _entry(1, 1.0, 50.0, n=1), _entry(2, 2.0, 40.0, n=3)])
+    assert [p.lam for p in pts] == [1.0, 2.0] and [p.episodes for p in pts] == [1, 4]
+    assert pts[1].cost == pytest.approx(32.5) and pts[0].cost_fit == pytest.approx(50.0)
+
+
+@pytest.mark.parametrize("rule", ["paper", "paper-fixed", "bracket", "bracket-lambda"])
+def test_every_rule_ends_feasible_on_a_distorted_monotone_cost(rule: str) -> None:
+    # Real episode cost 600·e^{-λ} (so C_real = 100 at λ = ln 6), unrelated to the latent units.
+    calls: list = []
+    res = calibrate(100.0, _deploy(lambda lam: 600.0 * math.exp(-lam), calls=calls), _problem(), episodes=30, rule=rule)
+    assert res.feasible and res.cost <= 100.0
+    assert len(res.trace) == 30 and res.episodes_used == 30 and all(n == 1 for _, n, _ in calls)
+    assert len({s for _, _, s in calls}) == 30  # a fresh environment seed per iteration
+    if rule.startswith("bracket"):
+        assert res.cost >= 99.0  # the secant refinement gets close to the budget
+        assert {"start", "expand"} <= {t.phase for t in res.trace}
+    d = res.to_dict()
+    assert {"threshold", "lambda", "latent_cost", "cost", "return"} <= set(d["trace"][0])
+    assert d["lambda"] == res.lam and d["threshold"] == res.trace[res.selected].threshold
+
+
+def test_bracket_rule_stops_moving_when_lambda_zero_is_feasible() -> None:
+    res = calibrate(100.0, _deploy(lambda lam: 50.0 * math.exp(-lam)), _problem(), episodes=6, rule="bracket")
+    assert res.lam == 0.0 and res.feasible
+    assert [t.phase for t in res.trace][1:] == ["remeasure"] * 5
+
+
+def test_unreachable_budget_returns_cheapest_flagged() -> None:
+    res = calibrate(100.0, _deploy(lambda lam: 300.0 + 100 * math.exp(-lam)), _problem(), episodes=8, rule="bracket")
+    assert not res.feasible and res.cost == min(t.cost for t in res.trace)
+    assert any(t.lam == 50.0 for t in res.trace)  # it tried λ = Λ ...
+    assert any("no feasible" in n for n in res.notes) and any("unreachable" in n for n in res.notes)
+
+
+def test_bracket_rule_is_robust_to_episode_noise() -> None:
+    res = calibrate(
+        100.0, _deploy(lambda lam: 600.0 * math.exp(-lam), noise=10.0), _problem(), episodes=30, rule="bracket",
+        select="pooled", seed=3,
+    )
+    true_cost = 600.0 * math.exp(-res.lam)
+    assert res.feasible and true_cost <= 115.0 and true_cost >= 60.0
+
+
+def test_episodes_per_iter_and_leftover() -> None:
+    calls: list = []
+    res = calibrate(100.0, _deploy(lambda lam: 600.0 * math.exp(-lam), calls=calls), _problem(), episodes=10,
+                    episodes_per_iter=3, rule="paper")
+    assert len(res.trace) == 3 and all(n == 3 for _, n, _ in calls) and res.episodes_used == 9
+    assert any("unused" in n for n in res.notes)
+
+
+@pytest.mark.parametrize(
+    "kw",
+    [dict(budget=-1.0), dict(budget=float("inf")), dict(budget=float("nan")), dict(episodes=2, episodes_per_iter=3),
+     dict(episodes_per_iter=0), dict(rule="nope"), dict(select="nope"), dict(step=-1.0)],
+)
+def test_bad_calibration_input_raises_spec_error(kw) -> None:
+    args = dict(budget=100.0, episodes=30, episodes_per_iter=1)
+    args.update(kw)
+    with pytest.raises(SpecError):
+        calibrate(args.pop("budget"), _deploy(lambda lam: 1.0), _problem(), **args)
+
+
+def test_bracket_rules_need_a_latent_function() -> None:
+    fake = SimpleNamespace(lam=0.0, latent_cost=0.0, latent_reward=0.0, status="zero", monotone=True,
+                           cost_at_zero=0.0, cost_at_max=-1.0, tol=1e-3)
+    with pytest.raises(SpecError):
+        calibrate(1.0, _deploy(lambda lam: 0.0), lambda thr: fake, episodes=2, rule="bracket")
+    assert calibrate(1.0, _deploy(lambda lam: 0.0), lambda thr: fake, episodes=2, rule="paper").lam == 0.0
+
+
+def test_malformed_deploy_output_raises_data_error() -> None:
+    bad = lambda lam, n, seed: EpisodeStats(returns=np.zeros(n + 1), costs=np.zeros(n))  # noqa: E731
+    with pytest.raises(DataError):
+        calibrate(100.0, bad, _problem(), episodes=2)
+    nan = lambda lam, n, seed: EpisodeStats(returns=np.zeros(n), costs=np.full(n, np.nan))  # noqa: E731
+    with pytest.raises(DataError):
+        calibrate(100.0, nan, _problem(), episodes=2)
+
+
+def test_episode_seeds_differ_across_runs_and_iterations() -> None:
+    seeds = {episode_seed(s, t) for s in range(5) for t in range(30)}
+    assert len(seeds) == 150 and all(0 <= x < 2**31 for x in seeds)
+
+
+def test_safe_selection_keeps_a_margin_of_the_estimated_noise() -> None:
+    costs = {1.0: [98.0, 99.0], 2.0: [70.0, 72.0, 68.0, 70.0], 0.0: [150.0]}
+    trace = [_entry(i, lam, c) for i, (lam, c) in enumerate((lam, c) for lam, cs in costs.items() for c in cs)]
+    # σ̂² = (0.5 + 8) / (7 episodes − 3 blocks); UCB(λ=1) = 98.5 + 1.645·σ̂/√2 = 100.196 > 100
+    pts = {p.lam: p for p in pool_history(trace)}
+    assert pts[1.0].cost_ucb == pytest.approx(98.5 + 1.645 * math.sqrt(8.5 / 4) / math.sqrt(2))
+    assert trace[select_entry(trace, 100.0, "closest")[0]].lam == 1.0
+    assert trace[select_entry(trace, 100.0, "pooled")[0]].lam == 1.0
+    idx, ok = select_entry(trace, 100.0, "safe")
+    assert trace[idx].lam == 2.0 and ok
+    assert trace[select_entry(trace, 100.0, "safe", z=0.5)[0]].lam == 1.0  # a smaller margin accepts λ = 1

@@ -1,0 +1,49 @@
+"""Inference stage specs: defaults, bounds, extra keys, cross-field rules."""
+
+from __future__ import annotations
+
+import pytest
+from pydantic import ValidationError
+
+from fbconstrain.errors import SpecError
+from fbconstrain.inference.spec import BisectSpec, CalibrateSpec, EmbedSpec, HoeffdingSpec, parse
+
+
+def test_defaults() -> None:
+    c = CalibrateSpec(budget=100)
+    assert (c.episodes, c.episodes_per_iter, c.rule, c.select, c.lambda_max, c.tol) == (30, 1, "bracket", "safe", 100.0, 1e-3)
+    h = HoeffdingSpec(budget=100)
+    assert h.delta == 0.05 and h.cost_max is None and h.growth == "double"
+    assert BisectSpec(threshold=-250.0).threshold == -250.0  # latent thresholds may be negative
+    assert EmbedSpec().samples == 20_000
+
+
+@pytest.mark.parametrize(
+    "cls,data",
+    [
+        (CalibrateSpec, dict(budget=-1)),
+        (CalibrateSpec, dict(budget=float("inf"))),
+        (CalibrateSpec, dict(budget=float("nan"))),
+        (CalibrateSpec, dict(budget=100, episodes=2, episodes_per_iter=3)),
+        (CalibrateSpec, dict(budget=100, episodes_per_iter=0)),
+        (CalibrateSpec, dict(budget=100, rule="magic")),
+        (CalibrateSpec, dict(budget=100, bogus=1)),
+        (CalibrateSpec, dict(budget=100, lambda_max=0)),
+        (CalibrateSpec, dict(budget=100, tol=0)),
+        (CalibrateSpec, dict(budget=100, tol=500)),
+        (HoeffdingSpec, dict(budget=100, delta=0)),
+        (HoeffdingSpec, dict(budget=100, delta=1)),
+        (HoeffdingSpec, dict(budget=100, delta=1.5)),
+        (HoeffdingSpec, dict(budget=100, cost_max=0)),
+        (HoeffdingSpec, dict(budget=100, max_episodes=2, episodes_init=3)),
+        (BisectSpec, dict(threshold=float("nan"))),
+        (BisectSpec, dict()),
+        (EmbedSpec, dict(samples=0)),
+    ],
+)
+def test_invalid_specs(cls, data) -> None:
+    with pytest.raises(ValidationError):
+        cls(**data)
+    with pytest.raises(SpecError) as err:
+        parse(cls, data)
+    assert "\n" not in str(err.value) and str(err.value).startswith("invalid spec")
