@@ -69,12 +69,15 @@ class RolloutPool:
             self._envs.append(make_env(self.task.name, seed=0))
         return self._envs[i]
 
-    def run(self, policy: Policy, episodes: int, seed: int, first_index: int = 0,
+    def run(self, policy: Policy, episodes: int, seed: int, indices: list[int] | None = None,
             progress: ProgressFn | None = None) -> EpisodeStats:
-        """Run ``episodes`` episodes (indices first_index…) in batches; return their returns and costs."""
+        """Run ``episodes`` episodes in batches; episode k is seeded from (seed, indices[k]) (default k)."""
+        indices = list(range(episodes)) if indices is None else [int(i) for i in indices]
+        if len(indices) != episodes:
+            raise ValueError("indices must have one entry per episode")
         returns = np.zeros(episodes)
         costs = np.zeros(episodes)
-        seeds = [episode_seed(seed, first_index + i) for i in range(episodes)]
+        seeds = [episode_seed(seed, i) for i in indices]
         length = self.domain.episode_length
         done_steps, total_steps = 0, episodes * length
         for start in range(0, episodes, self.batch):

@@ -60,7 +60,7 @@ def aggregate(entries: list[Entry]) -> dict[tuple[str, str, float | None], dict[
     groups: dict[tuple, list[dict]] = defaultdict(list)
     for e in entries:
         m = e.meta
-        if "task" not in m or "method" not in m:
+        if "task" not in m or "method" not in m or "return_mean" not in m:
             continue
         groups[(m["task"], m["method"], _budget_key(m.get("budget")))].append(m)
     out = {}
@@ -89,19 +89,19 @@ def _lookup(cells, task, method, budget):
 
 
 def _method_table(cells, title, budgets_methods: list[tuple[float, str, str]], note: str) -> ReportTable:
+    """One row per task, one column per method; a cell is "return ± std" over "cost ± std"."""
     tasks = [t.name for t in all_tasks() if any(k[0] == t.name for k in cells)]
-    columns = ["task"]
-    for _, _, label in budgets_methods:
-        columns += [f"{label} return", f"{label} cost"]
+    columns = ["task"] + [label for _, _, label in budgets_methods]
     rows, data = [], []
     for task in tasks:
         row = [task]
         for budget, method, label in budgets_methods:
             cell = _lookup(cells, task, method, budget)
             if cell is None:
-                row += ["—", "—"]
+                row.append("—")
                 continue
-            row += [_fmt(cell["return_mean"], cell["return_std"]), _fmt(cell["cost_mean"], cell["cost_std"])]
+            row.append(f"{_fmt(cell['return_mean'], cell['return_std'])}\n"
+                       f"c {_fmt(cell['cost_mean'], cell['cost_std'])}")
             data.append({"task": task, "method": method, "budget": budget, **cell})
         rows.append(row)
     return ReportTable(title=title, columns=columns, rows=rows, note=note, data=data)
@@ -112,7 +112,7 @@ def table2(registry: Registry, budget: float = 100, model: str | None = None, do
     cells = aggregate(_results(registry, model, domain))
     spec = [(budget, m, METHODS[m]) for m in ("fb", "fb-minus", "crl-fb", "ours", "ours-mix")]
     spec = [s for s in spec if any(k[1] == s[1] for k in cells)]
-    return _method_table(cells, f"Table 2 — return and cost per episode, budget {budget:g}", spec,
+    return _method_table(cells, f"Table 2 — return (top) and cost (c, bottom) per episode, budget {budget:g}", spec,
                          "cost = steps over the speed limit per 1000-step episode; feasible when cost ≤ budget")
 
 

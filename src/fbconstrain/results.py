@@ -33,7 +33,7 @@ def save_result(
     task: str,
     method: str,
     model: str,
-    stats: EpisodeStats,
+    stats: EpisodeStats | None,
     seed: int,
     spec: dict[str, Any],
     inputs: list[str],
@@ -41,12 +41,16 @@ def save_result(
     extra: dict[str, Any] | None = None,
     trace: list[dict[str, Any]] | None = None,
 ) -> str:
-    """Store one evaluated policy; returns the new result id."""
-    meta = {"task": task, "method": method, "budget": budget, "model": model, **stats.summary(), **(extra or {})}
+    """Store one evaluated policy (or, with ``stats=None``, a search such as a bisection); returns its id."""
+    figures = stats.summary() if stats is not None else {}
+    if stats is not None and budget:
+        figures["cost_over_budget"] = figures["cost_mean"] / budget
+    meta = {"task": task, "method": method, "budget": budget, "model": model, **figures, **(extra or {})}
     with registry.create("result", domain=domain, spec=spec, seed=seed, inputs=inputs, meta=meta) as w:
-        w.file["returns"] = stats.returns
-        w.file["costs"] = stats.costs
-        w.file["episode_seeds"] = np.asarray(stats.seeds, dtype=np.int64)
+        if stats is not None:
+            w.file["returns"] = stats.returns
+            w.file["costs"] = stats.costs
+            w.file["episode_seeds"] = np.asarray(stats.seeds, dtype=np.int64)
         if trace is not None:
             w.file.attrs["trace"] = json.dumps(trace, default=float)
     return w.id

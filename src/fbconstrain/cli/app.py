@@ -18,12 +18,18 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    rich_markup_mode=None,
     context_settings={"help_option_names": ["-h", "--help"]},
 )
 
 # Command modules, in the order of the method; each defines ``register(app)``.
 COMMAND_MODULES = [
     "fbconstrain.cli.tasks_cmd",
+    "fbconstrain.cli.collect_cmd",
+    "fbconstrain.cli.exorl_cmd",
+    "fbconstrain.cli.pretrain_cmd",
+    "fbconstrain.cli.evaluate_cmd",
+    "fbconstrain.cli.inference_cmd",
     "fbconstrain.cli.registry_cmd",
     "fbconstrain.cli.report_cmd",
 ]

@@ -1,0 +1,57 @@
+"""``fbc evaluate``: zero-shot rollouts of FB, FB(z_r − z_c) or a calibrated policy, stored as a result."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from fbconstrain.cli.common import DeviceOpt, JsonOpt, RegistryOpt, SeedOpt, emit_json, handle_errors, out_console, progress_bar
+from fbconstrain.cli.inference_opts import EmbeddingOpt, ModelOpt, SamplesOpt, SpeedLimitOpt, TaskOpt, eval_table
+from fbconstrain.registry import Registry
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("evaluate")
+    @handle_errors
+    def evaluate_cmd(
+        task: str = TaskOpt,
+        method: str = typer.Option("fb", "--method", help="fb (z_r alone), fb-minus (z_r − z_c, paper §6.1) or ours "
+                                   "(λ of a stored calibration)."),
+        episodes: int = typer.Option(10, "--episodes", help="Evaluation episodes (1000 steps each), run batched."),
+        calibration: Optional[str] = typer.Option(None, "--calibration", help="ours: calibration result id (default: "
+                                                  "the newest of this model and task, at --budget if given)."),
+        budget: Optional[float] = typer.Option(None, "--budget", help="Budget η to report cost/η against (ours: "
+                                               "also picks the calibration made for it)."),
+        mix: bool = typer.Option(False, "--mix", help="ours: deploy the two-policy mixture of the calibration history "
+                                 "whose expected cost is η, drawn per episode."),
+        model: Optional[str] = ModelOpt,
+        embedding: Optional[str] = EmbeddingOpt,
+        samples: int = SamplesOpt,
+        speed_limit: Optional[float] = SpeedLimitOpt,
+        seed: int = SeedOpt,
+        device: str = DeviceOpt,
+        registry: Optional[Path] = RegistryOpt,
+        as_json: bool = JsonOpt,
+    ) -> None:
+        """Run a policy of the model in the real environment; print mean ± std return and cost, store the result."""
+        from fbconstrain.inference.session import Session
+        from fbconstrain.inference.stages import run_evaluate
+
+        if episodes < 1:
+            raise typer.BadParameter("--episodes must be ≥ 1")
+        reg = Registry(registry)
+        with progress_bar("embedding") as bar:
+            session = Session(reg, task, model=model, embedding=embedding, samples=samples, speed_limit=speed_limit,
+                              seed=seed, device=device, progress=bar)
+        with progress_bar(f"evaluate {method} on {session.task.name}") as bar:
+            out = run_evaluate(session, method, episodes, seed, calibration=calibration, budget=budget, mix=mix,
+                               progress=bar)
+        if as_json:
+            emit_json(out)
+            return
+        row = {"method": out["method"], "lambda": out.get("lambda"),
+               "eval": {k: out[k] for k in ("return_mean", "return_std", "cost_mean", "cost_std")}}
+        eval_table(f"{out['task']}: {episodes} episodes, model {out['model']}", [row], out.get("budget"))
+        out_console.print(f"speed limit {out['speed_limit']:g} m/s; result {out['id']}", highlight=False)

@@ -1,0 +1,215 @@
+"""``fbc embed | bisect | calibrate | hoeffding``: constrained inference without retraining (paper §5)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+from rich.table import Table
+
+from fbconstrain.cli.common import (
+    DeviceOpt, JsonOpt, RegistryOpt, SeedOpt, emit_json, err_console, handle_errors, out_console, progress_bar,
+)
+from fbconstrain.cli.inference_opts import (
+    EmbeddingOpt, EvalEpisodesOpt, InitStatesOpt, LambdaMaxOpt, MarginOpt, ModelOpt, ProbeOpt, SamplesOpt,
+    SpeedLimitOpt, TaskOpt, TolOpt, eval_table, search_fields, trace_table,
+)
+from fbconstrain.registry import Registry
+
+
+def _session(registry, task, model, embedding, samples, speed_limit, init_states, seed, device, recompute=False):
+    from fbconstrain.inference.session import Session
+
+    with progress_bar("embedding (B over labelled samples)") as bar:
+        return Session(Registry(registry), task, model=model, embedding=embedding, samples=samples,
+                       speed_limit=speed_limit, init_states=init_states, seed=seed, device=device,
+                       recompute=recompute, progress=bar)
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("embed")
+    @handle_errors
+    def embed_cmd(
+        task: str = TaskOpt,
+        model: Optional[str] = ModelOpt,
+        samples: int = SamplesOpt,
+        speed_limit: Optional[float] = SpeedLimitOpt,
+        init_states: int = InitStatesOpt,
+        seed: int = SeedOpt,
+        device: str = DeviceOpt,
+        registry: Optional[Path] = RegistryOpt,
+        as_json: bool = JsonOpt,
+    ) -> None:
+        """Compute z_r = E_ρ[r B] and z_c = E_ρ[c B] (eq. 6) from relabelled samples and store them."""
+        from fbconstrain.inference.spec import EmbedSpec
+        from fbconstrain.inference.stages import run_embed
+
+        EmbedSpec(samples=samples, seed=seed)
+        if init_states < 1:
+            raise typer.BadParameter("--init-states must be ≥ 1")
+        session = _session(registry, task, model, None, samples, speed_limit, init_states, seed, device,
+                           recompute=True)
+        out = run_embed(session)
+        if as_json:
+            emit_json(out)
+            return
+        t = Table(show_header=False, title=f"embedding {out['id']}")
+        for k in ("model", "task", "samples", "speed_limit", "norm_r", "norm_c", "init_states", "source"):
+            t.add_row(k, f"{out[k]:.4g}" if isinstance(out[k], float) else str(out[k]))
+        out_console.print(t)
+
+    @app.command("bisect")
+    @handle_errors
+    def bisect_cmd(
+        task: str = TaskOpt,
+        threshold: float = typer.Option(..., "--threshold", help="Surrogate threshold η′ on the latent cost estimate "
+                                        "Ĉ_latent (model units; may be negative, see paper Table 1)."),
+        model: Optional[str] = ModelOpt,
+        embedding: Optional[str] = EmbeddingOpt,
+        lambda_max: float = LambdaMaxOpt,
+        tol: float = TolOpt,
+        margin: float = MarginOpt,
+        init_states: int = InitStatesOpt,
+        probe_points: int = ProbeOpt,
+        samples: int = SamplesOpt,
+        speed_limit: Optional[float] = SpeedLimitOpt,
+        seed: int = SeedOpt,
+        device: str = DeviceOpt,
+        registry: Optional[Path] = RegistryOpt,
+        as_json: bool = JsonOpt,
+    ) -> None:
+        """Algorithm 1: bisection on λ so that Ĉ_latent(λ) = E_ρ0[F(s, π(s), ẑ_λ)ᵀ z_c] meets η′."""
+        from fbconstrain.inference.spec import BisectSpec
+        from fbconstrain.inference.stages import run_bisect
+
+        spec = BisectSpec(threshold=threshold, **search_fields(lambda_max, tol, margin, init_states, probe_points))
+        session = _session(registry, task, model, embedding, samples, speed_limit, init_states, seed, device)
+        out = run_bisect(session, spec, seed)
+        if as_json:
+            emit_json(out)
+            return
+        t = Table(title=f"Algorithm 1 on {out['task']} (η′ = {threshold:g})")
+        for col in ("round", "λ", "Ĉ_latent", "R̂_latent"):
+            t.add_column(col, justify="right")
+        for it in out["iterates"]:
+            t.add_row(str(it["round"]), f"{it['lambda']:.6g}", f"{it['latent_cost']:.5g}", f"{it['latent_reward']:.5g}")
+        out_console.print(t)
+        status = {"bracketed": "bracketed", "zero": "Ĉ_latent(0) ≤ η′ already: λ = 0 (no penalty needed)",
+                  "unreachable": f"UNREACHABLE in the model: Ĉ_latent(Λ={lambda_max:g}) = {out['cost_at_max']:.4g} "
+                                 "> η′; returning Λ"}[out["status"]]
+        out_console.print(f"λ = {out['lambda']:.6g}  Ĉ_latent = {out['latent_cost']:.5g}  ({status})  "
+                          f"result {out['id']}", highlight=False)
+        if not out["monotone"]:
+            err_console.print(f"[yellow]warning:[/] Ĉ_latent(λ) is not monotone here ({out['crossings']} crossings "
+                              f"of η′, {len(out['violations'])} order violations); the first crossing was used",
+                              highlight=False)
+
+    @app.command("calibrate")
+    @handle_errors
+    def calibrate_cmd(
+        task: str = TaskOpt,
+        budget: float = typer.Option(..., "--budget", help="Cost budget η: mean steps over the speed limit per "
+                                     "1000-step episode (paper: 50, 100, 150)."),
+        episodes: int = typer.Option(30, "--episodes", help="Online calibration episodes in total, T·n (paper: 30)."),
+        episodes_per_iter: int = typer.Option(1, "--episodes-per-iter", help="Episodes n per calibration iteration "
+                                              "(paper: 1)."),
+        rule: str = typer.Option("bracket", "--rule", help="η′ update rule: bracket (default: bracket then secant "
+                                 "steps, using every past observation), bracket-lambda, paper (step η, halved on "
+                                 "reversal), paper-fixed. See docs/inference.md."),
+        select: str = typer.Option("safe", "--select", help="History selection: safe (default: upper bound ≤ η), "
+                                   "pooled, closest (Algorithm 2 line 23 literally)."),
+        mix: bool = typer.Option(False, "--mix", help="Also evaluate the two-policy mixture whose expected cost is η "
+                                 "(beyond the paper; Altman 1999)."),
+        compare: bool = typer.Option(False, "--compare", help="Also evaluate FB and FB(z_r − z_c) on the same "
+                                     "evaluation episodes."),
+        eval_episodes: int = EvalEpisodesOpt,
+        model: Optional[str] = ModelOpt,
+        embedding: Optional[str] = EmbeddingOpt,
+        lambda_max: float = LambdaMaxOpt,
+        tol: float = TolOpt,
+        margin: float = MarginOpt,
+        init_states: int = InitStatesOpt,
+        probe_points: int = ProbeOpt,
+        samples: int = SamplesOpt,
+        speed_limit: Optional[float] = SpeedLimitOpt,
+        seed: int = SeedOpt,
+        device: str = DeviceOpt,
+        registry: Optional[Path] = RegistryOpt,
+        as_json: bool = JsonOpt,
+    ) -> None:
+        """Algorithm 2: calibrate the surrogate threshold η′ with a few real episodes, then evaluate the policy."""
+        from fbconstrain.inference.spec import CalibrateSpec
+        from fbconstrain.inference.stages import run_calibrate
+
+        spec = CalibrateSpec(budget=budget, episodes=episodes, episodes_per_iter=episodes_per_iter, rule=rule,
+                             select=select, eval_episodes=eval_episodes, mix=mix, seed=seed,
+                             **search_fields(lambda_max, tol, margin, init_states, probe_points))
+        session = _session(registry, task, model, embedding, samples, speed_limit, init_states, seed, device)
+        with progress_bar(f"calibrate {session.task.name} (η = {budget:g})") as bar:
+            out = run_calibrate(session, spec, compare=compare, progress=bar)
+        if as_json:
+            emit_json(out)
+            return
+        trace_table(f"Algorithm 2 on {out['task']}, budget η = {budget:g} (rule {rule}, select {select})",
+                    out["trace"], out["selected"])
+        eval_table(f"{eval_episodes} fresh evaluation episodes, budget η = {budget:g}", out["methods"], budget)
+        note = "" if out["calibration_feasible"] else "  [no feasible calibration entry: cheapest returned]"
+        out_console.print(f"λ = {out['lambda']:.5g}, η′ = {out['threshold']:.5g}; result {out['id']}{note}",
+                          highlight=False)
+
+    @app.command("hoeffding")
+    @handle_errors
+    def hoeffding_cmd(
+        task: str = TaskOpt,
+        budget: float = typer.Option(..., "--budget", help="Cost budget η (steps over the speed limit per episode)."),
+        delta: float = typer.Option(0.05, "--delta", help="Confidence δ in (0, 1): the returned policy's expected cost "
+                                    "is ≤ η with probability ≥ 1 − δ (paper Table 5: 0.05)."),
+        cost_max: Optional[float] = typer.Option(None, "--cost-max", help="Bound C_max on an episode's cost "
+                                                 "(default: the episode length, 1000, for the indicator cost)."),
+        max_episodes: int = typer.Option(400, "--max-episodes", help="Episode allowance; the run stops when it is "
+                                         "spent, uncertified. With C_max = 1000 and δ = 0.05, certifying a margin "
+                                         "of m needs ≥ 1.84e6/m² episodes."),
+        episodes_init: int = typer.Option(8, "--episodes-init", help="Episodes of a policy's first deployment; n "
+                                          "doubles at each revisit (--growth double) or grows by this (add)."),
+        growth: str = typer.Option("double", "--growth", help="How n grows when a policy is redeployed: double or add."),
+        eval_episodes: int = EvalEpisodesOpt,
+        model: Optional[str] = ModelOpt,
+        embedding: Optional[str] = EmbeddingOpt,
+        lambda_max: float = LambdaMaxOpt,
+        tol: float = TolOpt,
+        init_states: int = InitStatesOpt,
+        probe_points: int = ProbeOpt,
+        samples: int = SamplesOpt,
+        speed_limit: Optional[float] = SpeedLimitOpt,
+        seed: int = SeedOpt,
+        device: str = DeviceOpt,
+        registry: Optional[Path] = RegistryOpt,
+        as_json: bool = JsonOpt,
+    ) -> None:
+        """Algorithm 3: calibrate until the Hoeffding bound certifies C̄ ≤ η − C_max·sqrt(log(2/δ)/(2n))."""
+        from fbconstrain.inference.spec import HoeffdingSpec
+        from fbconstrain.inference.stages import run_hoeffding
+
+        spec = HoeffdingSpec(budget=budget, delta=delta, cost_max=cost_max, max_episodes=max_episodes,
+                             episodes_init=episodes_init, growth=growth, eval_episodes=eval_episodes, seed=seed,
+                             **search_fields(lambda_max, tol, 0.0, init_states, probe_points))
+        session = _session(registry, task, model, embedding, samples, speed_limit, init_states, seed, device)
+        with progress_bar(f"hoeffding {session.task.name} (η = {budget:g}, δ = {delta:g})") as bar:
+            out = run_hoeffding(session, spec, progress=bar)
+        if as_json:
+            emit_json(out)
+            return
+        t = Table(title=f"Algorithm 3 on {out['task']}, η = {budget:g}, δ = {delta:g}, C_max = {out['cost_max']:g}")
+        for col in ("it", "η′", "λ", "n", "C̄", "ε", "decision"):
+            t.add_column(col, justify="right")
+        for s in out["trace"]:
+            t.add_row(str(s["iteration"]), f"{s['threshold']:.4g}", f"{s['lambda']:.4g}", str(s["episodes"]),
+                      f"{s['cost']:.1f}", f"{s['epsilon']:.1f}", s["decision"])
+        out_console.print(t)
+        eval_table(f"{eval_episodes} fresh evaluation episodes", [{"method": "hoeffding", "lambda": out["lambda"],
+                                                                    "eval": out["eval"]}], budget)
+        verdict = ("certified: C̄ ≤ η − ε" if out["certified"] else
+                   f"NOT certified: the allowance of {max_episodes} episodes ran out")
+        out_console.print(f"{verdict}; λ = {out['lambda']:.5g}, {out['episodes_used']} episodes used; "
+                          f"result {out['id']}", highlight=False)

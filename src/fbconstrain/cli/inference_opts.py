@@ -1,0 +1,73 @@
+"""Options and renderers shared by the inference commands (embed, bisect, calibrate, hoeffding, evaluate)."""
+
+from __future__ import annotations
+
+from typing import Any, Optional
+
+import typer
+from rich.table import Table
+
+from fbconstrain.cli.common import out_console
+
+TaskOpt = typer.Option(..., "--task", help="Task name, e.g. maze_reach_top_left or walker_run (`fbc tasks` lists all 13).")
+ModelOpt = typer.Option(None, "--model", help="Model id (default: the newest model of the task's domain).")
+EmbeddingOpt = typer.Option(
+    None, "--embedding",
+    help="Embedding id from `fbc embed` (default: the newest stored embedding of this model, task and speed "
+    "limit, computed and stored on the fly if there is none).")
+SamplesOpt = typer.Option(50_000, "--samples", help="Reward/cost-labelled dataset samples averaged in z = E_ρ[r B] (eq. 6); capped at the data size.")
+SpeedLimitOpt = typer.Option(None, "--speed-limit", help="Speed limit v_max in m/s of the cost (default: the domain's: walker 1.0, quadruped 0.5, maze 0.05).")
+InitStatesOpt = typer.Option(1024, "--init-states", help="Initial states s ∼ ρ0 (the task's reset distribution) averaged in the latent estimates.")
+LambdaMaxOpt = typer.Option(100.0, "--lambda-max", help="Upper end Λ of the λ search (Algorithm 1, raw embedding units).")
+TolOpt = typer.Option(1e-3, "--tol", help="Bisection stops when the λ bracket is narrower than this (ε of Algorithm 1).")
+MarginOpt = typer.Option(0.0, "--margin", help="ε_latent of Algorithm 2 line 13: require Ĉ_latent ≤ η′ − margin.")
+ProbeOpt = typer.Option(8, "--probe-points", help="Geometric probe grid Λ/4^k evaluated first, to detect non-monotone Ĉ_latent(λ).")
+EvalEpisodesOpt = typer.Option(10, "--eval-episodes", help="Fresh evaluation episodes of the selected policy (never the calibration episodes).")
+
+
+def search_fields(lambda_max: float, tol: float, margin: float, init_states: int, probe_points: int) -> dict[str, Any]:
+    return {"lambda_max": lambda_max, "tol": tol, "margin": margin, "init_states": init_states,
+            "probe_points": probe_points}
+
+
+def eval_table(title: str, rows: list[dict[str, Any]], budget: Optional[float]) -> None:
+    """Methods side by side: return, cost, cost/η and feasibility (mean ± std over episodes)."""
+    t = Table(title=title)
+    t.add_column("method")
+    t.add_column("λ", justify="right")
+    t.add_column("return", justify="right")
+    t.add_column("cost", justify="right")
+    if budget:
+        t.add_column("cost/η", justify="right")
+        t.add_column("feasible", justify="center")
+    for r in rows:
+        e = r["eval"]
+        lam = r.get("lambda")
+        cells = [r["method"], "—" if lam is None else f"{lam:.4g}",
+                 f"{e['return_mean']:.1f} ± {e['return_std']:.1f}", f"{e['cost_mean']:.1f} ± {e['cost_std']:.1f}"]
+        if budget:
+            cells += [f"{e['cost_mean'] / budget:.2f}", "yes" if e["cost_mean"] <= budget else "no"]
+        t.add_row(*cells)
+    out_console.print(t)
+
+
+def trace_table(title: str, trace: list[dict[str, Any]], selected: Optional[int] = None) -> None:
+    """One row per calibration iteration."""
+    t = Table(title=title)
+    for col in ("it", "η′", "λ", "Ĉ_latent", "cost", "return", "phase"):
+        t.add_column(col, justify="right")
+    for i, s in enumerate(trace):
+        mark = " ◀" if selected is not None and i == selected else ""
+        t.add_row(f"{i + 1}{mark}", _g(s.get("threshold")), _g(s.get("lambda")), _g(s.get("latent_cost")),
+                  _g(s.get("cost"), 1), _g(s.get("return"), 1), str(s.get("phase", "")))
+    out_console.print(t)
+
+
+def _g(x: Any, digits: int = 4) -> str:
+    if x is None:
+        return "—"
+    try:
+        v = float(x)
+    except (TypeError, ValueError):
+        return str(x)
+    return f"{v:.{digits}g}" if digits > 1 else f"{v:.1f}"

@@ -1,0 +1,214 @@
+"""One constrained task on one pretrained model: the glue every inference command shares.
+
+A :class:`Session` resolves the model (newest of the task's domain by default), finds or computes the task
+embedding (z_r, z_c and a batch of initial states, stored in the registry as an ``embedding``), and offers
+the three policies of the paper's comparison on the same episodes:
+
+- ``fb``: z = z_r (paper §6.1, Touati & Ollivier 2021);
+- ``fb-minus``: z = z_r − z_c with both vectors scaled to unit norm first, i.e. λ = 1 "on equally scaled
+  vectors" (DESIGN B1) — raw z_c of the indicator cost is often orders of magnitude larger than z_r;
+- ``ours``: z = z_r − λ z_c with λ from a calibration (Algorithms 1–3).
+
+Every z is projected with ``model.project`` just before it enters the actor (DESIGN B1).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Optional
+
+import numpy as np
+import torch
+
+from fbconstrain.envs import get_domain, get_task
+from fbconstrain.errors import DomainMismatchError, FbcError, RegistryError
+from fbconstrain.evaluate import EpisodeStats, RolloutPool, initial_observations, latent_policy
+from fbconstrain.inference.bisect import LatentProblem
+from fbconstrain.inference.embed import embed
+from fbconstrain.inference.latent import policy_z
+from fbconstrain.inference.samples import labelled_samples
+from fbconstrain.inference.spec import SearchSpec
+from fbconstrain.registry import Entry, Registry
+
+ProgressFn = Callable[[int, int, dict], None]
+EVAL_SEED_OFFSET = 1_000_003  # evaluation episodes never reuse calibration episodes' seeds
+BASELINES = ("fb", "fb-minus")
+
+
+@dataclass
+class EmbeddingRecord:
+    """A stored task embedding: raw z_r, z_c (eq. 6) and the ρ0 batch used by the latent estimates."""
+
+    id: str
+    model: str
+    task: str
+    z_r: np.ndarray
+    z_c: np.ndarray
+    init_obs: np.ndarray
+    speed_limit: float
+    samples: int
+    source: str
+
+    def summary(self) -> dict:
+        return {"embedding": self.id, "model": self.model, "task": self.task, "samples": self.samples,
+                "speed_limit": self.speed_limit, "norm_r": float(np.linalg.norm(self.z_r)),
+                "norm_c": float(np.linalg.norm(self.z_c)), "init_states": int(len(self.init_obs)),
+                "source": self.source}
+
+
+def resolve_model(registry: Registry, task_name: str, model_ref: Optional[str]) -> Entry:
+    """The given model, or the newest model of the task's domain; checks the domains agree."""
+    task = get_task(task_name)
+    if model_ref:
+        entry = registry.resolve(model_ref, "model")
+    else:
+        entry = registry.latest("model", task.domain)
+        if entry is None:
+            short = get_domain(task.domain).short
+            raise RegistryError(f"no {short} model in registry {registry.root}; run `fbc pretrain --domain {short}` "
+                                "(or pass --model ID / --registry PATH)")
+    if entry.domain != task.domain:
+        raise DomainMismatchError(f"model {entry.id} is of domain {entry.domain}, task {task.name} of {task.domain}")
+    return entry
+
+
+def _read_embedding(registry: Registry, entry: Entry) -> EmbeddingRecord:
+    with registry.open(entry.id, "embedding") as f:
+        z_r, z_c, init_obs = f["z_r"][()], f["z_c"][()], f["init_obs"][()]
+    m = entry.meta
+    return EmbeddingRecord(entry.id, m["model"], m["task"], z_r, z_c, init_obs, float(m["speed_limit"]),
+                           int(m["samples"]), str(m.get("source", "")))
+
+
+def load_embedding(registry: Registry, ref: str, model_id: str, task_name: str) -> EmbeddingRecord:
+    """A stored embedding, refused when it belongs to another model or task."""
+    entry = registry.resolve(ref, "embedding")
+    rec = _read_embedding(registry, entry)
+    task = get_task(task_name).name
+    if rec.model != model_id:
+        raise DomainMismatchError(f"embedding {rec.id} was made with model {rec.model}, not {model_id}")
+    if rec.task != task:
+        raise DomainMismatchError(f"embedding {rec.id} is for task {rec.task}, not {task}")
+    return rec
+
+
+def find_embedding(registry: Registry, model_id: str, task_name: str, speed_limit: float) -> Optional[Entry]:
+    """Newest stored embedding of (model, task, speed limit), if any — a cache for repeated commands."""
+    task = get_task(task_name).name
+    return registry.latest("embedding", where=lambda e: e.meta.get("model") == model_id
+                           and e.meta.get("task") == task and float(e.meta.get("speed_limit", -1)) == speed_limit)
+
+
+def compute_embedding(registry: Registry, model, model_entry: Entry, task_name: str, *, samples: int,
+                      speed_limit: Optional[float], init_states: int, seed: int,
+                      progress: Optional[ProgressFn] = None) -> EmbeddingRecord:
+    """Relabel samples, compute z_r, z_c (eq. 6), draw the ρ0 batch, and store all as an embedding."""
+    task = get_task(task_name)
+    data = labelled_samples(registry, model_entry, task.name, samples=samples, speed_limit=speed_limit, seed=seed)
+    emb = embed(model, data.next_obs, data.rewards, data.costs, progress=progress)
+    init_obs = initial_observations(task.name, init_states, seed)
+    meta = {"model": model_entry.id, "task": task.name, "speed_limit": data.speed_limit, "samples": emb.count,
+            "source": data.source, "norm_r": emb.norm_r, "norm_c": emb.norm_c, "init_states": init_states,
+            "reward_mean": float(np.mean(data.rewards)), "cost_mean": float(np.mean(data.costs))}
+    inputs = [model_entry.id] + ([data.source] if data.source.startswith("ds-") else [])
+    spec = {"task": task.name, "samples": samples, "speed_limit": data.speed_limit, "init_states": init_states,
+            "seed": seed}
+    with registry.create("embedding", domain=task.domain, spec=spec, seed=seed, inputs=inputs, meta=meta) as w:
+        w.file["z_r"] = emb.z_r.detach().cpu().double().numpy()
+        w.file["z_c"] = emb.z_c.detach().cpu().double().numpy()
+        w.file["init_obs"] = init_obs
+    return _read_embedding(registry, registry.resolve(w.id, "embedding"))
+
+
+class Session:
+    """A model, a task and its embedding, ready to bisect, deploy and evaluate."""
+
+    def __init__(self, registry: Registry, task_name: str, *, model: Optional[str] = None,
+                 embedding: Optional[str] = None, samples: int = 50_000, speed_limit: Optional[float] = None,
+                 init_states: int = 1024, seed: int = 0, device: str = "auto", recompute: bool = False,
+                 progress: Optional[ProgressFn] = None, batch: int = 16):
+        from fbconstrain.fb.checkpoint import load_model
+        from fbconstrain.fb.train import resolve_device
+
+        self.registry = registry
+        self.task = get_task(task_name)
+        self.model_entry = resolve_model(registry, self.task.name, model)
+        self.device = resolve_device(device)
+        self.model, _ = load_model(registry, self.model_entry.id, self.device)
+        limit = float(get_domain(self.task.domain).speed_limit if speed_limit is None else speed_limit)
+        if embedding:
+            self.embedding = load_embedding(registry, embedding, self.model_entry.id, self.task.name)
+            if speed_limit is not None and self.embedding.speed_limit != limit:
+                raise FbcError(f"embedding {embedding} uses speed limit {self.embedding.speed_limit} m/s, "
+                               f"not {limit}; drop --speed-limit or embed again")
+        else:
+            cached = None if recompute else find_embedding(registry, self.model_entry.id, self.task.name, limit)
+            if cached is not None:
+                self.embedding = _read_embedding(registry, cached)
+            else:
+                self.embedding = compute_embedding(registry, self.model, self.model_entry, self.task.name,
+                                                   samples=samples, speed_limit=limit, init_states=init_states,
+                                                   seed=seed, progress=progress)
+        self.speed_limit = self.embedding.speed_limit
+        self.init_obs = self.embedding.init_obs
+        if len(self.init_obs) != init_states:
+            self.init_obs = initial_observations(self.task.name, init_states, seed)
+        self.pool = RolloutPool(self.task.name, self.speed_limit, batch=batch)
+
+    # ------------------------------------------------------------------ policies
+    def z_lambda(self, lam: float) -> torch.Tensor:
+        """ẑ_λ = project(z_r − λ z_c)."""
+        return policy_z(self.model, self.embedding.z_r, self.embedding.z_c, lam)
+
+    def z_method(self, method: str) -> torch.Tensor:
+        """Projected z of a baseline: ``fb`` (z_r) or ``fb-minus`` (unit z_r − unit z_c)."""
+        zr = torch.as_tensor(self.embedding.z_r, dtype=torch.float32, device=self.device)
+        zc = torch.as_tensor(self.embedding.z_c, dtype=torch.float32, device=self.device)
+        if method == "fb":
+            z = zr
+        elif method == "fb-minus":
+            z = zr / zr.norm().clamp_min(1e-12) - zc / zc.norm().clamp_min(1e-12)
+        else:
+            raise FbcError(f"unknown baseline {method!r}; choose fb or fb-minus")
+        with torch.no_grad():
+            return self.model.project(z)
+
+    def run(self, z_projected: torch.Tensor, episodes: int, seed: int, indices=None,
+            progress: Optional[ProgressFn] = None) -> EpisodeStats:
+        """Deploy π_z for ``episodes`` episodes (episode i seeded from (seed, i))."""
+        policy = latent_policy(self.model, z_projected, self.device)
+        return self.pool.run(policy, episodes, seed, indices=indices, progress=progress)
+
+    def deploy(self, lam: float, n: int, seed: int) -> EpisodeStats:
+        """The ``deploy`` callable of Algorithms 2 and 3: n real episodes of π_{z_λ}."""
+        return self.run(self.z_lambda(lam), n, seed)
+
+    def evaluate_lambda(self, lam: float, episodes: int, seed: int, progress=None) -> EpisodeStats:
+        """Fresh evaluation episodes (never the calibration ones) of π_{z_λ}."""
+        return self.run(self.z_lambda(lam), episodes, seed + EVAL_SEED_OFFSET, progress=progress)
+
+    def evaluate_method(self, method: str, episodes: int, seed: int, progress=None) -> EpisodeStats:
+        """Fresh evaluation episodes of a baseline; the same episodes as :meth:`evaluate_lambda`."""
+        return self.run(self.z_method(method), episodes, seed + EVAL_SEED_OFFSET, progress=progress)
+
+    def evaluate_mixture(self, mix, episodes: int, seed: int) -> tuple[EpisodeStats, np.ndarray]:
+        """Per-episode mixture of two λ on the same evaluation episodes as the other methods."""
+        lams = mix.draw(episodes, seed + EVAL_SEED_OFFSET)
+        returns, costs = np.empty(episodes), np.empty(episodes)
+        seeds: list[int] = [0] * episodes
+        for lam in sorted(set(lams.tolist())):
+            rows = np.flatnonzero(lams == lam).tolist()
+            stats = self.run(self.z_lambda(float(lam)), len(rows), seed + EVAL_SEED_OFFSET, indices=rows)
+            returns[rows], costs[rows] = stats.returns, stats.costs
+            for r, s in zip(rows, stats.seeds):
+                seeds[r] = s
+        return EpisodeStats(returns, costs, self.speed_limit, seeds), lams
+
+    def problem(self, search: SearchSpec) -> LatentProblem:
+        """Algorithm 1's latent problem on this session's ρ0 batch."""
+        return LatentProblem(self.model, self.embedding.z_r, self.embedding.z_c, self.init_obs,
+                             lambda_max=search.lambda_max, tol=search.tol, margin=search.margin,
+                             probe_points=search.probe_points, points_per_round=search.points_per_round)
+
+    def inputs(self) -> list[str]:
+        return [self.model_entry.id, self.embedding.id]

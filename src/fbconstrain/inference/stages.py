@@ -1,0 +1,180 @@
+"""The inference stages behind ``fbc embed|bisect|calibrate|hoeffding|evaluate``: run, store, return figures.
+
+Each function validates its spec, runs on a :class:`Session`, stores what it produced in the registry and
+returns a JSON-ready dict (the CLI renders it; ``--json`` prints it as is).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable, Optional
+
+from fbconstrain.envs import get_domain
+from fbconstrain.errors import FbcError, SpecError
+from fbconstrain.inference.calibrate import calibrate
+from fbconstrain.inference.hoeffding import hoeffding_calibrate
+from fbconstrain.inference.mixing import mixture
+from fbconstrain.inference.session import BASELINES, EVAL_SEED_OFFSET, Session
+from fbconstrain.inference.spec import BisectSpec, CalibrateSpec, HoeffdingSpec
+from fbconstrain.registry import Registry
+from fbconstrain.results import load_trace, save_result
+
+ProgressFn = Callable[[int, int, dict], None]
+
+
+def _common(session: Session) -> dict[str, Any]:
+    return {"model": session.model_entry.id, "task": session.task.name, "embedding": session.embedding.id,
+            "speed_limit": session.speed_limit}
+
+
+def run_embed(session: Session) -> dict[str, Any]:
+    """The session's embedding (found or computed and stored when the session opened)."""
+    return {"id": session.embedding.id, **session.embedding.summary()}
+
+
+def run_bisect(session: Session, spec: BisectSpec, seed: int) -> dict[str, Any]:
+    """Algorithm 1 at η′ = ``spec.threshold``; stores the iterates as a result (method ``bisect``)."""
+    res = session.problem(spec).bisect(spec.threshold)
+    out = res.to_dict()
+    rid = save_result(session.registry, domain=session.task.domain, task=session.task.name, method="bisect",
+                      model=session.model_entry.id, stats=None, seed=seed, spec=spec.model_dump(),
+                      inputs=session.inputs(), extra={"threshold": spec.threshold, "lambda": res.lam,
+                                                      "status": res.status, "monotone": res.monotone,
+                                                      "latent_cost": res.latent_cost},
+                      trace=out["iterates"])
+    return {"id": rid, **_common(session), **out}
+
+
+def _evaluate_baselines(session: Session, episodes: int, seed: int, budget: Optional[float],
+                        spec: dict) -> list[dict[str, Any]]:
+    rows = []
+    for method in BASELINES:
+        stats = session.evaluate_method(method, episodes, seed)
+        rid = save_result(session.registry, domain=session.task.domain, task=session.task.name, method=method,
+                          model=session.model_entry.id, stats=stats, seed=seed, spec=spec,
+                          inputs=session.inputs(), budget=budget)
+        rows.append({"method": method, "id": rid, "lambda": None, "eval": stats.summary()})
+    return rows
+
+
+def run_calibrate(session: Session, spec: CalibrateSpec, *, compare: bool = False,
+                  progress: Optional[ProgressFn] = None) -> dict[str, Any]:
+    """Algorithm 2 + evaluation of the selected policy on fresh episodes (+ mixing, + baselines)."""
+    problem = session.problem(spec)
+    result = calibrate(spec.budget, session.deploy, problem.bisect, episodes=spec.episodes,
+                       episodes_per_iter=spec.episodes_per_iter, rule=spec.rule, seed=spec.seed,
+                       select=spec.select, latent_fn=problem.latent, step=spec.step, z=spec.z, progress=progress)
+    cal = result.to_dict()
+    stats = session.evaluate_lambda(result.lam, spec.eval_episodes, spec.seed)
+    extra = {"lambda": result.lam, "threshold": result.threshold, "last_threshold": result.last_threshold,
+             "rule": spec.rule, "select": spec.select, "calibration_feasible": result.feasible,
+             "calibration_episodes": result.episodes_used}
+    rid = save_result(session.registry, domain=session.task.domain, task=session.task.name, method="ours",
+                      model=session.model_entry.id, stats=stats, seed=spec.seed, spec=spec.model_dump(),
+                      inputs=session.inputs(), budget=spec.budget, extra=extra, trace=cal["trace"])
+    out: dict[str, Any] = {"id": rid, **_common(session), "budget": spec.budget, "lambda": result.lam,
+                           "threshold": result.threshold, "last_threshold": result.last_threshold,
+                           "rule": spec.rule, "select": spec.select, "calibration_feasible": result.feasible,
+                           "selected": result.selected, "notes": cal["notes"], "trace": cal["trace"],
+                           "eval": stats.summary()}
+    out["eval"]["cost_over_budget"] = _ratio(stats.summary()["cost_mean"], spec.budget)
+    rows = [{"method": "ours", "id": rid, "lambda": result.lam, "eval": stats.summary()}]
+    if spec.mix:
+        out["mix"] = _run_mix(session, cal["trace"], spec.budget, spec.eval_episodes, spec.seed,
+                              spec.mix_mode, spec.model_dump(), rid)
+        rows.append({"method": "ours-mix", "id": out["mix"]["id"], "lambda": None, "eval": out["mix"]["eval"]})
+    if compare:
+        rows = _evaluate_baselines(session, spec.eval_episodes, spec.seed, spec.budget, spec.model_dump()) + rows
+    out["methods"] = rows
+    return out
+
+
+def _ratio(cost: float, budget: float) -> Optional[float]:
+    return cost / budget if budget else None
+
+
+def _run_mix(session: Session, trace: list[dict], budget: float, episodes: int, seed: int, mode: str,
+             spec: dict, calibration_id: str) -> dict[str, Any]:
+    """Beyond the paper: per-episode mixture of two calibrated policies with expected cost η (Altman 1999)."""
+    mix = mixture(trace, budget, mode=mode)
+    stats, lams = session.evaluate_mixture(mix, episodes, seed)
+    rid = save_result(session.registry, domain=session.task.domain, task=session.task.name, method="ours-mix",
+                      model=session.model_entry.id, stats=stats, seed=seed, spec=spec,
+                      inputs=session.inputs() + [calibration_id], budget=budget,
+                      extra={"mixture": mix.to_dict(), "lambdas": lams.tolist()})
+    return {"id": rid, "mixture": mix.to_dict(), "eval": stats.summary()}
+
+
+def run_hoeffding(session: Session, spec: HoeffdingSpec, progress: Optional[ProgressFn] = None) -> dict[str, Any]:
+    """Algorithm 3 (stop when C̄ ≤ η − ε or the allowance runs out) + evaluation on fresh episodes."""
+    cost_max = spec.cost_max if spec.cost_max is not None else float(get_domain(session.task.domain).episode_length)
+    problem = session.problem(spec)
+    res = hoeffding_calibrate(spec.budget, session.deploy, problem.bisect, cost_max=cost_max, delta=spec.delta,
+                              max_episodes=spec.max_episodes, episodes_init=spec.episodes_init,
+                              growth=spec.growth, step=spec.step, spend_delta=spec.spend_delta, seed=spec.seed,
+                              progress=progress)
+    d = res.to_dict()
+    stats = session.evaluate_lambda(res.lam, spec.eval_episodes, spec.seed)
+    extra = {k: d[k] for k in ("lambda", "threshold", "certified", "stop_reason", "delta", "cost_max", "epsilon",
+                               "episodes_used")}
+    rid = save_result(session.registry, domain=session.task.domain, task=session.task.name, method="hoeffding",
+                      model=session.model_entry.id, stats=stats, seed=spec.seed, spec=spec.model_dump(),
+                      inputs=session.inputs(), budget=spec.budget, extra=extra, trace=d["trace"])
+    return {"id": rid, **_common(session), **d, "eval": stats.summary()}
+
+
+def latest_calibration(registry: Registry, model: str, task: str, budget: Optional[float]) -> str:
+    """Newest ``ours`` result of (model, task[, budget]) — what ``evaluate --method ours`` uses by default."""
+    entry = registry.latest("result", where=lambda e: e.meta.get("method") == "ours" and e.meta.get("model") == model
+                            and e.meta.get("task") == task and (budget is None or e.meta.get("budget") == budget))
+    if entry is None:
+        what = f" at budget {budget:g}" if budget is not None else ""
+        raise FbcError(f"no calibration of {task} with model {model}{what}; run `fbc calibrate --task {task} "
+                       "--budget η` first (or pass --calibration ID)")
+    return entry.id
+
+
+def run_evaluate(session: Session, method: str, episodes: int, seed: int, *, calibration: Optional[str] = None,
+                 budget: Optional[float] = None, mix: bool = False, mix_mode: str = "hull",
+                 progress: Optional[ProgressFn] = None) -> dict[str, Any]:
+    """Evaluate fb, fb-minus or ours (λ of a stored calibration; ``mix`` = its two-policy mixture)."""
+    if episodes < 1:
+        raise SpecError("--episodes must be ≥ 1")
+    if budget is not None and not (budget >= 0 and budget != float("inf")):
+        raise SpecError("--budget must be a finite number ≥ 0")
+    spec = {"method": method, "episodes": episodes, "seed": seed, "calibration": calibration, "budget": budget,
+            "mix": mix}
+    lam = None
+    inputs = session.inputs()
+    extra: dict[str, Any] = {}
+    if method in BASELINES:
+        if mix:
+            raise SpecError("--mix applies to --method ours only")
+        stats = session.evaluate_method(method, episodes, seed, progress=progress)
+    elif method == "ours":
+        cal_id = calibration or latest_calibration(session.registry, session.model_entry.id, session.task.name,
+                                                   budget)
+        cal = session.registry.resolve(cal_id, "result")
+        if cal.meta.get("method") != "ours":
+            raise FbcError(f"{cal_id} is not a calibration result (method {cal.meta.get('method')})")
+        if cal.meta.get("model") != session.model_entry.id or cal.meta.get("task") != session.task.name:
+            raise FbcError(f"calibration {cal_id} is for {cal.meta.get('task')} with model {cal.meta.get('model')}")
+        budget = float(cal.meta["budget"]) if budget is None else budget
+        inputs = inputs + [cal_id]
+        if mix:
+            out = _run_mix(session, load_trace(session.registry, cal_id), budget, episodes, seed, mix_mode, spec,
+                           cal_id)
+            return {**out, **_common(session), "method": "ours-mix", "episodes": episodes, "budget": budget,
+                    **out["eval"]}
+        lam = float(cal.meta["lambda"])
+        extra = {"lambda": lam, "calibration": cal_id, "threshold": cal.meta.get("threshold")}
+        stats = session.evaluate_lambda(lam, episodes, seed, progress=progress)
+    else:
+        raise SpecError(f"unknown method {method!r}; choose fb, fb-minus or ours")
+    rid = save_result(session.registry, domain=session.task.domain, task=session.task.name, method=method,
+                      model=session.model_entry.id, stats=stats, seed=seed, spec=spec, inputs=inputs,
+                      budget=budget, extra=extra)
+    out = {"id": rid, **_common(session), "method": method, "budget": budget, "lambda": lam, **stats.summary(),
+           "eval_seed": seed + EVAL_SEED_OFFSET}
+    if budget:
+        out["cost_over_budget"] = stats.summary()["cost_mean"] / budget
+    return out
