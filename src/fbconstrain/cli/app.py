@@ -24,6 +24,7 @@ app = typer.Typer(
 
 # Command modules, in the order of the method; each defines ``register(app)``.
 COMMAND_MODULES = [
+    "fbconstrain.cli.demo_cmd",
     "fbconstrain.cli.tasks_cmd",
     "fbconstrain.cli.collect_cmd",
     "fbconstrain.cli.exorl_cmd",

@@ -1,0 +1,73 @@
+"""``fbc demo``: the README's main job — the method itself on the shipped maze model, out of the box.
+
+Calibrate λ for a budget with a few real episodes (Algorithm 2) and print FB, FB(z_r − z_c) and ours side by
+side on the same fresh evaluation episodes. Without any maze model in the registry it falls back to the first
+stage: collect a small maze dataset and print its summary.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from fbconstrain.cli.common import JsonOpt, RegistryOpt, SeedOpt, emit_json, err_console, handle_errors, out_console, progress_bar
+from fbconstrain.cli.inference_opts import eval_table, trace_table
+from fbconstrain.registry import Registry
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("demo")
+    @handle_errors
+    def demo(
+        task: str = typer.Option("maze_reach_top_left", "--task", help="Task to constrain (its domain needs a model)."),
+        budget: float = typer.Option(100.0, "--budget", help="Cost budget η: mean steps over the speed limit per episode."),
+        episodes: int = typer.Option(30, "--episodes", help="Online calibration episodes (paper: 30)."),
+        eval_episodes: int = typer.Option(10, "--eval-episodes", help="Fresh evaluation episodes per method."),
+        seed: int = SeedOpt,
+        registry: Optional[Path] = RegistryOpt,
+        as_json: bool = JsonOpt,
+    ) -> None:
+        """Run the method end to end on the newest model of the task's domain (the shipped maze model by default)."""
+        from fbconstrain.envs import get_task
+        from fbconstrain.inference.session import Session
+        from fbconstrain.inference.spec import CalibrateSpec
+        from fbconstrain.inference.stages import run_calibrate
+
+        reg = Registry(registry)
+        domain = get_task(task).domain
+        if reg.latest("model", domain) is None:
+            _collect_fallback(reg, seed, as_json)
+            return
+        spec = CalibrateSpec(budget=budget, episodes=episodes, eval_episodes=eval_episodes, mix=True, seed=seed)
+        with progress_bar("embedding") as bar:
+            session = Session(reg, task, seed=seed, device="auto", progress=bar)
+        err_console.print(f"model {session.model_entry.id}, embedding {session.embedding.id} "
+                          f"(speed limit {session.speed_limit:g} m/s)", highlight=False)
+        with progress_bar(f"calibrate {task} (η = {budget:g})") as bar:
+            out = run_calibrate(session, spec, compare=True, progress=bar)
+        if as_json:
+            emit_json(out)
+            return
+        trace_table(f"Online calibration (Algorithm 2), {episodes} episodes", out["trace"], out["selected"])
+        eval_table(f"{task}: FB vs FB(z_r − z_c) vs ours, {eval_episodes} fresh episodes, budget η = {budget:g}",
+                   out["methods"], budget)
+        out_console.print("Rebuild the paper's table from everything stored so far: fbc report --table 2", highlight=False)
+
+
+def _collect_fallback(reg: Registry, seed: int, as_json: bool) -> None:
+    """No model yet: run the first stage (a small maze dataset) and say what comes next."""
+    from fbconstrain.data.collect import CollectSpec, collect
+
+    spec = CollectSpec(domain="maze", agent="random", episodes=20, seed=seed, hold=(1, 40))
+    with progress_bar("collect maze (random, hold 1-40)") as bar:
+        result = collect(reg, spec, progress=bar)
+    if as_json:
+        emit_json({"id": result.id, "summary": result.summary})
+        return
+    rooms = result.summary.get("rooms", {})
+    out_console.print(f"no maze model in {reg.root}: collected dataset {result.id} "
+                      f"({result.summary['transitions']} transitions; rooms: "
+                      + ", ".join(f"{k} {v:.0%}" for k, v in rooms.items()) + ")", highlight=False)
+    out_console.print("next: fbc pretrain --domain maze, then fbc demo", highlight=False)
