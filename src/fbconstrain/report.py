@@ -58,11 +58,17 @@ def _budget_key(b: Any) -> float | None:
 def aggregate(entries: list[Entry]) -> dict[tuple[str, str, float | None], dict[str, Any]]:
     """Group results by (task, method, budget) → return and cost cells with run counts."""
     groups: dict[tuple, list[dict]] = defaultdict(list)
-    for e in entries:
+    seen: set[tuple] = set()
+    for e in reversed(entries):  # newest first: a re-evaluation of the same episodes replaces the older one
         m = e.meta
         if "task" not in m or "method" not in m or "return_mean" not in m:
             continue
-        groups[(m["task"], m["method"], _budget_key(m.get("budget")))].append(m)
+        key = (m["task"], m["method"], _budget_key(m.get("budget")))
+        episodes = (m.get("model"), e.seed, m.get("episodes"), m.get("lambda"), m.get("speed_limit"))
+        if key + episodes in seen:
+            continue
+        seen.add(key + episodes)
+        groups[key].append(m)
     out = {}
     for key, ms in groups.items():
         r = _cell([m["return_mean"] for m in ms], [m["return_std"] for m in ms])

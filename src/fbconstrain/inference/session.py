@@ -21,7 +21,7 @@ import numpy as np
 import torch
 
 from fbconstrain.envs import get_domain, get_task
-from fbconstrain.errors import DomainMismatchError, FbcError, RegistryError
+from fbconstrain.errors import DataError, DomainMismatchError, FbcError, RegistryError
 from fbconstrain.evaluate import EpisodeStats, RolloutPool, initial_observations, latent_policy
 from fbconstrain.inference.bisect import LatentProblem
 from fbconstrain.inference.embed import embed
@@ -106,6 +106,9 @@ def compute_embedding(registry: Registry, model, model_entry: Entry, task_name: 
     task = get_task(task_name)
     data = labelled_samples(registry, model_entry, task.name, samples=samples, speed_limit=speed_limit, seed=seed)
     emb = embed(model, data.next_obs, data.rewards, data.costs, progress=progress)
+    if not emb.norm_r > 0:
+        raise DataError(f"z_r = 0 for {task.name}: none of the {emb.count} samples of {data.source} earns a reward "
+                        "that survives float32 — the data never visits where this task rewards")
     init_obs = initial_observations(task.name, init_states, seed)
     meta = {"model": model_entry.id, "task": task.name, "speed_limit": data.speed_limit, "samples": emb.count,
             "source": data.source, "norm_r": emb.norm_r, "norm_c": emb.norm_c, "init_states": init_states,

@@ -124,8 +124,9 @@ def run_hoeffding(session: Session, spec: HoeffdingSpec, progress: Optional[Prog
 
 def latest_calibration(registry: Registry, model: str, task: str, budget: Optional[float]) -> str:
     """Newest ``ours`` result of (model, task[, budget]) — what ``evaluate --method ours`` uses by default."""
-    entry = registry.latest("result", where=lambda e: e.meta.get("method") == "ours" and e.meta.get("model") == model
-                            and e.meta.get("task") == task and (budget is None or e.meta.get("budget") == budget))
+    entry = registry.latest("result", where=lambda e: e.meta.get("method") == "ours" and "rule" in e.meta
+                            and e.meta.get("model") == model and e.meta.get("task") == task
+                            and (budget is None or e.meta.get("budget") == budget))
     if entry is None:
         what = f" at budget {budget:g}" if budget is not None else ""
         raise FbcError(f"no calibration of {task} with model {model}{what}; run `fbc calibrate --task {task} "
@@ -154,7 +155,7 @@ def run_evaluate(session: Session, method: str, episodes: int, seed: int, *, cal
         cal_id = calibration or latest_calibration(session.registry, session.model_entry.id, session.task.name,
                                                    budget)
         cal = session.registry.resolve(cal_id, "result")
-        if cal.meta.get("method") != "ours":
+        if cal.meta.get("method") != "ours" or "rule" not in cal.meta:
             raise FbcError(f"{cal_id} is not a calibration result (method {cal.meta.get('method')})")
         if cal.meta.get("model") != session.model_entry.id or cal.meta.get("task") != session.task.name:
             raise FbcError(f"calibration {cal_id} is for {cal.meta.get('task')} with model {cal.meta.get('model')}")

@@ -1,0 +1,132 @@
+"""End to end on a tiny maze model through the CLI: embed → bisect → calibrate → evaluate (fb, fb-minus, ours,
+ours --mix) → report, and every bad input of the inference commands → one line, exit 2, nothing written."""
+
+import json
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from fbconstrain.cli.app import app
+from fbconstrain.data.collect import CollectSpec, collect
+from fbconstrain.registry import Registry
+
+TASK = "maze_reach_top_left"
+FAST = ["--init-states", "64", "--samples", "3000"]
+
+
+def _cli(args, root):
+    return CliRunner().invoke(app, args + ["--registry", str(root)], env={"FBC_NO_PROGRESS": "1"})
+
+
+def _json(result):
+    assert result.exit_code == 0, result.output
+    return json.loads(result.stdout)
+
+
+@pytest.fixture(scope="module")
+def root(tmp_path_factory):
+    path = tmp_path_factory.mktemp("inference")
+    reg = Registry(path)
+    collect(reg, CollectSpec(domain="maze", agent="random", episodes=2, seed=0, workers=1, hold=(1, 30)))
+    out = _json(_cli(["pretrain", "--domain", "maze", "--preset", "tiny", "--steps", "60", "--json"], path))
+    assert out["id"].startswith("fb-maze-")
+    return path
+
+
+def _objects(root):
+    return {e.id for e in Registry(root).list()}
+
+
+def test_embed_stores_raw_vectors(root):
+    out = _json(_cli(["embed", "--task", TASK, "--json"] + FAST, root))
+    assert out["task"] == TASK and out["samples"] == 2000 and out["init_states"] == 64  # capped at data size
+    assert out["norm_r"] > 0 and out["norm_c"] > 0 and out["speed_limit"] == 0.05
+    assert out["source"].startswith("ds-maze-")
+    with Registry(root).open(out["id"], "embedding") as f:
+        assert f["z_r"].shape == (8,) and f["init_obs"].shape == (64, 4)
+
+
+def test_bisect_reports_iterates_and_edge_cases(root):
+    low = _json(_cli(["bisect", "--task", TASK, "--threshold", "1e9", "--json"] + FAST, root))
+    assert low["status"] == "zero" and low["lambda"] == 0.0  # Ĉ(0) ≤ η′ already
+    high = _json(_cli(["bisect", "--task", TASK, "--threshold", "-1e9", "--json"] + FAST, root))
+    assert high["status"] == "unreachable" and high["lambda"] == high["lambda_max"]
+    assert all(set(it) >= {"lambda", "latent_cost", "latent_reward"} for it in high["iterates"])
+
+
+def test_calibrate_then_evaluate_all_methods_on_same_episodes(root):
+    cal = _json(_cli(["calibrate", "--task", TASK, "--budget", "100", "--episodes", "3", "--eval-episodes", "2",
+                      "--mix", "--compare", "--json"] + FAST, root))
+    assert {"id", "model", "task", "budget", "lambda", "threshold", "trace", "eval"} <= set(cal)
+    assert len(cal["trace"]) == 3
+    assert all({"threshold", "lambda", "latent_cost", "cost", "return"} <= set(t) for t in cal["trace"])
+    assert set(cal["eval"]) >= {"episodes", "return_mean", "return_std", "cost_mean", "cost_std"}
+    assert [m["method"] for m in cal["methods"]] == ["fb", "fb-minus", "ours", "ours-mix"]
+    keys = {"id", "model", "task", "method", "episodes", "return_mean", "return_std", "cost_mean", "cost_std",
+            "speed_limit"}
+    outs = {}
+    for method in ("fb", "fb-minus", "ours"):
+        outs[method] = _json(_cli(["evaluate", "--task", TASK, "--method", method, "--episodes", "2",
+                                   "--budget", "100", "--json"] + FAST[2:], root))
+        assert keys <= set(outs[method]) and outs[method]["method"] == method
+    assert outs["ours"]["lambda"] == cal["lambda"]
+    # the calibrate command's own evaluation used the same fresh episodes as `fbc evaluate`
+    assert outs["ours"]["cost_mean"] == pytest.approx(cal["eval"]["cost_mean"])
+    mixed = _json(_cli(["evaluate", "--task", TASK, "--method", "ours", "--mix", "--episodes", "2", "--json"]
+                       + FAST[2:], root))
+    assert mixed["method"] == "ours-mix" and 0.0 <= mixed["mixture"]["p"] <= 1.0
+    table = _json(_cli(["report", "--table", "2", "--json"], root))
+    assert {d["method"] for d in table["data"]} >= {"fb", "fb-minus", "ours"}
+
+
+def test_hoeffding_runs_and_reports_stop_reason(root):
+    out = _json(_cli(["hoeffding", "--task", TASK, "--budget", "100", "--delta", "0.05", "--max-episodes", "3",
+                      "--episodes-init", "1", "--eval-episodes", "1", "--json"] + FAST, root))
+    assert out["stop_reason"] in ("certified", "allowance")
+    assert out["epsilon"] == pytest.approx(1000 * np.sqrt(np.log(2 / 0.05) / (2 * out["episodes"])))
+
+
+@pytest.mark.parametrize(
+    "args, words",
+    [
+        (["calibrate", "--task", TASK, "--budget", "-5"], "budget"),
+        (["calibrate", "--task", TASK, "--budget", "nan"], "budget"),
+        (["calibrate", "--task", TASK, "--budget", "100", "--episodes", "2", "--episodes-per-iter", "3"], "episodes"),
+        (["hoeffding", "--task", TASK, "--budget", "100", "--delta", "1.5"], "delta"),
+        (["hoeffding", "--task", TASK, "--budget", "100", "--delta", "0"], "delta"),
+        (["calibrate", "--task", "walker_run", "--budget", "100"], "walker"),
+        (["evaluate", "--task", "maze_nowhere"], "unknown task"),
+        (["bisect", "--task", TASK, "--threshold", "0", "--model", "fb-nope"], "no model"),
+    ],
+)
+def test_bad_input_one_line_exit_2_nothing_written(root, args, words):
+    before = _objects(root)
+    result = _cli(args, root)
+    assert result.exit_code == 2, result.output
+    lines = [ln for ln in result.output.splitlines() if ln.strip()]
+    assert len(lines) == 1 and words in lines[0].lower() and "Traceback" not in result.output
+    assert _objects(root) == before
+
+
+def test_embedding_of_another_task_or_model_is_refused(root):
+    reg = Registry(root)
+    model = reg.latest("model").id
+    made = []
+    for task, of_model in (("maze_reach_top_right", model), (TASK, "fb-maze-other")):
+        meta = {"model": of_model, "task": task, "speed_limit": 0.05, "samples": 10}
+        with reg.create("embedding", domain="point_mass_maze", meta=meta) as w:
+            w.file["z_r"], w.file["z_c"], w.file["init_obs"] = np.ones(8), np.ones(8), np.zeros((4, 4))
+        made.append(w.id)
+    before = _objects(root)
+    for emb, word in zip(made, ("maze_reach_top_right", "fb-maze-other")):
+        result = _cli(["calibrate", "--task", TASK, "--budget", "100", "--embedding", emb], root)
+        assert result.exit_code == 2 and word in result.output
+    assert _objects(root) == before
+
+
+def test_task_without_reward_in_data_is_refused(root):
+    before = _objects(root)
+    result = _cli(["embed", "--task", "maze_reach_bottom_right"] + FAST, root)
+    assert result.exit_code == 2 and "z_r = 0" in result.output
+    assert _objects(root) == before
