@@ -118,3 +118,18 @@ def test_cli_list_and_show_json(tmp_path):
     assert json.loads(out.stdout)["arrays"] == {"x": [3]}
     out = runner.invoke(app, ["registry", "show", "nope", "--registry", str(tmp_path)])
     assert out.exit_code == 2 and "no object" in out.output
+
+
+def test_copy_under_new_id_keeps_provenance(tmp_path):
+    src, dst = Registry(tmp_path / "a"), Registry(tmp_path / "b")
+    rid = _write(src)
+    (src.path_for("result", rid).parent / f"{rid}.metrics.csv").write_text("step\n1\n")
+    result = CliRunner().invoke(app, ["registry", "cp", rid, "res-shipped-v1", "--to", str(tmp_path / "b"),
+                                      "--registry", str(tmp_path / "a")])
+    assert result.exit_code == 0, result.output
+    e = dst.resolve("res-shipped-v1")
+    assert e.inputs == ["ds-x"] and e.meta["late"] == "yes"
+    assert (dst.folder("result") / "res-shipped-v1.metrics.csv").read_text() == "step\n1\n"
+    again = CliRunner().invoke(app, ["registry", "cp", rid, "res-shipped-v1", "--to", str(tmp_path / "b"),
+                                     "--registry", str(tmp_path / "a")])
+    assert again.exit_code == 2 and "already exists" in again.output

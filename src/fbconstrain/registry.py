@@ -282,6 +282,34 @@ class Registry:
         entries = self.list(kind, domain, where)
         return entries[-1] if entries else None
 
+    def copy(self, ref: str, new_id: str, into: "Registry | None" = None) -> Entry:
+        """Copy an object under a new id (optionally into another registry), atomically; side files follow."""
+        import shutil
+
+        entry = self.resolve(ref)
+        dest = into or self
+        if not _ID_RE.match(new_id):
+            raise RegistryError(f"invalid object id {new_id!r}")
+        final = dest.path_for(entry.kind, new_id)
+        if final.exists():
+            raise RegistryError(f"{entry.kind} {new_id} already exists in {dest.root}")
+        final.parent.mkdir(parents=True, exist_ok=True)
+        tmp = final.parent / f"{TMP_PREFIX}{new_id}-{os.getpid()}-{secrets.token_hex(3)}.h5"
+        try:
+            shutil.copyfile(entry.path, tmp)
+            with h5py.File(tmp, "a") as f:
+                f.attrs["id"] = new_id
+                f.attrs["inputs"] = _json_attr(entry.inputs)
+            os.replace(tmp, final)
+        except BaseException:
+            with contextlib.suppress(FileNotFoundError):
+                tmp.unlink()
+            raise
+        for side in entry.path.parent.glob(f"{entry.id}.*"):
+            if side.suffix != ".h5":
+                shutil.copyfile(side, final.parent / (new_id + side.name[len(entry.id):]))
+        return read_header(final)
+
     def stale_temporaries(self) -> list[Path]:
         """Temporary files left by writers that were killed mid-write (never listed as objects)."""
         return sorted(p for k in KINDS if self.folder(k).is_dir() for p in self.folder(k).glob(f"{TMP_PREFIX}*"))

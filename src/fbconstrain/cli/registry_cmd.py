@@ -118,6 +118,23 @@ def rm_cmd(
         out_console.print(f"removed {entry.kind} {entry.id}")
 
 
+@registry_app.command("cp")
+@handle_errors
+def cp_cmd(
+    ref: str = typer.Argument(..., help="Object id to copy."),
+    new_id: str = typer.Argument(..., help="Id of the copy (letters, digits, '-', '_', '.')."),
+    to: Optional[Path] = typer.Option(None, "--to", help="Registry root to copy into (default: the same registry)."),
+    registry: Optional[Path] = RegistryOpt,
+    as_json: bool = JsonOpt,
+) -> None:
+    """Copy an object under a new id, e.g. to publish a model into another registry; provenance is kept."""
+    entry = Registry(registry).copy(ref, new_id, Registry(to) if to else None)
+    if as_json:
+        emit_json({"id": entry.id, "kind": entry.kind, "path": str(entry.path), "copied_from": ref})
+    else:
+        out_console.print(f"copied {entry.kind} {ref} → {entry.id} ({entry.path})")
+
+
 @registry_app.command("clean")
 @handle_errors
 def clean_cmd(registry: Optional[Path] = RegistryOpt, as_json: bool = JsonOpt) -> None:
