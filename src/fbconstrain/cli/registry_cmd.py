@@ -124,11 +124,14 @@ def cp_cmd(
     ref: str = typer.Argument(..., help="Object id to copy."),
     new_id: str = typer.Argument(..., help="Id of the copy (letters, digits, '-', '_', '.')."),
     to: Optional[Path] = typer.Option(None, "--to", help="Registry root to copy into (default: the same registry)."),
+    slim: bool = typer.Option(False, "--slim", help="Models: leave out the optimizer, target networks and RNG "
+                              "state (a release that evaluates and calibrates but cannot be resumed)."),
     registry: Optional[Path] = RegistryOpt,
     as_json: bool = JsonOpt,
 ) -> None:
     """Copy an object under a new id, e.g. to publish a model into another registry; provenance is kept."""
-    entry = Registry(registry).copy(ref, new_id, Registry(to) if to else None)
+    drop = ("optimizer", "target_forward", "target_backward", "rng") if slim else ()
+    entry = Registry(registry).copy(ref, new_id, Registry(to) if to else None, drop=drop)
     if as_json:
         emit_json({"id": entry.id, "kind": entry.kind, "path": str(entry.path), "copied_from": ref})
     else:
