@@ -67,7 +67,7 @@ def orthonormality_loss(b: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
 
 
 def smoothed_action(mean: torch.Tensor, eps: torch.Tensor, std: float, clip: float) -> torch.Tensor:
-    """Policy smoothing: clamp(π(s, z) + clamp(σ·ε, −c, c), −1, 1) for given ε ~ N(0, I) (Table 3: σ 0.2, c 0.3).
+    """Policy smoothing: clamp(π(s, z) + clamp(σ·ε, −c, c), −1, 1), ε ~ N(0, I) given (Table 3: σ 0.2, c 0.3).
 
     The noise is drawn by the caller (from the run's generator), which keeps this function pure.
     """

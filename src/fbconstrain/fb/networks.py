@@ -7,6 +7,8 @@ Structure (the one public FB code for the paper's model uses, Jeen et al. 2024):
 - B: a ReLU MLP of s' whose output is projected to the sphere of radius √d (DESIGN B2).
 - Actor: embeddings of s and of (s, z), concatenated, then a trunk whose first layer is followed by
   LayerNorm and tanh, ReLU after the others, and a tanh on the output: a deterministic policy in [−1, 1].
+- ``layer_norm=True`` also puts LayerNorm + tanh after the first layer of every embedding MLP and of B,
+  as the original FB code of Touati et al. does (Jeen et al.'s code, hence ``paper``, does not).
 
 Every ``forward`` takes ``detach_params``: with it the layers read detached views of their weights, so a
 loss can send gradients *through* a network to its inputs without producing gradients for its weights
@@ -73,40 +75,36 @@ class MLP(nn.Module):
 class EnsembleHeads(nn.Module):
     """K ReLU MLP heads on one shared input, computed together: (N, in) → (K, N, out).
 
-    Layer 0 of all heads is a single (in → K·h₀) matmul; deeper layers are ``baddbmm`` over the head axis,
-    so the ensemble costs the same number of kernel calls as one head. Initialised like ``nn.Linear``
-    (uniform ±1/√fan_in for weights and biases), i.e. like K independent heads.
+    Every layer is one ``baddbmm`` over the head axis (the shared input is broadcast, not copied, for the
+    first), so the ensemble costs the kernel calls of one head and keeps (K, N, ·) activations contiguous.
+    Weights are stored (K, fan_in, fan_out) and initialised like ``nn.Linear`` (uniform ±1/√fan_in for
+    weights and biases), i.e. like K independent heads.
     """
 
     def __init__(self, in_dim: int, hidden: Sequence[int], out_dim: int, heads: int = 2):
         super().__init__()
         self.heads = heads
-        dims = [in_dim, *hidden, out_dim]
-        self.h0 = dims[1]
-        self.w0 = nn.Parameter(torch.empty(heads * dims[1], in_dim))
-        self.b0 = nn.Parameter(torch.empty(heads * dims[1]))
+        self.dims = [in_dim, *hidden, out_dim]
         self.ws = nn.ParameterList(
-            nn.Parameter(torch.empty(heads, a, b)) for a, b in zip(dims[1:-1], dims[2:])
+            nn.Parameter(torch.empty(heads, a, b)) for a, b in zip(self.dims[:-1], self.dims[1:])
         )
-        self.bs = nn.ParameterList(nn.Parameter(torch.empty(heads, 1, b)) for b in dims[2:])
-        self.reset_parameters(dims)
+        self.bs = nn.ParameterList(nn.Parameter(torch.empty(heads, 1, b)) for b in self.dims[1:])
+        self.reset_parameters()
 
     @torch.no_grad()
-    def reset_parameters(self, dims: list[int]) -> None:
-        bound = 1.0 / math.sqrt(dims[0])
-        self.w0.uniform_(-bound, bound)
-        self.b0.uniform_(-bound, bound)
-        for w, b, fan_in in zip(self.ws, self.bs, dims[1:-1]):
+    def reset_parameters(self) -> None:
+        for w, b, fan_in in zip(self.ws, self.bs, self.dims[:-1]):
             bound = 1.0 / math.sqrt(fan_in)
             w.uniform_(-bound, bound)
             b.uniform_(-bound, bound)
 
     def forward(self, x: torch.Tensor, detach_params: bool = False) -> torch.Tensor:
-        n = x.shape[0]
-        h = fn.linear(x, _w(self.w0, detach_params), _w(self.b0, detach_params))  # (N, K·h₀)
-        h = h.view(n, self.heads, self.h0).transpose(0, 1)  # (K, N, h₀)
-        for w, b in zip(self.ws, self.bs):
-            h = torch.baddbmm(_w(b, detach_params), torch.relu(h), _w(w, detach_params))
+        h = x.unsqueeze(0).expand(self.heads, -1, -1)  # (K, N, in), a broadcast view
+        last = len(self.ws) - 1
+        for i, (w, b) in enumerate(zip(self.ws, self.bs)):
+            h = torch.baddbmm(_w(b, detach_params), h, _w(w, detach_params))
+            if i < last:
+                h = torch.relu(h)
         return h
 
 
@@ -122,10 +120,11 @@ class ForwardNet(nn.Module):
         embed_dim: int,
         forward_hidden: Sequence[int],
         heads: int = 2,
+        layer_norm: bool = False,
     ):
         super().__init__()
-        self.embed_sa = MLP(obs_dim + act_dim, preprocessor_hidden, embed_dim, out_relu=True)
-        self.embed_sz = MLP(obs_dim + d, preprocessor_hidden, embed_dim, out_relu=True)
+        self.embed_sa = MLP(obs_dim + act_dim, preprocessor_hidden, embed_dim, first_norm=layer_norm, out_relu=True)
+        self.embed_sz = MLP(obs_dim + d, preprocessor_hidden, embed_dim, first_norm=layer_norm, out_relu=True)
         self.heads = EnsembleHeads(2 * embed_dim, forward_hidden, d, heads)
 
     def forward(
@@ -139,10 +138,10 @@ class ForwardNet(nn.Module):
 class BackwardNet(nn.Module):
     """B(s') → (N, d) on the sphere of radius √d (DESIGN B2: B ends with a projection to norm √d)."""
 
-    def __init__(self, obs_dim: int, d: int, hidden: Sequence[int]):
+    def __init__(self, obs_dim: int, d: int, hidden: Sequence[int], layer_norm: bool = False):
         super().__init__()
         self.d = d
-        self.mlp = MLP(obs_dim, hidden, d)
+        self.mlp = MLP(obs_dim, hidden, d, first_norm=layer_norm)
 
     def forward(self, obs: torch.Tensor, detach_params: bool = False) -> torch.Tensor:
         return project_sphere(self.mlp(obs, detach_params), self.d)
@@ -159,10 +158,11 @@ class Actor(nn.Module):
         preprocessor_hidden: Sequence[int],
         embed_dim: int,
         actor_hidden: Sequence[int],
+        layer_norm: bool = False,
     ):
         super().__init__()
-        self.embed_s = MLP(obs_dim, preprocessor_hidden, embed_dim, out_relu=True)
-        self.embed_sz = MLP(obs_dim + d, preprocessor_hidden, embed_dim, out_relu=True)
+        self.embed_s = MLP(obs_dim, preprocessor_hidden, embed_dim, first_norm=layer_norm, out_relu=True)
+        self.embed_sz = MLP(obs_dim + d, preprocessor_hidden, embed_dim, first_norm=layer_norm, out_relu=True)
         self.trunk = MLP(2 * embed_dim, actor_hidden, act_dim, first_norm=True)
 
     def forward(self, obs: torch.Tensor, z: torch.Tensor, detach_params: bool = False) -> torch.Tensor:
@@ -188,6 +188,7 @@ class FBModel(nn.Module):
         backward_hidden: Sequence[int] = (256, 256, 256),
         actor_hidden: Sequence[int] = (1024, 1024),
         heads: int = 2,
+        layer_norm: bool = False,
     ):
         super().__init__()
         self.d = int(d)
@@ -204,10 +205,13 @@ class FBModel(nn.Module):
             "backward_hidden": [int(h) for h in backward_hidden],
             "actor_hidden": [int(h) for h in actor_hidden],
             "heads": self.heads,
+            "layer_norm": bool(layer_norm),
         }
-        self.forward_net = ForwardNet(obs_dim, act_dim, d, preprocessor_hidden, embed_dim, forward_hidden, heads)
-        self.backward_net = BackwardNet(obs_dim, d, backward_hidden)
-        self.actor = Actor(obs_dim, act_dim, d, preprocessor_hidden, embed_dim, actor_hidden)
+        self.forward_net = ForwardNet(
+            obs_dim, act_dim, d, preprocessor_hidden, embed_dim, forward_hidden, heads, layer_norm
+        )
+        self.backward_net = BackwardNet(obs_dim, d, backward_hidden, layer_norm)
+        self.actor = Actor(obs_dim, act_dim, d, preprocessor_hidden, embed_dim, actor_hidden, layer_norm)
 
     @classmethod
     def from_arch(cls, arch: dict) -> "FBModel":
@@ -234,6 +238,8 @@ class FBModel(nn.Module):
     def forward_heads(self, obs: torch.Tensor, action: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
         """F(s, a, z) of every head, (H, N, d)."""
         return self.forward_net(obs, action, self._rows(z, obs))
+
+    forward = forward_heads  # ``model(obs, action, z)`` gives the per-head F
 
     @staticmethod
     def _rows(z: torch.Tensor, obs: torch.Tensor) -> torch.Tensor:

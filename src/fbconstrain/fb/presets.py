@@ -52,11 +52,16 @@ def paper(domain: str | None) -> dict[str, Any]:
 
 
 def cpu(domain: str | None) -> dict[str, Any]:
-    """Narrow networks (256 wide), batch 512 and 100k steps: fits 2 CPU cores in well under an hour.
+    """Networks 256 wide, batch 256, 100k steps, LayerNorm + tanh first layers: ≈ 40 min on 2 idle CPU cores.
 
-    Same method and the Table 3 optimiser/target settings; only the widths and the step count shrink.
-    A wide batch keeps many negatives in the off-diagonal term of the measure loss (N(N−1) pairs) for little
-    cost at this width; DESIGN B2's probe (256 wide, batch 256) reached the near maze goal in 100k steps.
+    Same method and the Table 3 optimiser, target and smoothing settings; widths, batch and step count
+    shrink (the size of DESIGN B2's probe; ≈ 40 updates/s measured with 2 threads, 43 in the benchmark).
+    A batch of 512 would halve the speed (≈ 21 updates/s): 100k steps would no longer fit in an hour.
+
+    ``layer_norm`` (as in Touati et al.'s FB code) because without it this size diverged on a 300k-transition
+    maze dataset (random actions held 1–40 steps, uniform starts): the off-diagonal measure loss grew from
+    ≈ 470 at 11k steps to 11,300 at 24k and the orthonormality loss from 100 to 1,080, while with it the
+    orthonormality loss stayed below 45 and Q levelled off (≈ 188) over the same 24k steps.
     """
     maze = _is_maze(domain)
     out = paper(domain)
@@ -68,7 +73,8 @@ def cpu(domain: str | None) -> dict[str, Any]:
         forward_hidden=(256, 256),
         backward_hidden=(256, 256, 256),
         actor_hidden=(256, 256),
-        batch_size=512,
+        layer_norm=True,
+        batch_size=256,
         steps=100_000,
         log_every=1000,
         save_every=10_000,

@@ -20,7 +20,7 @@ from fbconstrain.fb.presets import PRESETS, preset_values
 Hidden = tuple[int, ...]
 
 #: Fields that may change when a run is resumed (they do not change the trained function).
-RESUMABLE_FIELDS = ("steps", "log_every", "save_every", "device")
+RESUMABLE_FIELDS = ("steps", "log_every", "save_every", "device", "sample_rows")
 
 
 class PretrainSpec(BaseModel):
@@ -35,6 +35,7 @@ class PretrainSpec(BaseModel):
     forward_hidden: Hidden = Field((1024, 1024), description="Hidden widths of each of the 2 F heads.")
     backward_hidden: Hidden = Field((256, 256, 256), description="Hidden widths of B.")
     actor_hidden: Hidden = Field((1024, 1024), description="Hidden widths of the actor trunk.")
+    layer_norm: bool = Field(False, description="LayerNorm + tanh after the first layer of the embeddings and B.")
     batch_size: int = Field(512, ge=2, le=65536, description="Transitions per update (≥ 2: the loss needs i ≠ j).")
     lr: float = Field(1e-4, gt=0, le=1.0, description="Adam learning rate of F and B.")
     actor_lr: float = Field(1e-4, gt=0, le=1.0, description="Adam learning rate of the actor.")
@@ -44,13 +45,18 @@ class PretrainSpec(BaseModel):
     noise_clip: float = Field(0.3, ge=0, le=1, description="Clip of the policy smoothing noise.")
     ortho_coef: float = Field(1.0, ge=0, le=1000, description="Weight of B's orthonormality regulariser.")
     z_mix_ratio: float = Field(0.5, ge=0, le=1, description="Share of training z's taken from B of batch states.")
-    grad_clip: float = Field(1.0, ge=0, description="Clamp every gradient element to ±grad_clip (0: off), as public FB code.")
+    grad_clip: float = Field(1.0, ge=0, description="Clamp each gradient element to ±grad_clip (0: off).")
     steps: int = Field(1_000_000, ge=1, le=1_000_000_000, description="Gradient steps in total.")
     log_every: int = Field(1000, ge=1, description="Steps between metric rows.")
     save_every: int = Field(10_000, ge=1, description="Steps between checkpoints.")
+    sample_rows: int = Field(50_000, ge=0, le=10_000_000, description="Transitions (next_obs, action, physics) "
+                             "kept in the checkpoint for reward inference without the dataset (0: none).")
     seed: int = Field(0, ge=0, le=2**32 - 1, description="Seed of torch (init) and of the batch/noise generator.")
     device: Literal["auto", "cpu", "cuda"] = Field("auto", description="auto: CUDA when present.")
-    precision: Literal["fp32", "bf16"] = Field("fp32", description="bf16: autocast matmuls (weights stay fp32).")
+    precision: Literal["fp32", "tf32", "bf16"] = Field(
+        "fp32", description="fp32: exact; tf32: fp32 matmuls on TF32 tensor cores (CUDA; no effect on CPU); "
+        "bf16: autocast the network matmuls to bfloat16 (weights, optimiser and losses stay fp32)."
+    )
     compile: bool = Field(False, description="Wrap the update in torch.compile (measure before using).")
 
     @field_validator("preprocessor_hidden", "forward_hidden", "backward_hidden", "actor_hidden", mode="before")
@@ -87,6 +93,7 @@ class PretrainSpec(BaseModel):
             "backward_hidden": list(self.backward_hidden),
             "actor_hidden": list(self.actor_hidden),
             "heads": 2,
+            "layer_norm": self.layer_norm,
         }
 
     def record(self) -> dict[str, Any]:

@@ -1,0 +1,142 @@
+"""Updates/s of FB pretraining: ``FBAgent`` vs the plain eager baseline, same architecture and batch.
+
+    python benchmarks/pretrain_throughput.py                      # paper + cpu presets, maze dims, 2 threads
+    python benchmarks/pretrain_throughput.py --presets paper --seconds 5 --device cuda
+    python benchmarks/pretrain_throughput.py --bf16 --compile     # also time bf16 autocast / torch.compile
+
+Each configuration runs a short warm-up, then as many updates as fit in ``--seconds`` (at least 3), on
+random transitions of the domain's dimensions already on the device. Prints one row per run and the
+ratio ours / baseline per preset. Keep runs short: the machines are shared.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from baseline_fb import BaselineFB  # noqa: E402
+
+from fbconstrain.fb.agent import DeviceData, FBAgent  # noqa: E402
+from fbconstrain.fb.networks import FBModel  # noqa: E402
+from fbconstrain.fb.spec import resolve_spec  # noqa: E402
+
+DIMS = {"point_mass_maze": (4, 2), "walker": (24, 6), "quadruped": (78, 12)}
+
+
+def _sync(device: torch.device) -> None:
+    if device.type == "cuda":
+        torch.cuda.synchronize()
+
+
+def _time(step, device: torch.device, seconds: float) -> tuple[float, float]:
+    """(updates per wall second, updates per CPU second of this process ÷ threads) over ≈ ``seconds``.
+
+    The second figure is what the run would get on otherwise idle cores: it does not count time the
+    process waited for a core that another user of the machine held.
+    """
+    _sync(device)
+    n, t0, c0 = 0, time.perf_counter(), time.process_time()
+    while True:
+        step()
+        n += 1
+        if n >= 3:
+            _sync(device)
+            if time.perf_counter() - t0 >= seconds:
+                break
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    return n / wall, n / max(cpu / torch.get_num_threads(), 1e-9)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--presets", default="paper,cpu", help="comma-separated presets (default paper,cpu)")
+    ap.add_argument("--domain", default="point_mass_maze", choices=sorted(DIMS))
+    ap.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
+    ap.add_argument("--threads", type=int, default=2, help="torch CPU threads (default 2)")
+    ap.add_argument("--seconds", type=float, default=6.0, help="timed seconds per implementation (default 6)")
+    ap.add_argument("--rounds", type=int, default=3, help="interleaved timing rounds (default 3)")
+    ap.add_argument("--warmup", type=int, default=2, help="untimed updates per implementation (default 2)")
+    ap.add_argument("--bf16", action="store_true", help="also time FBAgent with bf16 autocast")
+    ap.add_argument("--compile", action="store_true", help="also time FBAgent with torch.compile")
+    ap.add_argument("--no-baseline", action="store_true", help="skip the plain baseline")
+    ap.add_argument("--json", action="store_true", help="print one JSON object at the end")
+    args = ap.parse_args()
+
+    torch.set_num_threads(args.threads)
+    device = torch.device(args.device)
+    obs_dim, act_dim = DIMS[args.domain]
+    rows = 20_000
+    g = torch.Generator().manual_seed(0)
+    data = DeviceData(
+        torch.randn(rows, obs_dim, generator=g), torch.rand(rows, act_dim, generator=g) * 2 - 1,
+        torch.randn(rows, obs_dim, generator=g), torch.ones(rows), device,
+    )
+    results = []
+    print(f"device {device} threads {args.threads} domain {args.domain} (obs {obs_dim}, act {act_dim})", flush=True)
+    for preset in [p.strip() for p in args.presets.split(",") if p.strip()]:
+        spec = resolve_spec(args.domain, preset=preset, overrides={"device": args.device})
+        arch = spec.arch(obs_dim, act_dim)
+        variants = [("fbc fp32", {})]
+        if args.bf16:
+            variants.append(("fbc bf16", {"precision": "bf16"}))
+        if args.compile:
+            variants.append(("fbc compile", {"compile": True}))
+        steps = {}
+        for name, change in variants:
+            s = spec.model_copy(update=change)
+            torch.manual_seed(0)
+            agent = FBAgent(FBModel.from_arch(arch), s, device)
+            steps[name] = (lambda a: (lambda: a.step(data)))(agent)
+        if not args.no_baseline:
+            torch.manual_seed(0)
+            base = BaselineFB(**arch, lr=spec.lr, gamma=spec.gamma, tau=spec.tau, device=args.device)
+
+            def base_step(base=base, spec=spec) -> None:
+                idx = torch.randint(0, rows, (spec.batch_size,), device=device)
+                b = data.batch(idx)
+                base.update(b.obs, b.action, b.next_obs, b.discount)
+
+            steps["baseline"] = base_step
+        # Warm up every implementation, then interleave short timed rounds so that load from other
+        # users of the machine hits all of them alike; report the median round.
+        for fn in steps.values():
+            for _ in range(args.warmup + (3 if args.compile else 0)):
+                fn()
+        rounds: dict[str, list[float]] = {name: [] for name in steps}
+        cpu_rounds: dict[str, list[float]] = {name: [] for name in steps}
+        for _ in range(args.rounds):
+            for name, fn in steps.items():
+                wall, cpu = _time(fn, device, args.seconds / args.rounds)
+                rounds[name].append(wall)
+                cpu_rounds[name].append(cpu)
+        per = {name: statistics.median(v) for name, v in rounds.items()}
+        for name, ups in per.items():
+            spread = ", ".join(f"{v:.2f}" for v in rounds[name])
+            cpu_ups = statistics.median(cpu_rounds[name])
+            extra = f", {cpu_ups:.2f} per CPU-s/thread" if device.type == "cpu" else ""
+            print(f"{preset:6s} {name:12s} {ups:9.2f} updates/s median (rounds: {spread}{extra}; batch "
+                  f"{spec.batch_size})", flush=True)
+            results.append({"preset": preset, "impl": name, "updates_per_s": ups, "rounds": rounds[name],
+                            "updates_per_cpu_s": cpu_ups, "batch": spec.batch_size})
+        if "baseline" in per:
+            for name, ups in per.items():
+                if name != "baseline":
+                    ratios = [a / b for a, b in zip(rounds[name], rounds["baseline"])]
+                    cpu_ratio = statistics.median(cpu_rounds[name]) / statistics.median(cpu_rounds["baseline"])
+                    extra = f"; by CPU time {cpu_ratio:.2f}x" if device.type == "cpu" else ""
+                    print(f"{preset:6s} ratio {name} / baseline = {ups / per['baseline']:.2f}x "
+                          f"(per round: {', '.join(f'{r:.2f}' for r in ratios)}{extra})", flush=True)
+    if args.json:
+        print(json.dumps({"device": str(device), "threads": args.threads, "domain": args.domain, "results": results}))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,255 @@
+"""FB checkpoints as registry objects of kind ``model`` (HDF5; no pickle, readable without torch).
+
+Layout inside the file (header attributes are the registry's: spec, seed, inputs = [dataset id], meta):
+
+- ``model/<name>``            online weights (state_dict of :class:`FBModel`), float32
+- ``target_forward/<name>``   F̄ weights;  ``target_backward/<name>``  B̄ weights
+- ``optimizer/state/<i>/<k>`` Adam moments and step per parameter; attribute ``param_groups`` (JSON)
+- ``rng/generator``           state of the batch/noise generator (attribute ``device``),
+  ``rng/torch_cpu``, ``rng/torch_cuda/<i>``, attribute ``numpy`` (JSON)
+- ``metrics/table``           (rows, columns) float64, attribute ``columns`` (JSON)
+- ``sample/{next_obs,action,next_physics}`` a seeded subset of the training data for reward inference
+
+``meta`` holds ``step``, ``steps``, ``arch`` (to rebuild the model), ``obs_dim``, ``act_dim``, ``d``,
+``device``, ``dataset``, ``seconds`` (training time so far), ``finished`` and ``final_metrics``.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from typing import Any, Mapping
+
+import h5py
+import numpy as np
+import torch
+
+from fbconstrain.errors import RegistryError
+from fbconstrain.fb.networks import FBModel
+from fbconstrain.registry import Entry, Registry
+
+
+# ---------------------------------------------------------------------------------------------- helpers
+def _to_numpy(t: torch.Tensor) -> np.ndarray:
+    return t.detach().to("cpu").contiguous().numpy()
+
+
+def _write_tensors(group: h5py.Group, tensors: Mapping[str, torch.Tensor]) -> None:
+    for name, t in tensors.items():
+        group.create_dataset(name, data=_to_numpy(t))
+
+
+def _read_tensors(group: h5py.Group) -> dict[str, torch.Tensor]:
+    return {name: torch.from_numpy(np.array(group[name])) for name in group}
+
+
+def _write_optimizer(group: h5py.Group, state: Mapping[str, Any]) -> None:
+    group.attrs["param_groups"] = json.dumps(state["param_groups"], default=_json_default)
+    st = group.create_group("state")
+    for pid, slots in state["state"].items():
+        g = st.create_group(str(pid))
+        for k, v in slots.items():
+            if isinstance(v, torch.Tensor):
+                g.create_dataset(k, data=_to_numpy(v))
+            else:
+                g.attrs[k] = json.dumps(v)
+
+
+def _read_optimizer(group: h5py.Group) -> dict[str, Any]:
+    groups = json.loads(group.attrs["param_groups"])
+    for g in groups:
+        if "betas" in g:
+            g["betas"] = tuple(g["betas"])
+    state: dict[int, dict[str, Any]] = {}
+    for pid, g in group["state"].items():
+        slots: dict[str, Any] = {k: torch.from_numpy(np.array(g[k])) for k in g}
+        slots.update({k: json.loads(v) for k, v in g.attrs.items()})
+        state[int(pid)] = slots
+    return {"state": state, "param_groups": groups}
+
+
+def _json_default(o: Any) -> Any:
+    if isinstance(o, torch.Tensor):
+        return o.item()
+    if isinstance(o, (np.generic,)):
+        return o.item()
+    if isinstance(o, tuple):
+        return list(o)
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+def _numpy_rng_state() -> dict[str, Any]:
+    kind, keys, pos, has_gauss, cached = np.random.get_state()
+    return {"kind": kind, "keys": keys.tolist(), "pos": int(pos), "has_gauss": int(has_gauss), "cached": float(cached)}
+
+
+def _set_numpy_rng_state(s: Mapping[str, Any]) -> None:
+    np.random.set_state((s["kind"], np.asarray(s["keys"], dtype=np.uint32), s["pos"], s["has_gauss"], s["cached"]))
+
+
+# ---------------------------------------------------------------------------------------------- writing
+def save_checkpoint(
+    registry: Registry,
+    model_id: str,
+    *,
+    agent_state: Mapping[str, Any],
+    generator_device: str,
+    domain: str,
+    spec: Mapping[str, Any],
+    seed: int,
+    dataset_id: str | None,
+    metrics_columns: list[str],
+    metrics_rows: list[list[float]],
+    meta: Mapping[str, Any],
+    sample: tuple[Any, int, int] | None = None,
+) -> Entry:
+    """Write (or atomically replace) checkpoint ``model_id``; returns its registry entry.
+
+    ``agent_state`` is :meth:`fbconstrain.fb.agent.FBAgent.state`. ``sample`` = (transitions, rows, seed)
+    stores a seeded subset of the training data (group ``sample``, see :mod:`fbconstrain.inference.samples`)
+    so that reward inference works without the dataset. The registry writes to a temporary file
+    and renames it over the old checkpoint only when complete, so a crash keeps the previous checkpoint.
+    """
+    with registry.create(
+        "model", domain=domain, spec=dict(spec), seed=seed, inputs=[dataset_id] if dataset_id else [],
+        meta=dict(meta), id=model_id, overwrite=True,
+    ) as w:
+        f = w.file
+        _write_tensors(f.create_group("model"), agent_state["model"])
+        _write_tensors(f.create_group("target_forward"), agent_state["target_forward"])
+        _write_tensors(f.create_group("target_backward"), agent_state["target_backward"])
+        _write_optimizer(f.create_group("optimizer"), agent_state["optimizer"])
+        rng = f.create_group("rng")
+        rng.create_dataset("generator", data=_to_numpy(agent_state["generator"]))
+        rng.attrs["device"] = generator_device
+        rng.create_dataset("torch_cpu", data=_to_numpy(torch.get_rng_state()))
+        if torch.cuda.is_available() and torch.cuda.is_initialized():
+            cg = rng.create_group("torch_cuda")
+            for i, s in enumerate(torch.cuda.get_rng_state_all()):
+                cg.create_dataset(str(i), data=_to_numpy(s))
+        rng.attrs["numpy"] = json.dumps(_numpy_rng_state())
+        mg = f.create_group("metrics")
+        table = np.asarray(metrics_rows, dtype=np.float64).reshape(len(metrics_rows), len(metrics_columns))
+        mg.create_dataset("table", data=table)
+        mg.attrs["columns"] = json.dumps(list(metrics_columns))
+        if sample is not None and sample[1] > 0:
+            from fbconstrain.inference.samples import write_sample
+
+            w.meta["sample_rows"] = write_sample(f, sample[0], sample[1], sample[2])
+    return registry.resolve(model_id, "model")
+
+
+# ---------------------------------------------------------------------------------------------- reading
+@dataclass
+class Checkpoint:
+    """A whole training checkpoint, read into CPU tensors."""
+
+    entry: Entry
+    arch: dict[str, Any]
+    state: dict[str, Any]
+    generator_device: str
+    metrics_columns: list[str]
+    metrics_rows: list[list[float]]
+    rng: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def step(self) -> int:
+        return int(self.entry.meta.get("step", 0))
+
+    def restore_global_rng(self) -> None:
+        """Restore torch (CPU, CUDA) and numpy global RNG states as they were at save time."""
+        if "torch_cpu" in self.rng:
+            torch.set_rng_state(self.rng["torch_cpu"])
+        if self.rng.get("torch_cuda") and torch.cuda.is_available():
+            states = self.rng["torch_cuda"]
+            if len(states) == torch.cuda.device_count():
+                torch.cuda.set_rng_state_all(states)
+        if self.rng.get("numpy"):
+            _set_numpy_rng_state(self.rng["numpy"])
+
+
+def _check_model_file(entry: Entry, f: h5py.File) -> dict[str, Any]:
+    arch = entry.meta.get("arch")
+    if not isinstance(arch, dict) or "model" not in f:
+        raise RegistryError(f"{entry.id}: not an FB checkpoint (no architecture or weights)")
+    return arch
+
+
+def load_checkpoint(registry: Registry, ref: str) -> Checkpoint:
+    """Read everything needed to resume training from checkpoint ``ref`` (an id or a path)."""
+    entry = registry.resolve(ref, "model")
+    try:
+        with h5py.File(entry.path, "r") as f:
+            arch = _check_model_file(entry, f)
+            needed = ("target_forward", "target_backward", "optimizer", "rng", "metrics")
+            missing = [k for k in needed if k not in f]
+            if missing:
+                raise RegistryError(f"{entry.id}: cannot resume, checkpoint lacks {', '.join(missing)}")
+            state = {
+                "model": _read_tensors(f["model"]),
+                "target_forward": _read_tensors(f["target_forward"]),
+                "target_backward": _read_tensors(f["target_backward"]),
+                "optimizer": _read_optimizer(f["optimizer"]),
+                "generator": torch.from_numpy(np.array(f["rng/generator"])),
+            }
+            rng: dict[str, Any] = {"torch_cpu": torch.from_numpy(np.array(f["rng/torch_cpu"]))}
+            if "torch_cuda" in f["rng"]:
+                g = f["rng/torch_cuda"]
+                rng["torch_cuda"] = [torch.from_numpy(np.array(g[k])) for k in sorted(g, key=int)]
+            if "numpy" in f["rng"].attrs:
+                rng["numpy"] = json.loads(f["rng"].attrs["numpy"])
+            columns = json.loads(f["metrics"].attrs["columns"])
+            rows = np.array(f["metrics/table"]).tolist()
+            gen_device = str(f["rng"].attrs.get("device", "cpu"))
+    except OSError as exc:
+        raise RegistryError(f"{entry.path}: cannot read checkpoint ({exc})") from None
+    return Checkpoint(entry, arch, state, gen_device, columns, rows, rng)
+
+
+def load_model(registry: Registry, ref: str, device: str | torch.device = "cpu") -> tuple[FBModel, Entry]:
+    """Load the online FB model of checkpoint ``ref`` in eval mode on ``device``, with its registry entry."""
+    entry = registry.resolve(ref, "model")
+    try:
+        with h5py.File(entry.path, "r") as f:
+            arch = _check_model_file(entry, f)
+            weights = _read_tensors(f["model"])
+    except OSError as exc:
+        raise RegistryError(f"{entry.path}: cannot read checkpoint ({exc})") from None
+    model = FBModel.from_arch(arch)
+    try:
+        model.load_state_dict(weights)
+    except RuntimeError as exc:
+        first = str(exc).splitlines()[0]
+        raise RegistryError(f"{entry.id}: weights do not match the stored architecture ({first})") from None
+    model.to(torch.device(device)).eval()
+    return model, entry
+
+
+def read_metrics(registry: Registry, ref: str) -> tuple[list[str], np.ndarray]:
+    """The metrics table of a checkpoint: (column names, (rows, columns) array)."""
+    entry = registry.resolve(ref, "model")
+    with h5py.File(entry.path, "r") as f:
+        if "metrics" not in f:
+            return [], np.zeros((0, 0))
+        return json.loads(f["metrics"].attrs["columns"]), np.array(f["metrics/table"])
+
+
+def export_model(registry: Registry, ref: str, *, new_id: str | None = None, target: Registry | None = None) -> Entry:
+    """Write a slim copy of checkpoint ``ref`` for release: online weights, metrics and the data sample only.
+
+    No target weights, optimiser or RNG state (about a quarter of the size; :func:`load_model` reads it,
+    resuming does not). Same domain, spec, seed and inputs; ``meta.exported_from`` names the source.
+    ``target`` is the registry to write into (default: the same one).
+    """
+    entry = registry.resolve(ref, "model")
+    out = target or registry
+    meta = dict(entry.meta, exported_from=entry.id, slim=True)
+    with h5py.File(entry.path, "r") as src:
+        _check_model_file(entry, src)
+        with out.create("model", domain=entry.domain, spec=entry.spec, seed=entry.seed, inputs=entry.inputs,
+                        meta=meta, id=new_id) as w:
+            for group in ("model", "metrics", "sample"):
+                if group in src:
+                    src.copy(src[group], w.file, name=group)
+            w_id = w.id
+    return out.resolve(w_id, "model")

@@ -1,0 +1,371 @@
+"""The FB pretraining loop: data on the device once, on-device batches, metrics, checkpoints, exact resume.
+
+The hot loop never reads a tensor back to the host: each step's metric vector is copied into a device
+buffer, and the buffer is read once per ``log_every`` steps (and at checkpoints). That read is where a
+non-finite loss is detected, with the exact step; training then stops with :class:`TrainingError` and
+the last good checkpoint stays as it is (a checkpoint is only written after its interval was checked and
+all weights are finite).
+
+Checkpoints (kind ``model``) are written at step 0, every ``save_every`` steps and at the end, each one
+replacing the previous atomically. With the same seed and device, a run interrupted and resumed from a
+checkpoint ends with exactly the same weights as an uninterrupted one (all randomness of the loop comes
+from one generator whose state is in the checkpoint).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+import torch
+
+from fbconstrain.errors import DataError, DomainMismatchError, RegistryError, SpecError, TrainingError
+from fbconstrain.fb.agent import METRIC_NAMES, DeviceData, FBAgent
+from fbconstrain.fb.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
+from fbconstrain.fb.networks import FBModel
+from fbconstrain.fb.spec import RESUMABLE_FIELDS, PretrainSpec, make_spec
+from fbconstrain.registry import Registry
+
+ProgressFn = Callable[[int, int, dict], None]
+COLUMNS = ["step", *METRIC_NAMES, "seconds", "updates_per_s"]
+PROGRESS_INTERVAL_S = 0.5
+
+
+@dataclass
+class TrainResult:
+    """What a training call did and produced."""
+
+    id: str | None
+    dataset: str | None
+    domain: str
+    steps: int
+    start_step: int
+    seconds: float
+    final_metrics: dict[str, float]
+    metrics: list[dict[str, float]]
+    device: str
+    spec: PretrainSpec
+    model: FBModel = field(repr=False)
+    agent: FBAgent = field(repr=False)
+
+    @property
+    def updates_per_s(self) -> float:
+        return (self.steps - self.start_step) / self.seconds if self.seconds > 0 else float("nan")
+
+    def summary(self) -> dict[str, Any]:
+        """JSON-ready summary (the CLI's ``--json`` object)."""
+        return {
+            "id": self.id,
+            "dataset": self.dataset,
+            "domain": self.domain,
+            "preset": self.spec.preset,
+            "steps": self.steps,
+            "start_step": self.start_step,
+            "seconds": round(self.seconds, 3),
+            "updates_per_s": round(self.updates_per_s, 3),
+            "device": self.device,
+            "final_metrics": self.final_metrics,
+        }
+
+
+def resolve_device(name: str) -> torch.device:
+    """``auto`` → CUDA when present, else CPU; ``cuda`` without a CUDA device is a :class:`SpecError`."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name == "cuda" and not torch.cuda.is_available():
+        raise SpecError("--device cuda was asked for, but no CUDA device is available (use --device cpu or auto)")
+    if name not in ("cpu", "cuda"):
+        raise SpecError(f"unknown device {name!r}; choose auto, cpu or cuda")
+    return torch.device(name)
+
+
+def _check_finite_data(data: Any) -> None:
+    for name in ("obs", "action", "next_obs", "discount"):
+        arr = np.asarray(getattr(data, name))
+        if arr.size and not np.isfinite(arr).all():
+            bad = int(np.flatnonzero(~np.isfinite(arr).reshape(arr.shape[0], -1).all(axis=1))[0])
+            raise DataError(f"dataset has non-finite values in {name} (first at transition {bad}); cannot train on it")
+
+
+def metrics_paths(registry: Registry, model_id: str) -> tuple[Path, Path]:
+    """The CSV and JSONL metric files written next to checkpoint ``model_id``."""
+    folder = registry.folder("model")
+    return folder / f"{model_id}.metrics.csv", folder / f"{model_id}.metrics.jsonl"
+
+
+def _write_side_files(registry: Registry, model_id: str, rows: list[list[float]]) -> None:
+    """Rewrite the CSV/JSONL metric files atomically (temporary file + rename)."""
+    csv_path, jsonl_path = metrics_paths(registry, model_id)
+    csv_path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = csv_path.with_name(f".{csv_path.name}.tmp")
+    with open(tmp, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(COLUMNS)
+        for r in rows:
+            w.writerow([int(r[0]), *(f"{v:.7g}" for v in r[1:])])
+    os.replace(tmp, csv_path)
+    tmp = jsonl_path.with_name(f".{jsonl_path.name}.tmp")
+    with open(tmp, "w") as fh:
+        for r in rows:
+            rec = {c: (int(v) if c == "step" else (v if math.isfinite(v) else None)) for c, v in zip(COLUMNS, r)}
+            fh.write(json.dumps(rec) + "\n")
+    os.replace(tmp, jsonl_path)
+
+
+def _row_dict(row: list[float]) -> dict[str, float]:
+    return {c: (int(v) if c == "step" else float(v)) for c, v in zip(COLUMNS, row)}
+
+
+def train(
+    data: Any,
+    spec: PretrainSpec,
+    *,
+    domain: str,
+    registry: Registry | None = None,
+    dataset_id: str | None = None,
+    model_id: str | None = None,
+    checkpoint: Checkpoint | None = None,
+    progress: ProgressFn | None = None,
+) -> TrainResult:
+    """Train an FB model on ``data`` (a ``Transitions``: obs, action, next_obs, discount arrays) for ``spec.steps``.
+
+    With a ``registry`` the run is checkpointed as model ``model_id`` (a new id if ``None``); with a
+    ``checkpoint`` it continues from that checkpoint's step. ``progress(done, total, info)`` is called about
+    twice a second and at every metric row. Raises :class:`TrainingError` on a non-finite loss.
+    """
+    device = resolve_device(spec.device)
+    _check_finite_data(data)
+    obs_dim = int(np.asarray(data.obs).shape[1])
+    act_dim = int(np.asarray(data.action).shape[1])
+    if len(data) < 1:
+        raise DataError("dataset has no transitions")
+    arch = spec.arch(obs_dim, act_dim)
+    dims = (obs_dim, act_dim)
+    if checkpoint is not None and (checkpoint.arch.get("obs_dim"), checkpoint.arch.get("act_dim")) != dims:
+        raise DataError(
+            f"dataset dimensions (obs {obs_dim}, act {act_dim}) do not match checkpoint "
+            f"{checkpoint.entry.id} (obs {checkpoint.arch.get('obs_dim')}, act {checkpoint.arch.get('act_dim')})"
+        )
+    if checkpoint is not None:
+        arch = dict(checkpoint.arch)
+
+    with torch.random.fork_rng(devices=[]):  # deterministic init without touching the caller's RNG
+        torch.manual_seed(int(spec.seed))
+        model = FBModel.from_arch(arch)
+    agent = FBAgent(model, spec, device)
+
+    start = 0
+    rows: list[list[float]] = []
+    seconds_before = 0.0
+    if checkpoint is not None:
+        same_device = checkpoint.generator_device == device.type
+        agent.load_state(checkpoint.state, restore_generator=same_device)
+        if not same_device:  # a CPU generator state cannot seed a CUDA generator: reseed deterministically
+            agent.generator.manual_seed(int(spec.seed) * 1_000_003 + checkpoint.step)
+        checkpoint.restore_global_rng()
+        start = checkpoint.step
+        rows = [list(r) for r in checkpoint.metrics_rows]
+        seconds_before = float(checkpoint.entry.meta.get("seconds", 0.0))
+
+    if registry is not None and model_id is None:
+        model_id = registry.new_id("model", domain)
+    total = spec.steps
+    dev_data = DeviceData.from_transitions(data, device)
+    last_saved = start
+
+    def save(step: int, train_seconds: float, finished: bool) -> None:
+        if registry is None or model_id is None:
+            return
+        if not agent.weights_finite():
+            raise TrainingError(
+                f"non-finite weights at step {step}; training stopped, last good checkpoint {model_id} "
+                f"is at step {last_saved}"
+            )
+        final = _row_dict(rows[-1]) if rows else {}
+        meta = {
+            "step": step,
+            "steps": total,
+            "arch": arch,
+            "obs_dim": obs_dim,
+            "act_dim": act_dim,
+            "d": arch["d"],
+            "device": device.type,
+            "dataset": dataset_id,
+            "seconds": round(train_seconds, 3),
+            "finished": finished,
+            "final_metrics": final,
+            "transitions": len(data),
+        }
+        save_checkpoint(
+            registry, model_id, agent_state=agent.state(), generator_device=device.type, domain=domain,
+            spec=spec.record(), seed=int(spec.seed), dataset_id=dataset_id, metrics_columns=COLUMNS,
+            metrics_rows=rows, meta=meta,
+            sample=(data, spec.sample_rows, int(spec.seed)) if hasattr(data, "next_physics") else None,
+        )
+
+    if registry is not None and checkpoint is None:
+        save(0, 0.0, False)
+
+    n_metrics = len(METRIC_NAMES)
+    buf = torch.zeros((max(1, min(spec.log_every, total - start)), n_metrics), device=device)
+    step = start
+    interval_start = start  # first step (exclusive) of the metric interval held in ``buf``
+    t0 = time.perf_counter()
+    t_interval = t0
+    next_report = t0 + PROGRESS_INTERVAL_S
+    info: dict[str, Any] = {}
+
+    def check_interval(upto: int) -> torch.Tensor:
+        vals = buf[: upto - interval_start].to("cpu")  # the only device → host read of an interval
+        finite = torch.isfinite(vals).all(dim=1)
+        if not bool(finite.all()):
+            first = int((~finite).nonzero()[0, 0]) + interval_start + 1
+            bad = ", ".join(f"{k}={v:.3g}" for k, v in zip(METRIC_NAMES, vals[first - interval_start - 1].tolist()))
+            where = (
+                f"last good checkpoint {model_id} is at step {last_saved}" if registry is not None
+                else "no checkpoint was written"
+            )
+            raise TrainingError(f"non-finite loss at step {first} ({bad}); training stopped, {where}")
+        return vals
+
+    while step < total:
+        metrics = agent.step(dev_data)
+        buf[step - interval_start].copy_(metrics)
+        step += 1
+        log_now = step % spec.log_every == 0 or step == total
+        save_now = step % spec.save_every == 0 or step == total
+        if log_now or save_now:
+            vals = check_interval(step)
+            if log_now:
+                now = time.perf_counter()
+                ups = (step - interval_start) / max(now - t_interval, 1e-9)
+                row = [float(step), *vals.mean(0).tolist(), seconds_before + now - t0, ups]
+                rows.append(row)
+                interval_start, t_interval = step, now
+                if registry is not None and model_id is not None:
+                    _write_side_files(registry, model_id, rows)
+                info = {"fb": row[1], "ortho": row[4], "actor": row[5], "q": row[6], "upd/s": ups}
+                if progress is not None:
+                    progress(step, total, dict(info))
+                    next_report = time.perf_counter() + PROGRESS_INTERVAL_S
+            if save_now:
+                save(step, seconds_before + time.perf_counter() - t0, step == total)
+                last_saved = step
+        if progress is not None and time.perf_counter() >= next_report:
+            progress(step, total, dict(info))
+            next_report = time.perf_counter() + PROGRESS_INTERVAL_S
+
+    seconds = time.perf_counter() - t0
+    model.eval()
+    return TrainResult(
+        id=model_id, dataset=dataset_id, domain=domain, steps=step, start_step=start, seconds=seconds,
+        final_metrics=_row_dict(rows[-1]) if rows else {}, metrics=[_row_dict(r) for r in rows],
+        device=device.type, spec=spec, model=model, agent=agent,
+    )
+
+
+# ------------------------------------------------------------------------------------ registry-level entry points
+def _domain(name: str) -> Any:
+    from fbconstrain.envs import get_domain
+
+    return get_domain(name)
+
+
+def find_dataset(registry: Registry, domain: str, dataset: str | None = None) -> Any:
+    """The dataset entry to train on: ``dataset`` if given (must be of ``domain``), else the domain's newest."""
+    from fbconstrain.data.dataset import latest_dataset
+
+    dom = _domain(domain)
+    if dataset is not None:
+        entry = registry.resolve(dataset, "dataset")
+        if entry.domain != dom.name:
+            raise DomainMismatchError(
+                f"dataset {entry.id} is of domain {entry.domain}, not {dom.name} (--domain {domain})"
+            )
+        return entry
+    entry = latest_dataset(registry, dom.name)
+    if entry is None:
+        raise DataError(
+            f"no {dom.short} dataset in registry {registry.root}; make one first with: "
+            f"fbc collect --domain {dom.short} (see fbc collect --help)"
+        )
+    return entry
+
+
+def pretrain(
+    registry: Registry,
+    domain: str,
+    spec: PretrainSpec,
+    *,
+    dataset: str | None = None,
+    model_id: str | None = None,
+    progress: ProgressFn | None = None,
+) -> TrainResult:
+    """``fbc pretrain``: train on the domain's newest dataset (or ``dataset``) and checkpoint into the registry."""
+    from fbconstrain.data.dataset import load_dataset
+
+    dom = _domain(domain)
+    entry = find_dataset(registry, domain, dataset)
+    resolve_device(spec.device)  # fail before loading data
+    ds = load_dataset(registry, entry.id)
+    return train(
+        ds.transitions(), spec, domain=dom.name, registry=registry, dataset_id=entry.id, model_id=model_id,
+        progress=progress,
+    )
+
+
+def resume_spec(checkpoint: Checkpoint, overrides: dict[str, Any] | None = None) -> PretrainSpec:
+    """The stored spec with the allowed resume overrides (steps, log_every, save_every, device) applied."""
+    changes = {k: v for k, v in (overrides or {}).items() if v is not None}
+    stored = dict(checkpoint.entry.spec)
+    refused = [k for k, v in changes.items() if k not in RESUMABLE_FIELDS and stored.get(k) != v]
+    if refused:
+        raise SpecError(
+            f"cannot change {', '.join(refused)} when resuming {checkpoint.entry.id}; "
+            f"only {', '.join(RESUMABLE_FIELDS)} may change (start a new run instead)"
+        )
+    spec = make_spec({**stored, **changes})
+    if checkpoint.step >= spec.steps:
+        raise SpecError(
+            f"model {checkpoint.entry.id} has already trained {checkpoint.step} of {spec.steps} steps; "
+            f"pass --steps N with N > {checkpoint.step} to train longer"
+        )
+    return spec
+
+
+def resume(
+    registry: Registry,
+    ref: str,
+    *,
+    overrides: dict[str, Any] | None = None,
+    progress: ProgressFn | None = None,
+) -> TrainResult:
+    """``fbc pretrain --resume ID``: continue a checkpointed run from its last checkpoint on its own dataset."""
+    from fbconstrain.data.dataset import load_dataset
+
+    ck = load_checkpoint(registry, ref)
+    spec = resume_spec(ck, overrides)
+    dataset_id = ck.entry.inputs[0] if ck.entry.inputs else None
+    if dataset_id is None:
+        raise RegistryError(f"model {ck.entry.id} records no dataset; cannot resume")
+    try:
+        ds = load_dataset(registry, dataset_id)
+    except RegistryError:
+        raise RegistryError(
+            f"dataset {dataset_id} of model {ck.entry.id} is not in registry {registry.root}; cannot resume"
+        ) from None
+    if ds.domain != ck.entry.domain:
+        raise DomainMismatchError(
+            f"dataset {dataset_id} is of domain {ds.domain}, model {ck.entry.id} of {ck.entry.domain}"
+        )
+    return train(
+        ds.transitions(), spec, domain=ck.entry.domain, registry=registry, dataset_id=dataset_id,
+        model_id=ck.entry.id, checkpoint=ck, progress=progress,
+    )

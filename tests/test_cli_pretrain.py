@@ -1,0 +1,137 @@
+"""`fbc pretrain`: JSON contract, resume through the CLI, bad inputs → one line, exit 2, nothing written."""
+
+import json
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from fbconstrain.cli.app import app
+from fbconstrain.data.dataset import create_dataset
+from fbconstrain.envs import flatten_obs, get_domain, make_env
+from fbconstrain.registry import Registry
+
+
+def _cli(args):
+    return CliRunner().invoke(app, args, env={"FBC_NO_PROGRESS": "1"})
+
+
+def _maze_dataset(reg: Registry, episodes: int = 2, length: int = 200) -> str:
+    """A small real maze dataset from random actions held for 1–20 steps."""
+    rng = np.random.default_rng(0)
+    env = make_env("maze_reach_top_left", 0)
+    with create_dataset(reg, "maze", episode_length=length, spec={"test": "cli"}, seed=0, meta={}) as (ds_id, w, _):
+        for _ in range(episodes):
+            ts = env.reset()
+            obs, act, phys = [flatten_obs(ts.observation)], [np.zeros(2, np.float32)], [env.physics.get_state()]
+            a, hold = np.zeros(2), 0
+            for _t in range(length):
+                if hold == 0:
+                    a, hold = rng.uniform(-1, 1, 2), int(rng.integers(1, 21))
+                hold -= 1
+                ts = env.step(a)
+                obs.append(flatten_obs(ts.observation))
+                act.append(a.astype(np.float32))
+                phys.append(env.physics.get_state())
+            w.append(np.stack(obs), np.stack(act), np.stack(phys), np.ones(length + 1, np.float32))
+    return ds_id
+
+
+def _walker_dataset(reg: Registry) -> str:
+    """A walker-shaped dataset (content irrelevant: it only has to be of another domain)."""
+    spec = get_domain("walker")
+    rng = np.random.default_rng(1)
+    with create_dataset(reg, "walker", episode_length=5, spec={}, seed=0, meta={}) as (ds_id, w, _):
+        w.append(rng.normal(size=(6, spec.obs_dim)).astype(np.float32), rng.uniform(-1, 1, (6, spec.act_dim)).astype(
+            np.float32), rng.normal(size=(6, spec.state_dim)), np.ones(6, np.float32))
+    return ds_id
+
+
+@pytest.fixture(scope="module")
+def root(tmp_path_factory):
+    path = tmp_path_factory.mktemp("clireg")
+    reg = Registry(path)
+    _maze_dataset(reg)
+    _walker_dataset(reg)
+    return str(path)
+
+
+def test_pretrain_json_then_resume(root):
+    res = _cli(["pretrain", "--domain", "maze", "--preset", "tiny", "--steps", "20", "--log-every", "5",
+                "--save-every", "10", "--seed", "2", "--device", "cpu", "--registry", root, "--json"])
+    assert res.exit_code == 0, res.output
+    out = json.loads(res.stdout)
+    assert res.stdout.strip().count("\n") == 0
+    assert out["id"].startswith("fb-maze-") and out["steps"] == 20 and out["seconds"] > 0
+    assert out["dataset"].startswith("ds-maze-") and out["preset"] == "tiny"
+    assert {"fb_loss", "fb_offdiag", "fb_diag", "ortho_loss", "actor_loss", "q_mean"} <= set(out["final_metrics"])
+    entry = Registry(root).resolve(out["id"], "model")
+    assert entry.spec["steps"] == 20 and entry.spec["seed"] == 2 and entry.inputs == [out["dataset"]]
+
+    more = _cli(["pretrain", "--resume", out["id"], "--steps", "30", "--registry", root, "--json"])
+    assert more.exit_code == 0, more.output
+    again = json.loads(more.stdout)
+    assert again["id"] == out["id"] and again["start_step"] == 20 and again["steps"] == 30
+
+    text = _cli(["pretrain", "--dataset", out["dataset"], "--preset", "tiny", "--steps", "5", "--registry", root])
+    assert text.exit_code == 0, text.output
+    assert "model fb-maze-" in text.stdout and "final metrics" in text.stdout
+
+
+def test_spec_file_is_used(root, tmp_path):
+    f = tmp_path / "run.toml"
+    f.write_text('preset = "tiny"\nsteps = 6\nlatent_dim = 4\nlog_every = 3\n')
+    res = _cli(["pretrain", "--domain", "maze", "--spec", str(f), "--layer-norm", "--registry", root, "--json"])
+    assert res.exit_code == 0, res.output
+    out = json.loads(res.stdout)
+    entry = Registry(root).resolve(out["id"], "model")
+    assert out["steps"] == 6 and entry.spec["latent_dim"] == 4 and entry.meta["d"] == 4
+    assert entry.spec["layer_norm"] and entry.meta["arch"]["layer_norm"]
+
+
+@pytest.mark.parametrize(
+    "args, words",
+    [
+        (["--domain", "mars"], ["mars"]),
+        (["--domain", "walker", "--steps", "0"], ["steps"]),
+        (["--domain", "maze", "--steps", "-3"], ["steps"]),
+        (["--domain", "maze", "--batch-size", "0"], ["batch_size"]),
+        (["--domain", "maze", "--gamma", "1.5"], ["gamma"]),
+        (["--domain", "maze", "--threads", "0"], ["--threads"]),
+        (["--domain", "maze", "--forward-hidden", "a,b"], ["forward_hidden"]),
+        (["--domain", "maze", "--dataset", "nope"], ["nope"]),
+        (["--domain", "quadruped"], ["no quadruped dataset", "fbc collect --domain quadruped"]),
+        (["--resume", "fb-maze-missing"], ["fb-maze-missing"]),
+        ([], ["--domain"]),
+    ],
+)
+def test_bad_inputs_one_line_exit_2_nothing_written(root, args, words):
+    reg = Registry(root)
+    before = {e.id for e in reg.list("model")}
+    res = _cli(["pretrain", "--preset", "tiny", *args, "--registry", root] if "--resume" not in args
+               else ["pretrain", *args, "--registry", root])
+    assert res.exit_code == 2, res.output
+    line = res.stderr.strip()
+    assert line.count("\n") == 0 and line.startswith("error:"), res.stderr
+    for w in words:
+        assert w in line
+    assert {e.id for e in reg.list("model")} == before and res.stdout == ""
+
+
+def test_dataset_of_another_domain_and_spec_typo(root, tmp_path):
+    reg = Registry(root)
+    walker = reg.list("dataset", domain="walker")[0].id
+    res = _cli(["pretrain", "--domain", "maze", "--dataset", walker, "--preset", "tiny", "--registry", root])
+    assert res.exit_code == 2 and "walker" in res.stderr and res.stderr.strip().count("\n") == 0
+    typo = tmp_path / "typo.toml"
+    typo.write_text("batch_sise = 8\n")
+    res = _cli(["pretrain", "--domain", "maze", "--spec", str(typo), "--registry", root])
+    assert res.exit_code == 2 and "batch_sise: unknown field" in res.stderr
+    assert res.stderr.strip().count("\n") == 0
+
+
+def test_no_dataset_names_the_collect_command(tmp_path):
+    res = _cli(["pretrain", "--domain", "maze", "--registry", str(tmp_path / "empty")])
+    assert res.exit_code == 2
+    assert "fbc collect --domain maze" in res.stderr and res.stderr.strip().count("\n") == 0
+    assert not (tmp_path / "empty").exists()

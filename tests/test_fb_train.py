@@ -1,0 +1,209 @@
+"""FB training loop: loss goes down, checkpoints and metrics, exact resume, non-finite loss handling, specs."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from fbconstrain.data.dataset import Transitions, create_dataset, load_dataset
+from fbconstrain.envs import flatten_obs, make_env
+from fbconstrain.errors import DataError, SpecError, TrainingError
+from fbconstrain.fb.checkpoint import load_checkpoint, load_model, read_metrics
+from fbconstrain.fb.spec import PretrainSpec, load_spec_file, make_spec, resolve_spec
+from fbconstrain.fb.train import COLUMNS, metrics_paths, pretrain, resume, train
+from fbconstrain.inference.model import LatentModel
+from fbconstrain.registry import Registry
+
+
+def maze_rollouts(reg: Registry, episodes: int = 4, length: int = 250, seed: int = 0) -> str:
+    """A small real maze dataset: random actions held for 1–20 steps, from the task's own resets."""
+    rng = np.random.default_rng(seed)
+    env = make_env("maze_reach_top_left", seed)
+    with create_dataset(reg, "maze", episode_length=length, spec={"test": "maze_rollouts"}, seed=seed,
+                        meta={"agent": "random-hold"}) as (ds_id, writer, _meta):
+        for _ in range(episodes):
+            ts = env.reset()
+            obs, act, phys = [flatten_obs(ts.observation)], [np.zeros(2, np.float32)], [env.physics.get_state()]
+            a, hold = np.zeros(2), 0
+            for _t in range(length):
+                if hold == 0:
+                    a, hold = rng.uniform(-1, 1, 2), int(rng.integers(1, 21))
+                hold -= 1
+                ts = env.step(a)
+                obs.append(flatten_obs(ts.observation))
+                act.append(a.astype(np.float32))
+                phys.append(env.physics.get_state())
+            writer.append(np.stack(obs), np.stack(act), np.stack(phys), np.ones(length + 1, np.float32))
+    return ds_id
+
+
+@pytest.fixture(scope="module")
+def reg(tmp_path_factory):
+    r = Registry(tmp_path_factory.mktemp("fbreg"))
+    maze_rollouts(r)
+    return r
+
+
+def tiny(**changes) -> PretrainSpec:
+    return resolve_spec("point_mass_maze", preset="tiny", overrides={"device": "cpu", **changes})
+
+
+def _states_equal(a: dict, b: dict) -> bool:
+    return a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+
+# ---------------------------------------------------------------------------------------------- specs
+def test_paper_preset_is_table_3():
+    s = resolve_spec("walker", preset="paper")
+    assert (s.latent_dim, s.gamma, s.batch_size, s.lr, s.actor_lr, s.tau) == (50, 0.98, 512, 1e-4, 1e-4, 0.01)
+    assert (s.policy_noise, s.noise_clip, s.steps) == (0.2, 0.3, 1_000_000)
+    assert s.forward_hidden == (1024, 1024) and s.backward_hidden == (256, 256, 256)
+    assert s.preprocessor_hidden == (1024, 1024) and s.ortho_coef == 1.0 and s.z_mix_ratio == 0.5
+    m = resolve_spec("point_mass_maze", preset="paper")
+    assert (m.latent_dim, m.gamma) == (100, 0.99)
+    c = resolve_spec("point_mass_maze", preset="cpu")
+    assert (c.latent_dim, c.gamma) == (100, 0.99) and c.preset == "cpu"
+
+
+def test_spec_precedence_and_validation(tmp_path):
+    f = tmp_path / "run.toml"
+    f.write_text('[pretrain]\nbatch_size = 64\nforward_hidden = [48, 48]\nlr = 0.003\n')
+    s = resolve_spec("walker", preset="tiny", spec_file=f, overrides={"lr": 0.01, "steps": None})
+    assert s.batch_size == 64 and s.forward_hidden == (48, 48) and s.lr == 0.01 and s.steps == 200
+    assert resolve_spec("walker", preset="tiny", overrides={"actor_hidden": "64,32"}).actor_hidden == (64, 32)
+    j = tmp_path / "run.json"
+    j.write_text(json.dumps({"preset": "tiny", "latent_dim": 4}))
+    assert resolve_spec("walker", spec_file=j).latent_dim == 4 and load_spec_file(j)["preset"] == "tiny"
+    bad = tmp_path / "typo.toml"
+    bad.write_text("batch_sise = 64\n")
+    with pytest.raises(SpecError, match="batch_sise: unknown field"):
+        resolve_spec("walker", preset="tiny", spec_file=bad)
+    for field, value in [("steps", 0), ("batch_size", -1), ("batch_size", 1), ("gamma", 1.0), ("lr", 0),
+                         ("forward_hidden", "0,4"), ("z_mix_ratio", 1.5)]:
+        with pytest.raises(SpecError, match=field):
+            resolve_spec("walker", preset="tiny", overrides={field: value})
+    with pytest.raises(SpecError, match="unknown preset"):
+        resolve_spec("walker", preset="huge")
+    assert make_spec(s.record()) == s  # the stored record round-trips
+
+
+# ---------------------------------------------------------------------------------------------- training
+def test_tiny_fb_lowers_its_loss_and_checkpoints_metrics(reg):
+    res = pretrain(reg, "maze", tiny(steps=200, log_every=50, save_every=100, seed=1))
+    rows = res.metrics
+    assert [r["step"] for r in rows] == [50, 100, 150, 200]
+    first, last = rows[0], rows[-1]
+    assert last["fb_loss"] < first["fb_loss"] and last["actor_loss"] < first["actor_loss"]
+    assert last["ortho_loss"] < first["ortho_loss"]
+    assert all(math.isfinite(v) for r in rows for v in r.values())
+    # checkpoint: header, weights, metrics table, side files
+    model, entry = load_model(reg, res.id)
+    assert isinstance(model, LatentModel) and not model.training and entry.kind == "model"
+    assert entry.meta["step"] == 200 and entry.meta["finished"] and entry.inputs == [res.dataset]
+    assert entry.domain == "point_mass_maze" and entry.spec["preset"] == "tiny" and entry.seed == 1
+    assert (entry.meta["obs_dim"], entry.meta["act_dim"], entry.meta["d"]) == (4, 2, 8)
+    for k, v in res.model.state_dict().items():
+        assert torch.equal(model.state_dict()[k], v)
+    cols, table = read_metrics(reg, res.id)
+    assert cols == COLUMNS and table.shape == (4, len(COLUMNS))
+    csv_path, jsonl_path = metrics_paths(reg, res.id)
+    lines = csv_path.read_text().splitlines()
+    assert lines[0].split(",") == COLUMNS and len(lines) == 5
+    recs = [json.loads(x) for x in jsonl_path.read_text().splitlines()]
+    assert recs[-1]["step"] == 200 and recs[-1]["fb_loss"] == pytest.approx(last["fb_loss"], rel=1e-6)
+    with torch.no_grad():
+        obs = torch.zeros(3, 4)
+        z = model.project(torch.ones(8))
+        assert model.policy(obs, z).shape == (3, 2)
+        assert torch.allclose(model.backward(obs).norm(dim=1), torch.full((3,), math.sqrt(8)), rtol=1e-5)
+    reg.rm(res.id)
+    assert not csv_path.exists() and not jsonl_path.exists()
+
+
+def test_interrupted_then_resumed_run_ends_with_exactly_the_same_weights(reg):
+    spec = tiny(steps=30, log_every=5, save_every=10, seed=3)
+    full = pretrain(reg, "maze", spec)
+
+    def interrupt(done, total, info):
+        if done >= 15:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        pretrain(reg, "maze", spec, model_id="fb-maze-interrupted", progress=interrupt)
+    assert reg.resolve("fb-maze-interrupted", "model").meta["step"] == 10
+    resumed = resume(reg, "fb-maze-interrupted")
+    assert resumed.start_step == 10 and resumed.steps == 30
+    a, b = load_checkpoint(reg, full.id), load_checkpoint(reg, "fb-maze-interrupted")
+    for part in ("model", "target_forward", "target_backward"):
+        assert _states_equal(a.state[part], b.state[part]), part
+    assert torch.equal(a.state["generator"], b.state["generator"])
+    for pid, slots in a.state["optimizer"]["state"].items():
+        assert _states_equal(slots, b.state["optimizer"]["state"][pid])
+    assert [r[0] for r in b.metrics_rows] == [5, 10, 15, 20, 25, 30]
+    # already finished: resuming needs more steps; other fields may not change
+    with pytest.raises(SpecError, match="already trained 30 of 30"):
+        resume(reg, "fb-maze-interrupted")
+    with pytest.raises(SpecError, match="cannot change lr"):
+        resume(reg, "fb-maze-interrupted", overrides={"lr": 0.5, "steps": 40})
+    longer = resume(reg, "fb-maze-interrupted", overrides={"steps": 35})
+    assert longer.steps == 35 and reg.resolve("fb-maze-interrupted", "model").meta["step"] == 35
+
+
+def test_non_finite_loss_names_the_step_and_keeps_last_good_checkpoint(reg):
+    ds = load_dataset(reg, reg.list("dataset")[0].id)
+    good = ds.transitions()
+    first = train(good, tiny(steps=10, log_every=5, save_every=5, seed=4), domain="point_mass_maze",
+                  registry=reg, dataset_id=ds.id, model_id="fb-maze-nan")
+    assert first.steps == 10
+    before = reg.resolve("fb-maze-nan", "model").path.read_bytes()
+    # Badly scaled data (finite, 1e25 in 3% of rows) blows the measure loss up to inf when first sampled.
+    bad_obs = good.obs.copy()
+    rows = np.random.default_rng(0).choice(len(good), size=len(good) * 3 // 100, replace=False)
+    bad_obs[rows] = 1e25
+    bad = Transitions(bad_obs, good.action, good.next_obs, good.discount, good.next_physics)
+    ck = load_checkpoint(reg, "fb-maze-nan")
+    with pytest.raises(TrainingError) as err:
+        train(bad, tiny(steps=200, log_every=1, save_every=2, seed=4), domain="point_mass_maze", registry=reg,
+              dataset_id=ds.id, model_id="fb-maze-nan", checkpoint=ck)
+    msg = str(err.value)
+    assert "non-finite loss at step" in msg and "\n" not in msg
+    step = int(msg.split("at step ")[1].split()[0])
+    kept = reg.resolve("fb-maze-nan", "model")
+    expect = max(10, (step - 1) // 2 * 2)  # last even step before the bad one (or the resume point)
+    assert 10 < step <= 200 and kept.meta["step"] == expect and f"at step {expect}" in msg
+    model, _ = load_model(reg, "fb-maze-nan")
+    assert all(torch.isfinite(p).all() for p in model.state_dict().values())
+    if expect == 10:
+        assert kept.path.read_bytes() == before
+
+
+def test_non_finite_data_is_refused(reg):
+    ds = load_dataset(reg, reg.list("dataset")[0].id)
+    t = ds.transitions()
+    obs = t.obs.copy()
+    obs[7, 1] = np.inf
+    with pytest.raises(DataError, match="non-finite values in obs .first at transition 7"):
+        train(Transitions(obs, t.action, t.next_obs, t.discount, t.next_physics), tiny(), domain="point_mass_maze")
+
+
+def test_checkpoint_keeps_a_data_sample_and_exports_slim(reg, tmp_path):
+    import h5py
+
+    from fbconstrain.errors import RegistryError
+    from fbconstrain.fb.checkpoint import export_model
+    from fbconstrain.inference.samples import SAMPLE_GROUP
+
+    res = pretrain(reg, "maze", tiny(steps=5, log_every=5, sample_rows=300))
+    with h5py.File(reg.resolve(res.id, "model").path, "r") as f:
+        assert f[SAMPLE_GROUP]["next_obs"].shape == (300, 4) and f[SAMPLE_GROUP]["next_physics"].shape == (300, 4)
+    release = Registry(tmp_path / "release")
+    slim = export_model(reg, res.id, new_id=res.id, target=release)
+    assert slim.meta["slim"] and slim.meta["exported_from"] == res.id and slim.inputs == [res.dataset]
+    assert slim.size_bytes < reg.resolve(res.id, "model").size_bytes
+    model, _ = load_model(release, res.id)
+    for k, v in res.model.state_dict().items():
+        assert torch.equal(model.state_dict()[k], v)
+    with pytest.raises(RegistryError, match="cannot resume"):
+        load_checkpoint(release, res.id)
