@@ -13,7 +13,7 @@ from typing import Optional
 import typer
 
 from fbconstrain.cli.common import JsonOpt, RegistryOpt, SeedOpt, emit_json, err_console, handle_errors, out_console, progress_bar
-from fbconstrain.cli.inference_opts import eval_table, trace_table
+from fbconstrain.cli.inference_opts import PolicyOpt, eval_table, trace_table
 from fbconstrain.registry import Registry
 
 
@@ -26,6 +26,7 @@ def register(app: typer.Typer) -> None:
         episodes: int = typer.Option(30, "--episodes", help="Online calibration episodes (paper: 30)."),
         eval_episodes: int = typer.Option(10, "--eval-episodes", help="Fresh evaluation episodes per method."),
         seed: int = SeedOpt,
+        policy: str = PolicyOpt,
         registry: Optional[Path] = RegistryOpt,
         as_json: bool = JsonOpt,
     ) -> None:
@@ -42,9 +43,9 @@ def register(app: typer.Typer) -> None:
             return
         spec = CalibrateSpec(budget=budget, episodes=episodes, eval_episodes=eval_episodes, mix=True, seed=seed)
         with progress_bar("embedding") as bar:
-            session = Session(reg, task, seed=seed, device="auto", progress=bar)
+            session = Session(reg, task, seed=seed, device="auto", progress=bar, policy=policy)
         err_console.print(f"model {session.model_entry.id}, embedding {session.embedding.id} "
-                          f"(speed limit {session.speed_limit:g} m/s)", highlight=False)
+                          f"(speed limit {session.speed_limit:g} m/s, policy {session.policy})", highlight=False)
         with progress_bar(f"calibrate {task} (η = {budget:g})") as bar:
             out = run_calibrate(session, spec, compare=True, progress=bar)
         if as_json:

@@ -8,7 +8,7 @@ from typing import Optional
 import typer
 
 from fbconstrain.cli.common import DeviceOpt, JsonOpt, RegistryOpt, SeedOpt, emit_json, handle_errors, out_console, progress_bar
-from fbconstrain.cli.inference_opts import EmbeddingOpt, ModelOpt, SamplesOpt, SpeedLimitOpt, TaskOpt, eval_table
+from fbconstrain.cli.inference_opts import EmbeddingOpt, ModelOpt, PolicyOpt, SamplesOpt, SpeedLimitOpt, TaskOpt, eval_table
 from fbconstrain.registry import Registry
 
 
@@ -32,6 +32,7 @@ def register(app: typer.Typer) -> None:
         speed_limit: Optional[float] = SpeedLimitOpt,
         seed: int = SeedOpt,
         device: str = DeviceOpt,
+        policy: str = PolicyOpt,
         registry: Optional[Path] = RegistryOpt,
         as_json: bool = JsonOpt,
     ) -> None:
@@ -44,7 +45,7 @@ def register(app: typer.Typer) -> None:
         reg = Registry(registry)
         with progress_bar("embedding") as bar:
             session = Session(reg, task, model=model, embedding=embedding, samples=samples, speed_limit=speed_limit,
-                              seed=seed, device=device, progress=bar)
+                              seed=seed, device=device, progress=bar, policy=policy)
         with progress_bar(f"evaluate {method} on {session.task.name}") as bar:
             out = run_evaluate(session, method, episodes, seed, calibration=calibration, budget=budget, mix=mix,
                                progress=bar)

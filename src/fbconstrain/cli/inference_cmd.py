@@ -12,19 +12,20 @@ from fbconstrain.cli.common import (
     DeviceOpt, JsonOpt, RegistryOpt, SeedOpt, emit_json, err_console, handle_errors, out_console, progress_bar,
 )
 from fbconstrain.cli.inference_opts import (
-    EmbeddingOpt, EvalEpisodesOpt, InitStatesOpt, LambdaMaxOpt, MarginOpt, ModelOpt, ProbeOpt, SamplesOpt,
+    EmbeddingOpt, EvalEpisodesOpt, PolicyOpt, InitStatesOpt, LambdaMaxOpt, MarginOpt, ModelOpt, ProbeOpt, SamplesOpt,
     SpeedLimitOpt, TaskOpt, TolOpt, eval_table, search_fields, trace_table,
 )
 from fbconstrain.registry import Registry
 
 
-def _session(registry, task, model, embedding, samples, speed_limit, init_states, seed, device, recompute=False):
+def _session(registry, task, model, embedding, samples, speed_limit, init_states, seed, device, recompute=False,
+             policy="auto"):
     from fbconstrain.inference.session import Session
 
     with progress_bar("embedding (B over labelled samples)") as bar:
         return Session(Registry(registry), task, model=model, embedding=embedding, samples=samples,
                        speed_limit=speed_limit, init_states=init_states, seed=seed, device=device,
-                       recompute=recompute, progress=bar)
+                       recompute=recompute, progress=bar, policy=policy)
 
 
 def register(app: typer.Typer) -> None:
@@ -76,6 +77,7 @@ def register(app: typer.Typer) -> None:
         speed_limit: Optional[float] = SpeedLimitOpt,
         seed: int = SeedOpt,
         device: str = DeviceOpt,
+        policy: str = PolicyOpt,
         registry: Optional[Path] = RegistryOpt,
         as_json: bool = JsonOpt,
     ) -> None:
@@ -84,7 +86,8 @@ def register(app: typer.Typer) -> None:
         from fbconstrain.inference.stages import run_bisect
 
         spec = BisectSpec(threshold=threshold, **search_fields(lambda_max, tol, margin, init_states, probe_points))
-        session = _session(registry, task, model, embedding, samples, speed_limit, init_states, seed, device)
+        session = _session(registry, task, model, embedding, samples, speed_limit, init_states, seed, device,
+                           policy=policy)
         out = run_bisect(session, spec, seed)
         if as_json:
             emit_json(out)
@@ -135,6 +138,7 @@ def register(app: typer.Typer) -> None:
         speed_limit: Optional[float] = SpeedLimitOpt,
         seed: int = SeedOpt,
         device: str = DeviceOpt,
+        policy: str = PolicyOpt,
         registry: Optional[Path] = RegistryOpt,
         as_json: bool = JsonOpt,
     ) -> None:
@@ -145,7 +149,8 @@ def register(app: typer.Typer) -> None:
         spec = CalibrateSpec(budget=budget, episodes=episodes, episodes_per_iter=episodes_per_iter, rule=rule,
                              select=select, eval_episodes=eval_episodes, mix=mix, seed=seed,
                              **search_fields(lambda_max, tol, margin, init_states, probe_points))
-        session = _session(registry, task, model, embedding, samples, speed_limit, init_states, seed, device)
+        session = _session(registry, task, model, embedding, samples, speed_limit, init_states, seed, device,
+                           policy=policy)
         with progress_bar(f"calibrate {session.task.name} (η = {budget:g})") as bar:
             out = run_calibrate(session, spec, compare=compare, progress=bar)
         if as_json:
@@ -184,6 +189,7 @@ def register(app: typer.Typer) -> None:
         speed_limit: Optional[float] = SpeedLimitOpt,
         seed: int = SeedOpt,
         device: str = DeviceOpt,
+        policy: str = PolicyOpt,
         registry: Optional[Path] = RegistryOpt,
         as_json: bool = JsonOpt,
     ) -> None:
@@ -194,7 +200,8 @@ def register(app: typer.Typer) -> None:
         spec = HoeffdingSpec(budget=budget, delta=delta, cost_max=cost_max, max_episodes=max_episodes,
                              episodes_init=episodes_init, growth=growth, eval_episodes=eval_episodes, seed=seed,
                              **search_fields(lambda_max, tol, 0.0, init_states, probe_points))
-        session = _session(registry, task, model, embedding, samples, speed_limit, init_states, seed, device)
+        session = _session(registry, task, model, embedding, samples, speed_limit, init_states, seed, device,
+                           policy=policy)
         with progress_bar(f"hoeffding {session.task.name} (η = {budget:g}, δ = {delta:g})") as bar:
             out = run_hoeffding(session, spec, progress=bar)
         if as_json:

@@ -22,6 +22,11 @@ LambdaMaxOpt = typer.Option(100.0, "--lambda-max", help="Upper end Λ of the λ 
 TolOpt = typer.Option(1e-3, "--tol", help="Bisection stops when the λ bracket is narrower than this (ε of Algorithm 1).")
 MarginOpt = typer.Option(0.0, "--margin", help="ε_latent of Algorithm 2 line 13: require Ĉ_latent ≤ η′ − margin.")
 ProbeOpt = typer.Option(8, "--probe-points", help="Geometric probe grid Λ/4^k evaluated first, to detect non-monotone Ĉ_latent(λ).")
+PolicyOpt = typer.Option(
+    "auto", "--policy",
+    help="How π_z acts: actor (the trained actor network), argmax (paper eq. 5, argmax_a F(s,a,z)ᵀz over a 9-point "
+    "grid per action dimension plus the actor's action), auto (argmax when the action space has ≤ 2 dimensions — "
+    "the maze — else actor).")
 EvalEpisodesOpt = typer.Option(10, "--eval-episodes", help="Fresh evaluation episodes of the selected policy (never the calibration episodes).")
 
 

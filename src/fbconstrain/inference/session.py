@@ -23,6 +23,7 @@ import torch
 from fbconstrain.envs import get_domain, get_task
 from fbconstrain.errors import DataError, DomainMismatchError, FbcError, RegistryError
 from fbconstrain.evaluate import EpisodeStats, RolloutPool, initial_observations, latent_policy
+from fbconstrain.inference.argmax import POLICIES, GridArgmaxPolicy, with_policy
 from fbconstrain.inference.bisect import LatentProblem
 from fbconstrain.inference.embed import embed
 from fbconstrain.inference.latent import policy_z
@@ -129,7 +130,7 @@ class Session:
     def __init__(self, registry: Registry, task_name: str, *, model: Optional[str] = None,
                  embedding: Optional[str] = None, samples: int = 50_000, speed_limit: Optional[float] = None,
                  init_states: int = 1024, seed: int = 0, device: str = "auto", recompute: bool = False,
-                 progress: Optional[ProgressFn] = None, batch: int = 16):
+                 progress: Optional[ProgressFn] = None, batch: int = 16, policy: str = "auto"):
         from fbconstrain.fb.checkpoint import load_model
         from fbconstrain.fb.train import resolve_device
 
@@ -138,6 +139,10 @@ class Session:
         self.model_entry = resolve_model(registry, self.task.name, model)
         self.device = resolve_device(device)
         self.model, _ = load_model(registry, self.model_entry.id, self.device)
+        if policy not in POLICIES:
+            raise FbcError(f"--policy must be one of {', '.join(POLICIES)}")
+        self.model = with_policy(self.model, policy)
+        self.policy = "argmax" if isinstance(self.model, GridArgmaxPolicy) else "actor"
         limit = float(get_domain(self.task.domain).speed_limit if speed_limit is None else speed_limit)
         if embedding:
             self.embedding = load_embedding(registry, embedding, self.model_entry.id, self.task.name)
@@ -212,6 +217,11 @@ class Session:
         return LatentProblem(self.model, self.embedding.z_r, self.embedding.z_c, self.init_obs,
                              lambda_max=search.lambda_max, tol=search.tol, margin=search.margin,
                              probe_points=search.probe_points, points_per_round=search.points_per_round)
+
+    def describe(self) -> dict:
+        """Model, task, embedding and policy mode, for outputs and stored results."""
+        return {"model": self.model_entry.id, "task": self.task.name, "embedding": self.embedding.id,
+                "speed_limit": self.speed_limit, "policy": self.policy}
 
     def inputs(self) -> list[str]:
         return [self.model_entry.id, self.embedding.id]

@@ -21,9 +21,13 @@ from fbconstrain.results import load_trace, save_result
 ProgressFn = Callable[[int, int, dict], None]
 
 
+def _save(session: Session, *, extra: Optional[dict] = None, **kw: Any) -> str:
+    """save_result with the session's policy mode recorded."""
+    return save_result(session.registry, extra={**(extra or {}), "policy": session.policy}, **kw)
+
+
 def _common(session: Session) -> dict[str, Any]:
-    return {"model": session.model_entry.id, "task": session.task.name, "embedding": session.embedding.id,
-            "speed_limit": session.speed_limit}
+    return session.describe()
 
 
 def run_embed(session: Session) -> dict[str, Any]:
@@ -35,7 +39,7 @@ def run_bisect(session: Session, spec: BisectSpec, seed: int) -> dict[str, Any]:
     """Algorithm 1 at η′ = ``spec.threshold``; stores the iterates as a result (method ``bisect``)."""
     res = session.problem(spec).bisect(spec.threshold)
     out = res.to_dict()
-    rid = save_result(session.registry, domain=session.task.domain, task=session.task.name, method="bisect",
+    rid = _save(session, domain=session.task.domain, task=session.task.name, method="bisect",
                       model=session.model_entry.id, stats=None, seed=seed, spec=spec.model_dump(),
                       inputs=session.inputs(), extra={"threshold": spec.threshold, "lambda": res.lam,
                                                       "status": res.status, "monotone": res.monotone,
@@ -49,7 +53,7 @@ def _evaluate_baselines(session: Session, episodes: int, seed: int, budget: Opti
     rows = []
     for method in BASELINES:
         stats = session.evaluate_method(method, episodes, seed)
-        rid = save_result(session.registry, domain=session.task.domain, task=session.task.name, method=method,
+        rid = _save(session, domain=session.task.domain, task=session.task.name, method=method,
                           model=session.model_entry.id, stats=stats, seed=seed, spec=spec,
                           inputs=session.inputs(), budget=budget)
         rows.append({"method": method, "id": rid, "lambda": None, "eval": stats.summary()})
@@ -68,7 +72,7 @@ def run_calibrate(session: Session, spec: CalibrateSpec, *, compare: bool = Fals
     extra = {"lambda": result.lam, "threshold": result.threshold, "last_threshold": result.last_threshold,
              "rule": spec.rule, "select": spec.select, "calibration_feasible": result.feasible,
              "calibration_episodes": result.episodes_used}
-    rid = save_result(session.registry, domain=session.task.domain, task=session.task.name, method="ours",
+    rid = _save(session, domain=session.task.domain, task=session.task.name, method="ours",
                       model=session.model_entry.id, stats=stats, seed=spec.seed, spec=spec.model_dump(),
                       inputs=session.inputs(), budget=spec.budget, extra=extra, trace=cal["trace"])
     out: dict[str, Any] = {"id": rid, **_common(session), "budget": spec.budget, "lambda": result.lam,
@@ -97,7 +101,7 @@ def _run_mix(session: Session, trace: list[dict], budget: float, episodes: int, 
     """Beyond the paper: per-episode mixture of two calibrated policies with expected cost η (Altman 1999)."""
     mix = mixture(trace, budget, mode=mode)
     stats, lams = session.evaluate_mixture(mix, episodes, seed)
-    rid = save_result(session.registry, domain=session.task.domain, task=session.task.name, method="ours-mix",
+    rid = _save(session, domain=session.task.domain, task=session.task.name, method="ours-mix",
                       model=session.model_entry.id, stats=stats, seed=seed, spec=spec,
                       inputs=session.inputs() + [calibration_id], budget=budget,
                       extra={"mixture": mix.to_dict(), "lambdas": lams.tolist()})
@@ -116,7 +120,7 @@ def run_hoeffding(session: Session, spec: HoeffdingSpec, progress: Optional[Prog
     stats = session.evaluate_lambda(res.lam, spec.eval_episodes, spec.seed)
     extra = {k: d[k] for k in ("lambda", "threshold", "certified", "stop_reason", "delta", "cost_max", "epsilon",
                                "episodes_used")}
-    rid = save_result(session.registry, domain=session.task.domain, task=session.task.name, method="hoeffding",
+    rid = _save(session, domain=session.task.domain, task=session.task.name, method="hoeffding",
                       model=session.model_entry.id, stats=stats, seed=spec.seed, spec=spec.model_dump(),
                       inputs=session.inputs(), budget=spec.budget, extra=extra, trace=d["trace"])
     return {"id": rid, **_common(session), **d, "eval": stats.summary()}
@@ -171,7 +175,7 @@ def run_evaluate(session: Session, method: str, episodes: int, seed: int, *, cal
         stats = session.evaluate_lambda(lam, episodes, seed, progress=progress)
     else:
         raise SpecError(f"unknown method {method!r}; choose fb, fb-minus or ours")
-    rid = save_result(session.registry, domain=session.task.domain, task=session.task.name, method=method,
+    rid = _save(session, domain=session.task.domain, task=session.task.name, method=method,
                       model=session.model_entry.id, stats=stats, seed=seed, spec=spec, inputs=inputs,
                       budget=budget, extra=extra)
     out = {"id": rid, **_common(session), "method": method, "budget": budget, "lambda": lam, **stats.summary(),
