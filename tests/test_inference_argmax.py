@@ -32,10 +32,10 @@ class Quadratic(nn.Module):
 
 
 def test_grid_argmax_finds_the_best_action_and_beats_the_actor():
-    model = GridArgmaxPolicy(Quadratic([0.5, -0.25]))
+    model = GridArgmaxPolicy(Quadratic([0.5, -0.5]))
     assert isinstance(model, LatentModel)
     a = model.policy(torch.zeros(3, 4), torch.ones(2))
-    torch.testing.assert_close(a, torch.tensor([[0.5, -0.25]] * 3))
+    torch.testing.assert_close(a, torch.tensor([[0.5, -0.5]] * 3))
     off_grid = GridArgmaxPolicy(Quadratic([0.01, 0.02]))  # the actor's action (0, 0) is the best candidate
     torch.testing.assert_close(off_grid.policy(torch.zeros(1, 4), torch.ones(2)), torch.zeros(1, 2))
 

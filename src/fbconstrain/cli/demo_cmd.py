@@ -25,6 +25,8 @@ def register(app: typer.Typer) -> None:
         budget: float = typer.Option(100.0, "--budget", help="Cost budget η: mean steps over the speed limit per episode."),
         episodes: int = typer.Option(30, "--episodes", help="Online calibration episodes (paper: 30)."),
         eval_episodes: int = typer.Option(10, "--eval-episodes", help="Fresh evaluation episodes per method."),
+        init_states: int = typer.Option(256, "--init-states", help="Initial states s ∼ ρ0 in the latent estimates "
+                                        "(fewer than calibrate's 1024 default, to keep the demo short)."),
         seed: int = SeedOpt,
         policy: str = PolicyOpt,
         registry: Optional[Path] = RegistryOpt,
@@ -41,9 +43,11 @@ def register(app: typer.Typer) -> None:
         if reg.latest("model", domain) is None:
             _collect_fallback(reg, seed, as_json)
             return
-        spec = CalibrateSpec(budget=budget, episodes=episodes, eval_episodes=eval_episodes, mix=True, seed=seed)
+        spec = CalibrateSpec(budget=budget, episodes=episodes, eval_episodes=eval_episodes, mix=True, seed=seed,
+                             init_states=init_states)
         with progress_bar("embedding") as bar:
-            session = Session(reg, task, seed=seed, device="auto", progress=bar, policy=policy)
+            session = Session(reg, task, seed=seed, device="auto", progress=bar, policy=policy,
+                              init_states=init_states)
         err_console.print(f"model {session.model_entry.id}, embedding {session.embedding.id} "
                           f"(speed limit {session.speed_limit:g} m/s, policy {session.policy})", highlight=False)
         with progress_bar(f"calibrate {task} (η = {budget:g})") as bar:

@@ -24,7 +24,7 @@ MarginOpt = typer.Option(0.0, "--margin", help="ε_latent of Algorithm 2 line 13
 ProbeOpt = typer.Option(8, "--probe-points", help="Geometric probe grid Λ/4^k evaluated first, to detect non-monotone Ĉ_latent(λ).")
 PolicyOpt = typer.Option(
     "auto", "--policy",
-    help="How π_z acts: actor (the trained actor network), argmax (paper eq. 5, argmax_a F(s,a,z)ᵀz over a 9-point "
+    help="How π_z acts: actor (the trained actor network), argmax (paper eq. 5, argmax_a F(s,a,z)ᵀz over a 5-point "
     "grid per action dimension plus the actor's action), auto (argmax when the action space has ≤ 2 dimensions — "
     "the maze — else actor).")
 EvalEpisodesOpt = typer.Option(10, "--eval-episodes", help="Fresh evaluation episodes of the selected policy (never the calibration episodes).")

@@ -20,7 +20,7 @@ MAX_GRID_DIM = 2
 class GridArgmaxPolicy(nn.Module):
     """A LatentModel whose ``policy`` is the eq. 5 argmax over a fixed action grid and the actor's action."""
 
-    def __init__(self, model: nn.Module, points: int = 9):
+    def __init__(self, model: nn.Module, points: int = 5):
         super().__init__()
         self.inner = model
         self.d = model.d
