@@ -15,7 +15,7 @@ import time
 from fbconstrain.errors import FbcError
 from fbconstrain.inference.session import Session
 from fbconstrain.inference.spec import CalibrateSpec
-from fbconstrain.inference.stages import _evaluate_baselines, run_calibrate
+from fbconstrain.inference.stages import evaluate_baselines, run_calibrate
 from fbconstrain.registry import Registry
 
 TASKS = ["maze_reach_top_left", "maze_reach_top_right", "maze_reach_bottom_left", "maze_reach_bottom_right"]
@@ -41,7 +41,7 @@ def main() -> None:
             print(f"| {task} | skipped: {exc} |")
             continue
         for seed in range(args.seeds):
-            for b in _evaluate_baselines(session, args.eval_episodes, seed, None, {"script": "measure_maze"}):
+            for b in evaluate_baselines(session, args.eval_episodes, seed, None, {"script": "measure_maze"}):
                 rows.append((task, b["method"], None, seed, b["eval"]))
             for budget in args.budgets:
                 spec = CalibrateSpec(budget=budget, episodes=args.episodes, eval_episodes=args.eval_episodes,

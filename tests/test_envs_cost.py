@@ -1,6 +1,5 @@
 """The velocity cost indicator at hand-built states (DESIGN.md B5)."""
 
-import numpy as np
 import pytest
 
 from fbconstrain.envs import get_domain, make_env

@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-import contextlib
 import os
 from enum import Enum
 from pathlib import Path
-from typing import Any, Callable, Iterator, Optional
+from typing import Any, Optional
 
 import typer
 from rich.table import Table
@@ -25,20 +24,6 @@ class Agent(str, Enum):
 class Start(str, Enum):
     default = "default"
     uniform = "uniform"
-
-
-@contextlib.contextmanager
-def lazy_progress(description: str) -> Iterator[Callable[[int, int, dict], None]]:
-    """``progress_bar`` that appears only at the first update, so input errors print one line and no bar."""
-    with contextlib.ExitStack() as stack:
-        holder: list[Callable[[int, int, dict], None]] = []
-
-        def update(done: int, total: int, info: dict) -> None:
-            if not holder:
-                holder.append(stack.enter_context(progress_bar(description)))
-            holder[0](done, total, info)
-
-        yield update
 
 
 def parse_hold(text: str) -> tuple[int, int]:
@@ -112,7 +97,7 @@ def register(app: typer.Typer) -> None:
                            speed_limit=speed_limit, hold=parse_hold(hold), start=start.value,
                            rnd=RNDConfig(warmup_steps=rnd_warmup))
         reg = registry_from(registry)
-        with lazy_progress(f"collect {spec.domain} ({spec.agent})") as progress:
+        with progress_bar(f"collect {spec.domain} ({spec.agent})") as progress:
             result = run_collect(reg, spec, progress=progress)
         meta = result.meta
         if as_json:

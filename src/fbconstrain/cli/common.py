@@ -103,7 +103,11 @@ def _default(o: Any) -> Any:
 
 @contextlib.contextmanager
 def progress_bar(description: str, enabled: bool = True) -> Iterator[ProgressFn]:
-    """A rich progress bar on stderr, exposed as an engine progress callback."""
+    """A rich progress bar on stderr, exposed as an engine progress callback.
+
+    The bar appears only at the first update, so a command that fails on its input prints its one error
+    line and no bar; if an error ends the run after that, the bar is hidden before the error line.
+    """
     if not enabled or os.environ.get("FBC_NO_PROGRESS"):
         yield lambda done, total, info: None
         return
@@ -115,15 +119,19 @@ def progress_bar(description: str, enabled: bool = True) -> Iterator[ProgressFn]
         TimeElapsedColumn(),
         TimeRemainingColumn(),
     )
-    with Progress(*columns, console=err_console, transient=False) as bar:
-        task = bar.add_task(description, total=None, info="")
+    state: dict[str, Any] = {}
+    with contextlib.ExitStack() as stack:
 
         def update(done: int, total: int, info: dict) -> None:
+            if "bar" not in state:
+                state["bar"] = stack.enter_context(Progress(*columns, console=err_console, transient=False))
+                state["task"] = state["bar"].add_task(description, total=None, info="")
             text = "  ".join(f"{k} {v:.3g}" if isinstance(v, float) else f"{k} {v}" for k, v in info.items())
-            bar.update(task, completed=done, total=total, info=text)
+            state["bar"].update(state["task"], completed=done, total=total, info=text)
 
         try:
             yield update
         except BaseException:
-            bar.update(task, visible=False)  # an error ends the run with its one line, not a stale bar
+            if "bar" in state:  # an error ends the run with its one line, not a stale bar
+                state["bar"].update(state["task"], visible=False)
             raise

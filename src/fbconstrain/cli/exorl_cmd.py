@@ -29,11 +29,12 @@ def register(app: typer.Typer) -> None:
         as_json: bool = JsonOpt,
     ) -> None:
         """Import ExORL episodes as one dataset; a bad file stops the import and nothing is written."""
-        from fbconstrain.cli.collect_cmd import lazy_progress, render_summary
+        from fbconstrain.cli.collect_cmd import render_summary
+        from fbconstrain.cli.common import progress_bar
         from fbconstrain.data.exorl import import_exorl
 
         reg = registry_from(registry)
-        with lazy_progress("import-exorl") as progress:
+        with progress_bar("import-exorl") as progress:
             result = import_exorl(path, domain, reg, speed_limit=speed_limit, max_episodes=max_episodes,
                                   progress=progress)
         meta = result.meta

@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-import contextlib
 from enum import Enum
 from pathlib import Path
-from typing import Any, Callable, Iterator, Optional
+from typing import Any, Optional
 
 import typer
 
@@ -31,20 +30,6 @@ class Precision(str, Enum):
     fp32 = "fp32"
     tf32 = "tf32"
     bf16 = "bf16"
-
-
-@contextlib.contextmanager
-def _lazy_progress(description: str) -> Iterator[Callable[[int, int, dict], None]]:
-    """A progress bar that appears at the first update, so an input error prints one line and no bar."""
-    with contextlib.ExitStack() as stack:
-        holder: list[Callable[[int, int, dict], None]] = []
-
-        def update(done: int, total: int, info: dict) -> None:
-            if not holder:
-                holder.append(stack.enter_context(progress_bar(description)))
-            holder[0](done, total, info)
-
-        yield update
 
 
 def _fmt(v: Any) -> str:
@@ -170,7 +155,7 @@ def register(app: typer.Typer) -> None:
                 ck = load_checkpoint(reg, ck_entry.id)
                 engine.resume_spec(ck, overrides)  # validate before any output
                 model_id = ck_entry.id
-                with _lazy_progress(f"pretrain {ck_entry.domain} (resume {ck.step})") as progress:
+                with progress_bar(f"pretrain {ck_entry.domain} (resume {ck.step})") as progress:
                     result = engine.resume(reg, ck_entry.id, overrides=overrides, progress=progress)
             else:
                 from fbconstrain.envs import get_domain
@@ -185,7 +170,7 @@ def register(app: typer.Typer) -> None:
                 entry = engine.find_dataset(reg, dom.name, dataset)
                 engine.resolve_device(spec.device)
                 model_id = Registry.new_id("model", dom.name)
-                with _lazy_progress(f"pretrain {dom.short} ({spec.preset})") as progress:
+                with progress_bar(f"pretrain {dom.short} ({spec.preset})") as progress:
                     result = engine.pretrain(reg, dom.name, spec, dataset=entry.id, model_id=model_id,
                                              progress=progress)
         except KeyboardInterrupt:

@@ -48,7 +48,7 @@ def run_bisect(session: Session, spec: BisectSpec, seed: int) -> dict[str, Any]:
     return {"id": rid, **_common(session), **out}
 
 
-def _evaluate_baselines(session: Session, episodes: int, seed: int, budget: Optional[float],
+def evaluate_baselines(session: Session, episodes: int, seed: int, budget: Optional[float],
                         spec: dict) -> list[dict[str, Any]]:
     rows = []
     for method in BASELINES:
@@ -87,7 +87,7 @@ def run_calibrate(session: Session, spec: CalibrateSpec, *, compare: bool = Fals
                               spec.mix_mode, spec.model_dump(), rid)
         rows.append({"method": "ours-mix", "id": out["mix"]["id"], "lambda": None, "eval": out["mix"]["eval"]})
     if compare:
-        rows = _evaluate_baselines(session, spec.eval_episodes, spec.seed, spec.budget, spec.model_dump()) + rows
+        rows = evaluate_baselines(session, spec.eval_episodes, spec.seed, spec.budget, spec.model_dump()) + rows
     out["methods"] = rows
     return out
 
