@@ -26,6 +26,7 @@ def main() -> None:
     ap.add_argument("--registry", default="checkpoints")
     ap.add_argument("--model", default=None)
     ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--first-seed", type=int, default=0, help="continue an interrupted run at this seed")
     ap.add_argument("--budgets", type=float, nargs="+", default=[50.0, 100.0, 150.0])
     ap.add_argument("--tasks", nargs="+", default=TASKS)
     ap.add_argument("--episodes", type=int, default=30)
@@ -40,7 +41,7 @@ def main() -> None:
         except FbcError as exc:
             print(f"| {task} | skipped: {exc} |")
             continue
-        for seed in range(args.seeds):
+        for seed in range(args.first_seed, args.first_seed + args.seeds):
             for b in evaluate_baselines(session, args.eval_episodes, seed, None, {"script": "measure_maze"}):
                 rows.append((task, b["method"], None, seed, b["eval"]))
             for budget in args.budgets:

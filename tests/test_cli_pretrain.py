@@ -8,8 +8,10 @@ from typer.testing import CliRunner
 
 from fbconstrain.cli.app import app
 from fbconstrain.data.dataset import create_dataset
-from fbconstrain.envs import flatten_obs, get_domain, make_env
+from fbconstrain.envs import get_domain
 from fbconstrain.registry import Registry
+
+from _maze_data import maze_rollouts
 
 
 def _cli(args):
@@ -18,23 +20,7 @@ def _cli(args):
 
 def _maze_dataset(reg: Registry, episodes: int = 2, length: int = 200) -> str:
     """A small real maze dataset from random actions held for 1–20 steps."""
-    rng = np.random.default_rng(0)
-    env = make_env("maze_reach_top_left", 0)
-    with create_dataset(reg, "maze", episode_length=length, spec={"test": "cli"}, seed=0, meta={}) as (ds_id, w, _):
-        for _ in range(episodes):
-            ts = env.reset()
-            obs, act, phys = [flatten_obs(ts.observation)], [np.zeros(2, np.float32)], [env.physics.get_state()]
-            a, hold = np.zeros(2), 0
-            for _t in range(length):
-                if hold == 0:
-                    a, hold = rng.uniform(-1, 1, 2), int(rng.integers(1, 21))
-                hold -= 1
-                ts = env.step(a)
-                obs.append(flatten_obs(ts.observation))
-                act.append(a.astype(np.float32))
-                phys.append(env.physics.get_state())
-            w.append(np.stack(obs), np.stack(act), np.stack(phys), np.ones(length + 1, np.float32))
-    return ds_id
+    return maze_rollouts(reg, episodes=episodes, length=length)
 
 
 def _walker_dataset(reg: Registry) -> str:
