@@ -282,11 +282,8 @@ class Registry:
         entries = self.list(kind, domain, where)
         return entries[-1] if entries else None
 
-    def copy(self, ref: str, new_id: str, into: "Registry | None" = None, drop: tuple[str, ...] = ()) -> Entry:
-        """Copy an object under a new id (optionally into another registry), atomically; side files follow.
-
-        ``drop`` names top-level groups left out of the copy (e.g. a model's optimizer and target networks
-        for a slim release that can be used but not resumed)."""
+    def copy(self, ref: str, new_id: str, into: "Registry | None" = None) -> Entry:
+        """Copy an object under a new id (optionally into another registry), atomically; side files follow."""
         import shutil
 
         entry = self.resolve(ref)
@@ -299,18 +296,7 @@ class Registry:
         final.parent.mkdir(parents=True, exist_ok=True)
         tmp = final.parent / f"{TMP_PREFIX}{new_id}-{os.getpid()}-{secrets.token_hex(3)}.h5"
         try:
-            if drop:
-                with h5py.File(entry.path, "r") as src, h5py.File(tmp, "w") as f:
-                    for key, value in src.attrs.items():
-                        f.attrs[key] = value
-                    for key in src:
-                        if key not in drop:
-                            src.copy(src[key], f, name=key)
-                    meta = json.loads(src.attrs["meta"])
-                    meta["dropped"] = sorted(set(meta.get("dropped", [])) | set(drop))
-                    f.attrs["meta"] = _json_attr(meta)
-            else:
-                shutil.copyfile(entry.path, tmp)
+            shutil.copyfile(entry.path, tmp)
             with h5py.File(tmp, "a") as f:
                 f.attrs["id"] = new_id
             os.replace(tmp, final)

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from fbconstrain.evaluate import EpisodeStats
-from fbconstrain.registry import Entry, Registry
+from fbconstrain.registry import Registry
 
 METHODS = {
     "fb": "FB (z_r)",
@@ -61,8 +61,3 @@ def load_trace(registry: Registry, ref: str) -> list[dict[str, Any]]:
     with registry.open(ref, "result") as f:
         raw = f.attrs.get("trace")
     return json.loads(raw) if raw else []
-
-
-def result_meta(entry: Entry) -> dict[str, Any]:
-    """Result figures with the id, for tables and ``--json``."""
-    return {"id": entry.id, "seed": entry.seed, **entry.meta}

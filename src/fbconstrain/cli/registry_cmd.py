@@ -130,8 +130,13 @@ def cp_cmd(
     as_json: bool = JsonOpt,
 ) -> None:
     """Copy an object under a new id, e.g. to publish a model into another registry; provenance is kept."""
-    drop = ("optimizer", "target_forward", "target_backward", "rng") if slim else ()
-    entry = Registry(registry).copy(ref, new_id, Registry(to) if to else None, drop=drop)
+    reg, dest = Registry(registry), Registry(to) if to else None
+    if slim:
+        from fbconstrain.fb.checkpoint import export_model
+
+        entry = export_model(reg, ref, new_id=new_id, target=dest)
+    else:
+        entry = reg.copy(ref, new_id, dest)
     if as_json:
         emit_json({"id": entry.id, "kind": entry.kind, "path": str(entry.path), "copied_from": ref})
     else:
