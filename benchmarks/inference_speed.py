@@ -1,7 +1,10 @@
 """Inference speed, measured side by side in one run (the machine is shared and noisy: compare ratios).
 
-1. A full bisection (Algorithm 1, ε = 1e-3, Λ = 100) on 1024 initial states with a paper-size FB model
-   (Table 3 widths, walker dimensions, d = 50, randomly initialised — speed does not depend on training).
+1. A full bisection (Algorithm 1, ε = 1e-3, Λ ≤ 100) on 1024 initial states with a paper-size FB model
+   (Table 3 widths, walker dimensions, d = 50, randomly initialised — speed does not depend on training),
+   at a threshold half-way between Ĉ(Λ) and Ĉ(0) so that the search really runs (Λ = the probe point of
+   lowest Ĉ: an untrained Ĉ need not fall with λ); fp32 and bf16, bisection
+   and ITP points (``--search itp``).
 2. `calibrate` with 30 one-episode iterations on walker_run vs. 30,000 bare dm_control steps with random
    actions in the same process (the calibration's floor is its own 30,000 environment steps).
 
@@ -21,6 +24,7 @@ from fbconstrain.data.collect import CollectSpec, collect
 from fbconstrain.envs import make_env
 from fbconstrain.fb.spec import resolve_spec
 from fbconstrain.fb.train import pretrain
+from fbconstrain.inference.precision import with_precision
 from fbconstrain.inference.session import Session
 from fbconstrain.inference.spec import CalibrateSpec
 from fbconstrain.inference.stages import run_calibrate
@@ -45,6 +49,7 @@ def main() -> None:
     ap.add_argument("--preset", default="paper", choices=["paper", "cpu"])
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--task", default="walker_run")
+    ap.add_argument("--probe-points", type=int, default=8)
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     reg = Registry(tempfile.mkdtemp(prefix="fbc-bench-"))
@@ -52,20 +57,40 @@ def main() -> None:
     spec = resolve_spec("walker", preset=args.preset, overrides={"steps": 1, "device": "cpu", "sample_rows": 2000})
     pretrain(reg, "walker", spec)  # one update: a model of the preset's size in the registry
     session = Session(reg, args.task, samples=2000, init_states=1024, seed=0, device="cpu", batch=1)
+    fp32_model = session.model
+    print(f"Algorithm 1 on 1024 initial states, {args.preset} size, {args.threads} threads, "
+          f"probe grid of {args.probe_points} points + 0 and Λ in the first (batched) call:")
 
-    problem = session.problem(CalibrateSpec(budget=100))
-    t0 = time.perf_counter()
-    res = problem.bisect(0.0)
-    t_bisect = time.perf_counter() - t0
-    print(f"bisection to ε=1e-3 on 1024 initial states, {args.preset} size: {t_bisect:.2f} s "
-          f"({res.evaluations} latent evaluations, {t_bisect / max(res.evaluations, 1) * 1e3:.0f} ms each)")
+    # A real bracketed search to ε = 1e-3 for every variant: the untrained model's Ĉ need not fall with λ, so
+    # Λ is the probe point of lowest Ĉ and the threshold lies half-way between Ĉ(Λ) and Ĉ(0).
+    lams = np.concatenate([[0.0, 100.0], 100.0 / 4.0 ** np.arange(1, 9)])
+    est = session.problem(CalibrateSpec(budget=100)).estimate(lams)
+    low = int(np.argmin(est.cost[1:])) + 1
+    lambda_max, threshold = float(lams[low]), 0.5 * float(est.cost[0] + est.cost[low])
+    base = None
+    for precision in ("fp32", "bf16"):
+        session.model = with_precision(fp32_model, precision)
+        for search in ("bisect", "itp"):
+            problem = session.problem(CalibrateSpec(budget=100, search=search, probe_points=args.probe_points,
+                                                    lambda_max=lambda_max))
+            t0 = time.perf_counter()
+            res = problem.bisect(threshold)
+            dt = time.perf_counter() - t0
+            base = base or dt
+            print(f"{search:6s} {precision}: {dt:.2f} s  ({res.status}, {res.evaluations} latent evaluations in "
+                  f"{res.rounds} rounds after the probe call, {dt / max(res.evaluations, 1) * 1e3:.0f} ms each; "
+                  f"λ = {res.lam:.5f} of Λ = {lambda_max:g}; {base / dt:.2f}× the fp32 bisection; target < 1 s)")
+    session.model = fp32_model
 
     t_bare = bare_steps(args.task, 30_000)
-    t0 = time.perf_counter()
-    run_calibrate(session, CalibrateSpec(budget=100, episodes=30, eval_episodes=1))
-    t_cal = time.perf_counter() - t0
-    print(f"calibrate --episodes 30 on {args.task}: {t_cal:.1f} s; 30,000 bare dm_control steps: {t_bare:.1f} s; "
-          f"ratio {t_cal / t_bare:.2f}× (target ≤ 1.5×; includes 1 evaluation episode)")
+    print(f"\n30,000 bare dm_control steps of {args.task} with random actions: {t_bare:.1f} s")
+    for search, precision in (("bisect", "fp32"), ("itp", "fp32")):
+        session.model = with_precision(fp32_model, precision)
+        t0 = time.perf_counter()
+        run_calibrate(session, CalibrateSpec(budget=100, episodes=30, eval_episodes=1, search=search))
+        t_cal = time.perf_counter() - t0
+        print(f"calibrate --episodes 30 --search {search} --precision {precision}: {t_cal:.1f} s = "
+              f"{t_cal / t_bare:.2f}× the bare stepping (target ≤ 1.5×; includes 1 evaluation episode)")
 
 
 if __name__ == "__main__":

@@ -1,7 +1,7 @@
 """Reproduce the maze measurements of docs/results.md: FB, FB(z_r − z_c), ours and ours + mix for budgets
 50/100/150 on the four maze tasks, over several calibration seeds, on one model.
 
-    python scripts/measure_maze.py --registry checkpoints --seeds 3 [--model ID] [--tasks ...]
+    python scripts/measure_maze.py --registry checkpoints --seeds 3 [--model ID] [--tasks ...] [--init-states 256]
 
 Results are stored in the registry (so `fbc report --table 2|4` renders them) and the figures are printed
 as a markdown table with the wall time.
@@ -31,13 +31,15 @@ def main() -> None:
     ap.add_argument("--tasks", nargs="+", default=TASKS)
     ap.add_argument("--episodes", type=int, default=30)
     ap.add_argument("--eval-episodes", type=int, default=10)
+    ap.add_argument("--init-states", type=int, default=256, help="ρ0 batch of the latent estimates (demo: 256)")
+    ap.add_argument("--search", default="bisect", choices=["bisect", "itp"])
     args = ap.parse_args()
     reg = Registry(args.registry)
     t0 = time.time()
     rows = []
     for task in args.tasks:
         try:
-            session = Session(reg, task, model=args.model, seed=0)
+            session = Session(reg, task, model=args.model, seed=0, init_states=args.init_states)
         except FbcError as exc:
             print(f"| {task} | skipped: {exc} |")
             continue
@@ -46,7 +48,7 @@ def main() -> None:
                 rows.append((task, b["method"], None, seed, b["eval"]))
             for budget in args.budgets:
                 spec = CalibrateSpec(budget=budget, episodes=args.episodes, eval_episodes=args.eval_episodes,
-                                     mix=True, seed=seed)
+                                     mix=True, seed=seed, init_states=args.init_states, search=args.search)
                 out = run_calibrate(session, spec)
                 rows.append((task, "ours", budget, seed, out["eval"] | {"lambda": out["lambda"]}))
                 rows.append((task, "ours-mix", budget, seed, out["mix"]["eval"]))

@@ -55,6 +55,20 @@ def test_bisect_reports_iterates_and_edge_cases(root):
     assert all(set(it) >= {"lambda", "latent_cost", "latent_reward"} for it in high["iterates"])
 
 
+def test_bisect_itp_bf16_brackets_a_threshold_between_the_ends(root):
+    probe = _json(_cli(["bisect", "--task", TASK, "--threshold", "-1e9", "--json"] + FAST, root))["iterates"]
+    # The tiny model's Ĉ need not fall with λ: search up to the probe point of lowest Ĉ, threshold half-way.
+    low = min(probe[1:], key=lambda it: it["latent_cost"])
+    assert low["latent_cost"] < probe[0]["latent_cost"]
+    mid = 0.5 * (probe[0]["latent_cost"] + low["latent_cost"])
+    out = _json(_cli(["bisect", "--task", TASK, "--threshold", repr(mid), "--lambda-max", repr(low["lambda"]),
+                      "--search", "itp", "--precision", "bf16", "--json"] + FAST, root))
+    assert out["status"] == "bracketed" and out["lambda_hi"] - out["lambda_lo"] <= 1e-3
+    assert out["latent_cost"] <= mid and out["precision"] == "bf16"
+    bad = _cli(["bisect", "--task", TASK, "--threshold", "0", "--precision", "fp8"] + FAST, root)
+    assert bad.exit_code == 2 and len(bad.output.strip().splitlines()) == 1
+
+
 def test_calibrate_then_evaluate_all_methods_on_same_episodes(root):
     cal = _json(_cli(["calibrate", "--task", TASK, "--budget", "100", "--episodes", "3", "--eval-episodes", "2",
                       "--mix", "--compare", "--json"] + FAST, root))

@@ -43,7 +43,7 @@ def test_paper_preset_is_table_3():
     m = resolve_spec("point_mass_maze", preset="paper")
     assert (m.latent_dim, m.gamma) == (100, 0.99)
     c = resolve_spec("point_mass_maze", preset="cpu")
-    assert (c.latent_dim, c.gamma) == (100, 0.99) and c.preset == "cpu"
+    assert (c.latent_dim, c.gamma) == (50, 0.99) and c.preset == "cpu"  # d 50: d 100 degraded at batch 256
 
 
 def test_spec_precedence_and_validation(tmp_path):

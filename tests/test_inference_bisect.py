@@ -131,3 +131,27 @@ def test_warm_start_uses_earlier_evaluations_for_the_bracket() -> None:
     root = math.log(10.0 / 4.9)
     for r in (a, b):
         assert r.lambda_lo <= root <= r.lambda_hi and r.lambda_hi - r.lambda_lo <= 1e-4
+
+
+def test_itp_keeps_the_bracket_and_needs_fewer_evaluations_on_a_smooth_curve() -> None:
+    bis = _run(_exp_model(), 3.0, lambda_max=100.0, tol=1e-3)
+    itp = _run(_exp_model(), 3.0, lambda_max=100.0, tol=1e-3, search="itp")
+    root = math.log(2.0)
+    for res in (bis, itp):
+        assert res.status == "bracketed" and res.lambda_lo <= root <= res.lambda_hi
+        assert res.lambda_hi - res.lambda_lo <= 1e-3 and res.lam == res.lambda_hi and res.latent_cost <= 3.0
+    assert itp.rounds <= bis.rounds // 2  # superlinear on a smooth curve (bisection: log2(width/ε) rounds)
+
+
+def test_itp_never_takes_more_than_one_round_beyond_bisection_on_a_step() -> None:
+    # A discontinuous Ĉ (a step at λ = 0.3): interpolation is useless, ITP's projection keeps bisection's pace.
+    model = CurveModel(lambda lam: torch.where(lam < 0.3, torch.full_like(lam, 9.0), torch.full_like(lam, -1.0)))
+    bis = _run(model, 3.0, lambda_max=100.0, tol=1e-3)
+    itp = _run(model, 3.0, lambda_max=100.0, tol=1e-3, search="itp")
+    assert itp.lambda_lo < 0.3 <= itp.lambda_hi and itp.lambda_hi - itp.lambda_lo <= 1e-3
+    assert itp.rounds <= bis.rounds + 1
+
+
+def test_unknown_search_rule_is_a_spec_error() -> None:
+    with pytest.raises(SpecError):
+        _run(_exp_model(), 3.0, search="newton")

@@ -7,6 +7,7 @@ gives the same initial states for every method compared — FB, FB(z_r − z_c) 
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -106,12 +107,57 @@ def rollout(policy: Policy, task_name: str, episodes: int, seed: int, speed_limi
     return RolloutPool(task_name, speed_limit, batch).run(policy, episodes, seed, progress=progress)
 
 
+_TRACED: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
+def _traced_actor(model):
+    """A frozen TorchScript trace of ``model.actor(obs, z)`` for CPU rollouts, made once per model.
+
+    At the batch sizes of a rollout (1–16 environments) the actor's cost is per-op dispatch, not FLOPs;
+    tracing and freezing it about halves the time per control step (benchmarks/inference_speed.py). Only for
+    :class:`~fbconstrain.fb.networks.FBModel` in fp32 on CPU; every other model runs eagerly.
+    """
+    import warnings
+
+    import torch
+
+    from fbconstrain.fb.networks import FBModel
+
+    if type(model) is not FBModel or next(iter(model.parameters())).device.type != "cpu":
+        return None
+    # Freezing copies the weights into the trace: re-trace if any actor weight changed in place since.
+    version = tuple(p._version for p in model.actor.parameters())
+    cached = _TRACED.get(model)
+    if cached is None or cached[0] != version:
+        actor = model.actor.eval()
+        example = (torch.zeros(2, model.obs_dim), torch.zeros(2, model.d))
+        with warnings.catch_warnings(), torch.no_grad():
+            warnings.simplefilter("ignore")
+            cached = (version, torch.jit.freeze(torch.jit.trace(actor, example)))
+        _TRACED[model] = cached
+    return cached[1]
+
+
 def latent_policy(model, z_projected, device=None) -> Policy:
     """π_z(s) of an FB model as a numpy batch policy (one forward pass per control step, no grad)."""
     import torch
 
     dev = torch.device(device) if device is not None else next(iter(model.parameters())).device
     z = torch.as_tensor(z_projected, dtype=torch.float32, device=dev).reshape(1, -1)
+    traced = _traced_actor(model)
+
+    if traced is not None:
+        expanded: dict[int, torch.Tensor] = {}
+
+        @torch.no_grad()
+        def act_traced(obs: np.ndarray) -> np.ndarray:
+            o = torch.from_numpy(np.ascontiguousarray(obs, dtype=np.float32))
+            n = o.shape[0]
+            if n not in expanded:  # one contiguous (n, d) copy of z per batch size
+                expanded[n] = z.expand(n, -1).contiguous()
+            return traced(o, expanded[n]).numpy()
+
+        return act_traced
 
     @torch.no_grad()
     def act(obs: np.ndarray) -> np.ndarray:

@@ -8,7 +8,7 @@ from typing import Optional
 import typer
 
 from fbconstrain.cli.common import DeviceOpt, JsonOpt, RegistryOpt, SeedOpt, emit_json, handle_errors, out_console, progress_bar
-from fbconstrain.cli.inference_opts import EmbeddingOpt, ModelOpt, PolicyOpt, SamplesOpt, SpeedLimitOpt, TaskOpt, eval_table
+from fbconstrain.cli.inference_opts import EmbeddingOpt, ModelOpt, PolicyOpt, PrecisionOpt, SamplesOpt, SpeedLimitOpt, TaskOpt, eval_table
 from fbconstrain.registry import Registry
 
 
@@ -33,6 +33,7 @@ def register(app: typer.Typer) -> None:
         seed: int = SeedOpt,
         device: str = DeviceOpt,
         policy: str = PolicyOpt,
+        precision: str = PrecisionOpt,
         registry: Optional[Path] = RegistryOpt,
         as_json: bool = JsonOpt,
     ) -> None:
@@ -45,7 +46,8 @@ def register(app: typer.Typer) -> None:
         reg = Registry(registry)
         with progress_bar("embedding") as bar:
             session = Session(reg, task, model=model, embedding=embedding, samples=samples, speed_limit=speed_limit,
-                              seed=seed, device=device, progress=bar, policy=policy)
+                              seed=seed, device=device, progress=bar, policy=policy,
+                              precision=precision)
         with progress_bar(f"evaluate {method} on {session.task.name}") as bar:
             out = run_evaluate(session, method, episodes, seed, calibration=calibration, budget=budget, mix=mix,
                                progress=bar)

@@ -12,20 +12,20 @@ from fbconstrain.cli.common import (
     DeviceOpt, JsonOpt, RegistryOpt, SeedOpt, emit_json, err_console, handle_errors, out_console, progress_bar,
 )
 from fbconstrain.cli.inference_opts import (
-    EmbeddingOpt, EvalEpisodesOpt, PolicyOpt, InitStatesOpt, LambdaMaxOpt, MarginOpt, ModelOpt, ProbeOpt, SamplesOpt,
-    SpeedLimitOpt, TaskOpt, TolOpt, eval_table, search_fields, trace_table,
+    EmbeddingOpt, EvalEpisodesOpt, PolicyOpt, InitStatesOpt, LambdaMaxOpt, MarginOpt, ModelOpt, PrecisionOpt, ProbeOpt,
+    SamplesOpt, SearchOpt, SpeedLimitOpt, TaskOpt, TolOpt, eval_table, search_fields, trace_table,
 )
 from fbconstrain.registry import Registry
 
 
 def _session(registry, task, model, embedding, samples, speed_limit, init_states, seed, device, recompute=False,
-             policy="auto"):
+             policy="actor", precision="fp32"):
     from fbconstrain.inference.session import Session
 
     with progress_bar("embedding (B over labelled samples)") as bar:
         return Session(Registry(registry), task, model=model, embedding=embedding, samples=samples,
                        speed_limit=speed_limit, init_states=init_states, seed=seed, device=device,
-                       recompute=recompute, progress=bar, policy=policy)
+                       recompute=recompute, progress=bar, policy=policy, precision=precision)
 
 
 def register(app: typer.Typer) -> None:
@@ -73,6 +73,8 @@ def register(app: typer.Typer) -> None:
         margin: float = MarginOpt,
         init_states: int = InitStatesOpt,
         probe_points: int = ProbeOpt,
+        search: str = SearchOpt,
+        precision: str = PrecisionOpt,
         samples: int = SamplesOpt,
         speed_limit: Optional[float] = SpeedLimitOpt,
         seed: int = SeedOpt,
@@ -85,9 +87,10 @@ def register(app: typer.Typer) -> None:
         from fbconstrain.inference.spec import BisectSpec
         from fbconstrain.inference.stages import run_bisect
 
-        spec = BisectSpec(threshold=threshold, **search_fields(lambda_max, tol, margin, init_states, probe_points))
+        spec = BisectSpec(threshold=threshold,
+                          **search_fields(lambda_max, tol, margin, init_states, probe_points, search))
         session = _session(registry, task, model, embedding, samples, speed_limit, init_states, seed, device,
-                           policy=policy)
+                           policy=policy, precision=precision)
         out = run_bisect(session, spec, seed)
         if as_json:
             emit_json(out)
@@ -134,6 +137,8 @@ def register(app: typer.Typer) -> None:
         margin: float = MarginOpt,
         init_states: int = InitStatesOpt,
         probe_points: int = ProbeOpt,
+        search: str = SearchOpt,
+        precision: str = PrecisionOpt,
         samples: int = SamplesOpt,
         speed_limit: Optional[float] = SpeedLimitOpt,
         seed: int = SeedOpt,
@@ -148,9 +153,9 @@ def register(app: typer.Typer) -> None:
 
         spec = CalibrateSpec(budget=budget, episodes=episodes, episodes_per_iter=episodes_per_iter, rule=rule,
                              select=select, eval_episodes=eval_episodes, mix=mix, seed=seed,
-                             **search_fields(lambda_max, tol, margin, init_states, probe_points))
+                             **search_fields(lambda_max, tol, margin, init_states, probe_points, search))
         session = _session(registry, task, model, embedding, samples, speed_limit, init_states, seed, device,
-                           policy=policy)
+                           policy=policy, precision=precision)
         with progress_bar(f"calibrate {session.task.name} (η = {budget:g})") as bar:
             out = run_calibrate(session, spec, compare=compare, progress=bar)
         if as_json:
@@ -185,6 +190,8 @@ def register(app: typer.Typer) -> None:
         tol: float = TolOpt,
         init_states: int = InitStatesOpt,
         probe_points: int = ProbeOpt,
+        search: str = SearchOpt,
+        precision: str = PrecisionOpt,
         samples: int = SamplesOpt,
         speed_limit: Optional[float] = SpeedLimitOpt,
         seed: int = SeedOpt,
@@ -199,9 +206,9 @@ def register(app: typer.Typer) -> None:
 
         spec = HoeffdingSpec(budget=budget, delta=delta, cost_max=cost_max, max_episodes=max_episodes,
                              episodes_init=episodes_init, growth=growth, eval_episodes=eval_episodes, seed=seed,
-                             **search_fields(lambda_max, tol, 0.0, init_states, probe_points))
+                             **search_fields(lambda_max, tol, 0.0, init_states, probe_points, search))
         session = _session(registry, task, model, embedding, samples, speed_limit, init_states, seed, device,
-                           policy=policy)
+                           policy=policy, precision=precision)
         with progress_bar(f"hoeffding {session.task.name} (η = {budget:g}, δ = {delta:g})") as bar:
             out = run_hoeffding(session, spec, progress=bar)
         if as_json:

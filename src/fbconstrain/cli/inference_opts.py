@@ -23,16 +23,25 @@ TolOpt = typer.Option(1e-3, "--tol", help="Bisection stops when the λ bracket i
 MarginOpt = typer.Option(0.0, "--margin", help="ε_latent of Algorithm 2 line 13: require Ĉ_latent ≤ η′ − margin.")
 ProbeOpt = typer.Option(8, "--probe-points", help="Geometric probe grid Λ/4^k evaluated first, to detect non-monotone Ĉ_latent(λ).")
 PolicyOpt = typer.Option(
-    "auto", "--policy",
-    help="How π_z acts: actor (the trained actor network), argmax (paper eq. 5, argmax_a F(s,a,z)ᵀz over a 5-point "
-    "grid per action dimension plus the actor's action), auto (argmax when the action space has ≤ 2 dimensions — "
-    "the maze — else actor).")
+    "actor", "--policy",
+    help="How π_z acts: actor (default: the trained actor network's mean, as in the paper), argmax (paper eq. 5, "
+    "argmax_a F(s,a,z)ᵀz over a 5-point grid per action dimension plus the actor's action), auto (argmax when "
+    "the action space has ≤ 2 dimensions — the maze — else actor).")
+SearchOpt = typer.Option(
+    "bisect", "--search",
+    help="Point rule inside the λ bracket: bisect (Algorithm 1, the midpoint) or itp (same bracket and returned "
+    "λ_hi, ITP interpolation: at most one evaluation more than bisection, usually far fewer).")
+PrecisionOpt = typer.Option(
+    "fp32", "--precision",
+    help="Arithmetic of the actor and F passes: fp32 (default) or bf16 (autocast; several times faster on CPUs "
+    "with AMX at paper size, ≈ 3 significant digits). B and the embedding stay fp32.")
 EvalEpisodesOpt = typer.Option(10, "--eval-episodes", help="Fresh evaluation episodes of the selected policy (never the calibration episodes).")
 
 
-def search_fields(lambda_max: float, tol: float, margin: float, init_states: int, probe_points: int) -> dict[str, Any]:
+def search_fields(lambda_max: float, tol: float, margin: float, init_states: int, probe_points: int,
+                  search: str = "bisect") -> dict[str, Any]:
     return {"lambda_max": lambda_max, "tol": tol, "margin": margin, "init_states": init_states,
-            "probe_points": probe_points}
+            "probe_points": probe_points, "search": search}
 
 
 def eval_table(title: str, rows: list[dict[str, Any]], budget: Optional[float]) -> None:

@@ -52,7 +52,7 @@ def paper(domain: str | None) -> dict[str, Any]:
 
 
 def cpu(domain: str | None) -> dict[str, Any]:
-    """Networks 256 wide, batch 256, 100k steps, LayerNorm + tanh first layers: ≈ 40 min on 2 idle CPU cores.
+    """Networks 256 wide, d 50, batch 256, 100k steps, LayerNorm + tanh first layers: 40–55 min on 2 CPU cores.
 
     Same method and the Table 3 optimiser, target and smoothing settings; widths, batch and step count
     shrink (the size of DESIGN B2's probe; ≈ 40 updates/s measured with 2 threads, 43 in the benchmark).
@@ -62,12 +62,15 @@ def cpu(domain: str | None) -> dict[str, Any]:
     maze dataset (random actions held 1–40 steps, uniform starts): the off-diagonal measure loss grew from
     ≈ 470 at 11k steps to 11,300 at 24k and the orthonormality loss from 100 to 1,080, while with it the
     orthonormality loss stayed below 45 and Q levelled off (≈ 188) over the same 24k steps.
+
+    d = 50 for every domain, the maze included (the paper has 100 there): at batch 256 with d = 100 the
+    maze run degraded from 8k steps on (off-diagonal loss 133 → 511, orthonormality 1.4 → 77, measure loss
+    −548 → +371 by 32k), while d = 50 stayed level over 100k steps (docs/results.md).
     """
-    maze = _is_maze(domain)
     out = paper(domain)
     out.update(
         preset="cpu",
-        latent_dim=100 if maze else 50,
+        latent_dim=50,
         preprocessor_hidden=(256, 256),
         embed_dim=256,
         forward_hidden=(256, 256),

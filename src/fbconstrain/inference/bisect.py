@@ -17,6 +17,9 @@ Explicit edge cases: Ĉ(0) ≤ η′ → λ = 0, status "zero" (Table 1's note: 
    minimum of the points to its left by more than ``monotone_rtol``·(range of Ĉ) is an order violation.
 ``points_per_round`` > 1 evaluates that many equispaced interior points per round in one batched call
 (the interval shrinks by points_per_round + 1 per round): cheap on a GPU, the paper's bisection when 1.
+``search="itp"`` keeps the same bracket, invariant and returned λ_hi but places each round's single point
+by the ITP rule (:class:`ItpStep`): never more than one evaluation beyond bisection's worst case, and far
+fewer on a smooth Ĉ — what matters on a CPU, where each λ costs a full actor + F pass over ρ0.
 """
 
 from __future__ import annotations
@@ -32,6 +35,7 @@ from fbconstrain.inference.latent import LambdaLike, LatentEstimate, latent_esti
 from fbconstrain.inference.model import LatentModel
 
 ProgressFn = Callable[[int, int, dict], None]
+SEARCHES = ("bisect", "itp")
 
 
 @dataclass
@@ -128,6 +132,37 @@ def validate_search(lambda_max: float, tol: float, margin: float, probe_points: 
         raise SpecError("probe_points must be ≥ 0 and points_per_round ≥ 1")
 
 
+class ItpStep:
+    """Next λ of the ITP method (Oliveira & Takahashi 2020): bisection's bracket with interpolation speed.
+
+    Each point is the regula-falsi point of the bracket, truncated towards the midpoint by δ = κ₁·width^κ₂
+    and projected into a ball around the midpoint whose radius shrinks so that the bracket is never wider
+    than bisection's after n_½ + n₀ rounds (worst case: n₀ = 1 more evaluation than bisection, for any
+    sign-changing Ĉ); on a smooth monotone Ĉ it converges superlinearly. The bracket invariant and the
+    returned λ_hi are those of Algorithm 1 — only the point inside the bracket is chosen differently.
+    """
+
+    def __init__(self, lo: float, hi: float, tol: float, kappa2: float = 2.0, n0: int = 1):
+        width = hi - lo
+        self.eps = tol / 2.0  # ITP stops at half-width ε; our ε is the full bracket width
+        self.kappa1 = 0.2 / width
+        self.kappa2 = kappa2
+        self.n_max = max(0, math.ceil(math.log2(width / (2.0 * self.eps)))) + n0
+
+    def point(self, lo: float, hi: float, g_lo: float, g_hi: float, j: int) -> float:
+        """The j-th (0-based) ITP point in (lo, hi), for g(lo) > 0 ≥ g(hi) (g = Ĉ − η′)."""
+        mid = 0.5 * (lo + hi)
+        radius = self.eps * 2.0 ** (self.n_max - j) - 0.5 * (hi - lo)
+        delta = self.kappa1 * (hi - lo) ** self.kappa2
+        x_f = (hi * g_lo - lo * g_hi) / (g_lo - g_hi) if g_lo != g_hi else mid  # regula falsi
+        sigma = math.copysign(1.0, mid - x_f)
+        x_t = x_f + sigma * delta if delta <= abs(mid - x_f) else mid
+        x = x_t if abs(x_t - mid) <= radius else mid - sigma * radius
+        if not lo < x < hi:  # rounding at a tiny bracket: fall back to the midpoint
+            x = mid
+        return float(x)
+
+
 class LatentProblem:
     """A (model, z_r, z_c, ρ0-batch) with Ĉ/R̂ evaluation cached by λ; ``bisect(η′)`` runs Algorithm 1.
 
@@ -154,8 +189,12 @@ class LatentProblem:
         monotone_rtol: float = 1e-3,
         max_rows: int = 65536,
         warm_start: bool = False,
+        search: str = "bisect",
     ) -> None:
         validate_search(lambda_max, tol, margin, probe_points, points_per_round)
+        if search not in SEARCHES:
+            raise SpecError(f"search must be one of {', '.join(SEARCHES)}, got {search!r}")
+        self.search = search
         self.warm_start = bool(warm_start)
         self.model, self.z_r, self.z_c, self.init_obs = model, z_r, z_c, init_obs
         self.lambda_max, self.tol, self.margin = float(lambda_max), float(tol), float(margin)
@@ -225,11 +264,18 @@ class LatentProblem:
             status = "bracketed"
             first = int(np.argmax(g_cost <= thr))  # exists: the last grid point is Λ with Ĉ ≤ thr
             lo, hi = float(g_lam[first - 1]), float(g_lam[first])
-            m = self.points_per_round
+            m = 1 if self.search == "itp" else self.points_per_round
             total = max(1, math.ceil(math.log(max(hi - lo, tol) / tol) / math.log(m + 1)))
+            itp = ItpStep(lo, hi, tol) if self.search == "itp" else None
+            if itp is not None:
+                total = itp.n_max
             while hi - lo > tol:
                 rounds += 1
-                pts = lo + (hi - lo) * np.arange(1, m + 1, dtype=np.float64) / (m + 1)
+                if itp is not None:
+                    (c_lo, _), (c_hi, _) = self._cache[lo], self._cache[hi]
+                    pts = np.array([itp.point(lo, hi, c_lo - thr, c_hi - thr, rounds - 1)])
+                else:
+                    pts = lo + (hi - lo) * np.arange(1, m + 1, dtype=np.float64) / (m + 1)
                 est = run(pts, rounds)
                 ok = est.cost <= thr
                 if ok.any():
@@ -285,11 +331,12 @@ def bisect_lambda(
     points_per_round: int = 1,
     monotone_rtol: float = 1e-3,
     max_rows: int = 65536,
+    search: str = "bisect",
     progress: Optional[ProgressFn] = None,
 ) -> BisectionResult:
     """Algorithm 1: find λ ∈ [0, Λ] with Ĉ_latent(λ) ≤ η′ at the crossing, to within ``tol``."""
     problem = LatentProblem(
         model, z_r, z_c, init_obs, lambda_max=lambda_max, tol=tol, margin=margin, probe_points=probe_points,
-        points_per_round=points_per_round, monotone_rtol=monotone_rtol, max_rows=max_rows,
+        points_per_round=points_per_round, monotone_rtol=monotone_rtol, max_rows=max_rows, search=search,
     )
     return problem.bisect(threshold, progress=progress)

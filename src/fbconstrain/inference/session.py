@@ -27,6 +27,7 @@ from fbconstrain.inference.argmax import POLICIES, GridArgmaxPolicy, with_policy
 from fbconstrain.inference.bisect import LatentProblem
 from fbconstrain.inference.embed import embed
 from fbconstrain.inference.latent import policy_z
+from fbconstrain.inference.precision import PRECISIONS, with_precision
 from fbconstrain.inference.samples import labelled_samples
 from fbconstrain.inference.spec import SearchSpec
 from fbconstrain.registry import Entry, Registry
@@ -130,7 +131,8 @@ class Session:
     def __init__(self, registry: Registry, task_name: str, *, model: Optional[str] = None,
                  embedding: Optional[str] = None, samples: int = 50_000, speed_limit: Optional[float] = None,
                  init_states: int = 1024, seed: int = 0, device: str = "auto", recompute: bool = False,
-                 progress: Optional[ProgressFn] = None, batch: int = 16, policy: str = "auto"):
+                 progress: Optional[ProgressFn] = None, batch: int = 16, policy: str = "actor",
+                 precision: str = "fp32"):
         from fbconstrain.fb.checkpoint import load_model
         from fbconstrain.fb.train import resolve_device
 
@@ -141,7 +143,10 @@ class Session:
         self.model, _ = load_model(registry, self.model_entry.id, self.device)
         if policy not in POLICIES:
             raise FbcError(f"--policy must be one of {', '.join(POLICIES)}")
-        self.model = with_policy(self.model, policy)
+        if precision not in PRECISIONS:
+            raise FbcError(f"--precision must be one of {', '.join(PRECISIONS)}")
+        self.precision = precision
+        self.model = with_policy(with_precision(self.model, precision), policy)
         self.policy = "argmax" if isinstance(self.model, GridArgmaxPolicy) else "actor"
         limit = float(get_domain(self.task.domain).speed_limit if speed_limit is None else speed_limit)
         if embedding:
@@ -216,12 +221,13 @@ class Session:
         """Algorithm 1's latent problem on this session's ρ0 batch."""
         return LatentProblem(self.model, self.embedding.z_r, self.embedding.z_c, self.init_obs,
                              lambda_max=search.lambda_max, tol=search.tol, margin=search.margin,
-                             probe_points=search.probe_points, points_per_round=search.points_per_round)
+                             probe_points=search.probe_points, points_per_round=search.points_per_round,
+                             search=search.search)
 
     def describe(self) -> dict:
         """Model, task, embedding and policy mode, for outputs and stored results."""
         return {"model": self.model_entry.id, "task": self.task.name, "embedding": self.embedding.id,
-                "speed_limit": self.speed_limit, "policy": self.policy}
+                "speed_limit": self.speed_limit, "policy": self.policy, "precision": self.precision}
 
     def inputs(self) -> list[str]:
         return [self.model_entry.id, self.embedding.id]

@@ -36,6 +36,8 @@ class SearchSpec(_Spec):
     init_states: int = Field(1024, ge=1, description="initial states s ∼ ρ0 averaged in Ĉ_latent")
     probe_points: int = Field(8, ge=0, le=64, description="geometric probe grid Λ/4^k of the first call")
     points_per_round: int = Field(1, ge=1, le=64, description="interior points per bisection round (batched)")
+    search: Literal["bisect", "itp"] = Field("bisect", description="point rule inside the bracket: bisect "
+                                             "(Algorithm 1) or itp (same bracket, interpolated points)")
 
     @model_validator(mode="after")
     def _tol_below_max(self) -> "SearchSpec":

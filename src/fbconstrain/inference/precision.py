@@ -1,0 +1,52 @@
+"""Reduced-precision inference: run the actor and F under bfloat16 autocast, hand float32 back.
+
+At paper size a latent evaluation (Algorithm 1) is one actor and one F pass over 1024 initial states per λ,
+about 26 GFLOP, so fp32 bisection on 2 CPU cores is compute-bound (≈ 190 ms per λ). With AMX/AVX-512-BF16
+the same matmuls run several times faster in bfloat16. Weights stay fp32 and every value the search reads
+(F, hence Ĉ_latent and R̂_latent) is returned as fp32; only the matmul inputs are rounded (≈ 3 significant
+digits), so λ found in bf16 can differ from the fp32 one by about that relative amount.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+PRECISIONS = ("fp32", "bf16")
+
+
+class AutocastModel(nn.Module):
+    """A LatentModel whose ``policy`` and ``successor`` run under bf16 autocast and return float32."""
+
+    def __init__(self, model: nn.Module):
+        super().__init__()
+        self.inner = model
+        self.d = model.d
+        self.act_dim = model.act_dim
+        self.obs_dim = model.obs_dim
+        self._device_type = next(model.parameters()).device.type
+
+    def _autocast(self):
+        return torch.autocast(self._device_type, dtype=torch.bfloat16)
+
+    def project(self, z: torch.Tensor) -> torch.Tensor:
+        return self.inner.project(z)
+
+    def backward(self, next_obs: torch.Tensor) -> torch.Tensor:
+        """B stays fp32: z_r = E_ρ[r B] is an average of many small terms (eq. 6)."""
+        return self.inner.backward(next_obs)
+
+    def policy(self, obs: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        with self._autocast():
+            return self.inner.policy(obs, z).float()
+
+    def successor(self, obs: torch.Tensor, action: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        with self._autocast():
+            return self.inner.successor(obs, action, z).float()
+
+
+def with_precision(model: nn.Module, precision: str) -> nn.Module:
+    """``fp32``: the model as is; ``bf16``: wrapped in :class:`AutocastModel`."""
+    if precision not in PRECISIONS:
+        raise ValueError(f"precision must be one of {PRECISIONS}")
+    return AutocastModel(model) if precision == "bf16" else model
