@@ -129,11 +129,10 @@ def _traced_actor(model):
     version = tuple(p._version for p in model.actor.parameters())
     cached = _TRACED.get(model)
     if cached is None or cached[0] != version:
-        actor = model.actor.eval()
         example = (torch.zeros(2, model.obs_dim), torch.zeros(2, model.d))
-        with warnings.catch_warnings(), torch.no_grad():
+        with warnings.catch_warnings(), torch.no_grad():  # the actor has no dropout/batch-norm: mode-free
             warnings.simplefilter("ignore")
-            cached = (version, torch.jit.freeze(torch.jit.trace(actor, example)))
+            cached = (version, torch.jit.freeze(torch.jit.trace(model.actor, example).eval()))
         _TRACED[model] = cached
     return cached[1]
 
