@@ -264,11 +264,10 @@ class LatentProblem:
             status = "bracketed"
             first = int(np.argmax(g_cost <= thr))  # exists: the last grid point is Λ with Ĉ ≤ thr
             lo, hi = float(g_lam[first - 1]), float(g_lam[first])
-            m = 1 if self.search == "itp" else self.points_per_round
-            total = max(1, math.ceil(math.log(max(hi - lo, tol) / tol) / math.log(m + 1)))
             itp = ItpStep(lo, hi, tol) if self.search == "itp" else None
-            if itp is not None:
-                total = itp.n_max
+            m = 1 if itp is not None else self.points_per_round
+            total = itp.n_max if itp is not None else max(
+                1, math.ceil(math.log(max(hi - lo, tol) / tol) / math.log(m + 1)))
             while hi - lo > tol:
                 rounds += 1
                 if itp is not None:
