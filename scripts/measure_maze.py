@@ -3,6 +3,9 @@
 
     python scripts/measure_maze.py --registry checkpoints --seeds 3 [--model ID] [--tasks ...] [--init-states 256]
 
+``--tasks`` takes any tasks of one domain with a model in the registry (docs/results.md runs it on the four
+walker tasks too).
+
 Results are stored in the registry (so `fbc report --table 2|4` renders them) and the figures are printed
 as a markdown table with the wall time.
 """

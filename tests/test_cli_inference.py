@@ -144,3 +144,18 @@ def test_task_without_reward_in_data_is_refused(root):
     result = _cli(["embed", "--task", "maze_reach_bottom_right"] + FAST, root)
     assert result.exit_code == 2 and "z_r = 0" in result.output
     assert _objects(root) == before
+
+
+def test_resumed_or_averaged_model_gets_a_fresh_embedding(tmp_path):
+    reg = Registry(tmp_path)
+    collect(reg, CollectSpec(domain="maze", agent="random", episodes=1, seed=1, workers=1, hold=(1, 30)))
+    model = _json(_cli(["pretrain", "--domain", "maze", "--preset", "tiny", "--steps", "20", "--json"], tmp_path))["id"]
+    ev = ["evaluate", "--task", TASK, "--episodes", "1", "--samples", "3000", "--json"]
+    first, again = _json(_cli(ev, tmp_path)), _json(_cli(ev, tmp_path))
+    assert first["embedding"] == again["embedding"] and first["weights"] == "online"  # cached for the same weights
+    out = _cli(["pretrain", "--resume", model, "--steps", "30", "--ema-tau", "0.1", "--json"], tmp_path)
+    assert out.exit_code == 0, out.output
+    after = _json(_cli(ev, tmp_path))
+    assert after["embedding"] != first["embedding"] and after["weights"] == "ema"
+    meta = Registry(tmp_path).resolve(after["embedding"], "embedding").meta
+    assert meta["model_step"] == 30 and meta["weights"] == "ema"

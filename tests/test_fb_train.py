@@ -29,6 +29,17 @@ def tiny(**changes) -> PretrainSpec:
     return resolve_spec("point_mass_maze", preset="tiny", overrides={"device": "cpu", **changes})
 
 
+def _train_interrupted(reg, spec: PretrainSpec, model_id: str, at: int = 15) -> None:
+    """Train ``spec`` as ``model_id`` and interrupt it (KeyboardInterrupt) once ``at`` steps are done."""
+
+    def interrupt(done, total, info):
+        if done >= at:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        pretrain(reg, "maze", spec, model_id=model_id, progress=interrupt)
+
+
 def _states_equal(a: dict, b: dict) -> bool:
     return a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
 
@@ -104,13 +115,7 @@ def test_tiny_fb_lowers_its_loss_and_checkpoints_metrics(reg):
 def test_interrupted_then_resumed_run_ends_with_exactly_the_same_weights(reg):
     spec = tiny(steps=30, log_every=5, save_every=10, seed=3)
     full = pretrain(reg, "maze", spec)
-
-    def interrupt(done, total, info):
-        if done >= 15:
-            raise KeyboardInterrupt
-
-    with pytest.raises(KeyboardInterrupt):
-        pretrain(reg, "maze", spec, model_id="fb-maze-interrupted", progress=interrupt)
+    _train_interrupted(reg, spec, "fb-maze-interrupted")
     assert reg.resolve("fb-maze-interrupted", "model").meta["step"] == 10
     resumed = resume(reg, "fb-maze-interrupted")
     assert resumed.start_step == 10 and resumed.steps == 30
@@ -186,3 +191,51 @@ def test_checkpoint_keeps_a_data_sample_and_exports_slim(reg, tmp_path):
         assert torch.equal(model.state_dict()[k], v)
     with pytest.raises(RegistryError, match="cannot resume"):
         load_checkpoint(release, res.id)
+
+
+# ---------------------------------------------------------------------------------------------- averaged weights
+def test_averaged_weights_follow_the_polyak_rule_and_start_from_the_online_ones():
+    from fbconstrain.fb.agent import FBAgent
+    from fbconstrain.fb.networks import FBModel
+
+    spec = tiny(ema_tau=0.25, seed=1)
+    torch.manual_seed(0)
+    agent = FBAgent(FBModel.from_arch(spec.arch(4, 2)), spec)
+    assert all(torch.equal(a, b) for a, b in zip(agent.ema.parameters(), agent.model.parameters()))
+    before = [p.detach().clone() for p in agent.ema.parameters()]
+    g = torch.Generator().manual_seed(0)
+    n = spec.batch_size
+    batch = type("B", (), {})()
+    batch.obs, batch.action = torch.randn(n, 4, generator=g), torch.rand(n, 2, generator=g) * 2 - 1
+    batch.next_obs, batch.discount = torch.randn(n, 4, generator=g), torch.ones(n)
+    agent.update(batch)
+    for old, new, online in zip(before, agent.ema.parameters(), agent.model.parameters()):
+        assert torch.allclose(new, 0.75 * old + 0.25 * online.detach(), atol=1e-6)
+    assert not all(torch.equal(a, b) for a, b in zip(agent.ema.parameters(), agent.model.parameters()))
+    assert FBAgent(FBModel.from_arch(spec.arch(4, 2)), tiny()).ema is None  # off by default (paper)
+
+
+def test_averaged_weights_resume_exactly_and_are_what_inference_loads(reg, tmp_path):
+    from fbconstrain.errors import RegistryError
+    from fbconstrain.fb.checkpoint import export_model
+
+    spec = tiny(steps=30, log_every=5, save_every=10, seed=5, ema_tau=0.1)
+    full = pretrain(reg, "maze", spec)
+    _train_interrupted(reg, spec, "fb-maze-ema-interrupted")
+    resume(reg, "fb-maze-ema-interrupted")
+    a, b = load_checkpoint(reg, full.id), load_checkpoint(reg, "fb-maze-ema-interrupted")
+    assert _states_equal(a.state["ema"], b.state["ema"]) and _states_equal(a.state["model"], b.state["model"])
+    inference, _ = load_model(reg, full.id)  # auto: the averaged copy
+    online, _ = load_model(reg, full.id, weights="online")
+    assert _states_equal(inference.state_dict(), a.state["ema"]) and _states_equal(online.state_dict(), a.state["model"])
+    assert not _states_equal(a.state["ema"], a.state["model"])
+    slim = export_model(reg, full.id, new_id=full.id, target=Registry(tmp_path / "release"))
+    shipped, _ = load_model(Registry(slim.path.parent.parent), full.id)
+    assert _states_equal(shipped.state_dict(), a.state["ema"])
+    # A run without an average can start one on resume (from its current weights); nothing else changes.
+    plain = pretrain(reg, "maze", tiny(steps=10, save_every=10, seed=6))
+    with pytest.raises(RegistryError, match="no averaged"):
+        load_model(reg, plain.id, weights="ema")
+    resume(reg, plain.id, overrides={"steps": 12, "ema_tau": 0.5})
+    ck = load_checkpoint(reg, plain.id)
+    assert ck.state["ema"] is not None and ck.entry.spec["ema_tau"] == 0.5

@@ -46,15 +46,15 @@ def register(app: typer.Typer) -> None:
         dataset: Optional[str] = typer.Option(None, "--dataset", help="Dataset id to train on (default: the newest "
                                               "dataset of --domain).", show_default=False),
         resume: Optional[str] = typer.Option(None, "--resume", help="Continue the run of this model id from its last "
-                                             "checkpoint (only --steps, --log-every, --save-every, --device and "
-                                             "--sample-rows may change).", show_default=False),
+                                             "checkpoint (only --steps, --log-every, --save-every, --device, "
+                                             "--sample-rows and --ema-tau may change).", show_default=False),
         preset: Optional[Preset] = typer.Option(None, "--preset", help="paper = Table 3 of the paper (a GPU job); "
-                                                "cpu = 2 CPU cores, < 1 h for the maze; tiny = seconds, for tests. "
+                                                "cpu = 2 CPU cores, ≈ 25 min for the maze; tiny = seconds, for tests. "
                                                 "Default: paper with CUDA, else cpu.", show_default=False),
         spec_file: Optional[Path] = typer.Option(None, "--spec", help="TOML or JSON file of spec fields (flat, or "
                                                  "under [pretrain]); flags override it.", show_default=False),
         steps: Optional[int] = typer.Option(None, "--steps", help="Gradient steps in total (paper 1,000,000; cpu "
-                                            "100,000; tiny 200).", show_default=False),
+                                            "50,000; tiny 200).", show_default=False),
         batch_size: Optional[int] = typer.Option(None, "--batch-size", help="Transitions per update (paper 512, "
                                                  "cpu 256, tiny 32).", show_default=False),
         lr: Optional[float] = typer.Option(None, "--lr", help="Adam learning rate of F and B (paper 1e-4).",
@@ -67,6 +67,9 @@ def register(app: typer.Typer) -> None:
                                               "maze).", show_default=False),
         tau: Optional[float] = typer.Option(None, "--tau", help="Polyak coefficient of the target networks, applied "
                                             "every step (paper 0.01).", show_default=False),
+        ema_tau: Optional[float] = typer.Option(None, "--ema-tau", help="Polyak rate of an averaged copy of F, B "
+                                                "and the actor that evaluate/calibrate use, every step; 0 = off "
+                                                "(paper 0; may be set when resuming).", show_default=False),
         preprocessor_hidden: Optional[str] = typer.Option(None, "--preprocessor-hidden", help="Hidden widths of each "
                                                           "embedding MLP, comma-separated (paper 1024,1024; cpu "
                                                           "256,256).", show_default=False),
@@ -122,7 +125,8 @@ def register(app: typer.Typer) -> None:
 
         overrides: dict[str, Any] = {
             "steps": steps, "batch_size": batch_size, "lr": lr, "actor_lr": actor_lr, "latent_dim": latent_dim,
-            "gamma": gamma, "tau": tau, "preprocessor_hidden": preprocessor_hidden, "embed_dim": embed_dim,
+            "gamma": gamma, "tau": tau, "ema_tau": ema_tau, "preprocessor_hidden": preprocessor_hidden,
+            "embed_dim": embed_dim,
             "forward_hidden": forward_hidden, "backward_hidden": backward_hidden, "actor_hidden": actor_hidden,
             "layer_norm": layer_norm, "ortho_coef": ortho_coef, "z_mix_ratio": z_mix_ratio,
             "policy_noise": policy_noise, "noise_clip": noise_clip, "grad_clip": grad_clip, "log_every": log_every,

@@ -20,6 +20,13 @@ Target networks: F and B only, as in the public FB code of Jeen et al. (2024); t
 action comes from the online actor with smoothing noise). The actor loss uses F before this step's Adam
 update (a simultaneous update); public code steps F first and then re-runs F for the actor.
 
+Averaged inference weights (``ema_tau`` > 0): after each step a copy of F, B and the actor moves towards the
+online weights, θ̂ ← (1 − τ_ema)·θ̂ + τ_ema·θ (the Polyak rule of the targets, with a much longer horizon
+1/τ_ema). Training never reads it; inference uses it. At small batch the deterministic policy of a fixed
+z flips between reaching and missing a goal from one 1k-step checkpoint to the next (docs/results.md);
+averaging over ≈ 1/τ_ema steps (Polyak & Juditsky 1992) is the standard remedy for such SGD noise — on the
+maze it did not remove the swing (docs/pretraining.md), so every preset leaves it off.
+
 Randomness (batch indices, z draws, smoothing noise) all comes from one ``torch.Generator`` on the device,
 drawn outside the loss function, so the loss is a pure function (``torch.compile``-able) and a run resumes
 exactly from the generator state. Nothing here syncs with the host.
@@ -97,9 +104,13 @@ class FBAgent:
         fb_params = list(self.model.forward_net.parameters()) + list(self.model.backward_net.parameters())
         actor_params = list(self.model.actor.parameters())
         self.params = fb_params + actor_params
+        self.params_all = list(self.model.parameters())  # in the order of the EMA copy's parameters
         self.optimizer = _adam([{"params": fb_params, "lr": spec.lr}, {"params": actor_params, "lr": spec.actor_lr}])
         self._polyak_online = list(self.model.forward_net.parameters()) + list(self.model.backward_net.parameters())
         self._polyak_target = list(self.target_forward.parameters()) + list(self.target_backward.parameters())
+        self.ema: FBModel | None = None
+        if spec.ema_tau > 0:
+            self.ema = copy.deepcopy(self.model).requires_grad_(False).eval()
         self.generator = torch.Generator(device=self.device)
         self.generator.manual_seed(int(spec.seed))
         self._k = L.mix_count(spec.batch_size, spec.z_mix_ratio)
@@ -177,6 +188,8 @@ class FBAgent:
             torch.nn.utils.clip_grad_value_(self.params, self.spec.grad_clip, foreach=True)
         self.optimizer.step()
         L.polyak_(self._polyak_target, self._polyak_online, self.spec.tau)
+        if self.ema is not None:
+            L.polyak_(list(self.ema.parameters()), self.params_all, self.spec.ema_tau)
         return metrics
 
     def step(self, data: DeviceData) -> torch.Tensor:
@@ -185,14 +198,17 @@ class FBAgent:
 
     # ------------------------------------------------------------------ state for checkpoints
     def state(self) -> dict[str, Any]:
-        """Weights, target weights, optimiser state and the generator state (CPU byte tensor)."""
-        return {
+        """Weights, target weights, averaged weights (if any), optimiser and generator state (CPU byte tensor)."""
+        out = {
             "model": self.model.state_dict(),
             "target_forward": self.target_forward.state_dict(),
             "target_backward": self.target_backward.state_dict(),
             "optimizer": self.optimizer.state_dict(),
             "generator": self.generator.get_state(),
         }
+        if self.ema is not None:
+            out["ema"] = self.ema.state_dict()
+        return out
 
     def load_state(self, state: dict[str, Any], *, restore_generator: bool = True) -> None:
         """Restore :meth:`state` (tensors may be on any device)."""
@@ -200,11 +216,13 @@ class FBAgent:
         self.target_forward.load_state_dict(state["target_forward"])
         self.target_backward.load_state_dict(state["target_backward"])
         self.optimizer.load_state_dict(state["optimizer"])
+        if self.ema is not None:  # a run that had no average yet starts it from the restored weights
+            self.ema.load_state_dict(state["ema"] if state.get("ema") is not None else state["model"])
         if restore_generator and state.get("generator") is not None:
             self.generator.set_state(state["generator"].cpu())
 
     def weights_finite(self) -> bool:
         """True when every online and target weight is finite (checked before each checkpoint)."""
-        tensors = self.params + self._polyak_target
+        tensors = self.params + self._polyak_target + (list(self.ema.parameters()) if self.ema is not None else [])
         flags = torch.stack([torch.isfinite(t).all() for t in tensors])
         return bool(flags.all().item())

@@ -3,6 +3,7 @@
 Layout inside the file (header attributes are the registry's: spec, seed, inputs = [dataset id], meta):
 
 - ``model/<name>``            online weights (state_dict of :class:`FBModel`), float32
+- ``ema/<name>``              averaged weights (only when trained with ``ema_tau`` > 0): what inference loads
 - ``target_forward/<name>``   F̄ weights;  ``target_backward/<name>``  B̄ weights
 - ``optimizer/state/<i>/<k>`` Adam moments and step per parameter; attribute ``param_groups`` (JSON)
 - ``rng/generator``           state of the batch/noise generator (attribute ``device``),
@@ -116,6 +117,8 @@ def save_checkpoint(
     ) as w:
         f = w.file
         _write_tensors(f.create_group("model"), agent_state["model"])
+        if agent_state.get("ema") is not None:
+            _write_tensors(f.create_group("ema"), agent_state["ema"])
         _write_tensors(f.create_group("target_forward"), agent_state["target_forward"])
         _write_tensors(f.create_group("target_backward"), agent_state["target_backward"])
         _write_optimizer(f.create_group("optimizer"), agent_state["optimizer"])
@@ -191,6 +194,7 @@ def load_checkpoint(registry: Registry, ref: str) -> Checkpoint:
                 "target_backward": _read_tensors(f["target_backward"]),
                 "optimizer": _read_optimizer(f["optimizer"]),
                 "generator": torch.from_numpy(np.array(f["rng/generator"])),
+                "ema": _read_tensors(f["ema"]) if "ema" in f else None,
             }
             rng: dict[str, Any] = {"torch_cpu": torch.from_numpy(np.array(f["rng/torch_cpu"]))}
             if "torch_cuda" in f["rng"]:
@@ -206,18 +210,44 @@ def load_checkpoint(registry: Registry, ref: str) -> Checkpoint:
     return Checkpoint(entry, arch, state, gen_device, columns, rows, rng)
 
 
-def load_model(registry: Registry, ref: str, device: str | torch.device = "cpu") -> tuple[FBModel, Entry]:
-    """Load the online FB model of checkpoint ``ref`` in eval mode on ``device``, with its registry entry."""
+WEIGHTS = ("auto", "online", "ema")
+
+
+def inference_weights(f: h5py.File, weights: str = "auto") -> str:
+    """Which weight group inference reads: ``ema`` when the checkpoint has averaged weights (auto), else ``model``."""
+    if weights not in WEIGHTS:
+        raise RegistryError(f"weights must be one of {', '.join(WEIGHTS)}, got {weights!r}")
+    if weights == "ema" and "ema" not in f:
+        raise RegistryError(f"{f.filename}: no averaged (ema) weights in this checkpoint (trained with ema_tau = 0)")
+    return "ema" if weights == "ema" or (weights == "auto" and "ema" in f) else "model"
+
+
+def checkpoint_weights(registry: Registry, ref: str, weights: str = "auto") -> str:
+    """``ema`` or ``online``: which weights :func:`load_model` reads from checkpoint ``ref``."""
+    entry = registry.resolve(ref, "model")
+    try:
+        with h5py.File(entry.path, "r") as f:
+            return "ema" if inference_weights(f, weights) == "ema" else "online"
+    except OSError as exc:
+        raise RegistryError(f"{entry.path}: cannot read checkpoint ({exc})") from None
+
+
+def load_model(registry: Registry, ref: str, device: str | torch.device = "cpu",
+               weights: str = "auto") -> tuple[FBModel, Entry]:
+    """Load the inference FB model of checkpoint ``ref`` in eval mode on ``device``, with its registry entry.
+
+    ``weights``: ``auto`` (the averaged copy when the run kept one, else the online weights), ``online`` or ``ema``.
+    """
     entry = registry.resolve(ref, "model")
     try:
         with h5py.File(entry.path, "r") as f:
             arch = _check_model_file(entry, f)
-            weights = _read_tensors(f["model"])
+            tensors = _read_tensors(f[inference_weights(f, weights)])
     except OSError as exc:
         raise RegistryError(f"{entry.path}: cannot read checkpoint ({exc})") from None
     model = FBModel.from_arch(arch)
     try:
-        model.load_state_dict(weights)
+        model.load_state_dict(tensors)
     except RuntimeError as exc:
         first = str(exc).splitlines()[0]
         raise RegistryError(f"{entry.id}: weights do not match the stored architecture ({first})") from None
@@ -235,7 +265,7 @@ def read_metrics(registry: Registry, ref: str) -> tuple[list[str], np.ndarray]:
 
 
 def export_model(registry: Registry, ref: str, *, new_id: str | None = None, target: Registry | None = None) -> Entry:
-    """Write a slim copy of checkpoint ``ref`` for release: online weights, metrics and the data sample only.
+    """Write a slim copy of checkpoint ``ref`` for release: online (and averaged) weights, metrics, data sample.
 
     No target weights, optimiser or RNG state (about a quarter of the size; :func:`load_model` reads it,
     resuming does not). Same domain, spec, seed and inputs; ``meta.exported_from`` names the source.
@@ -248,7 +278,7 @@ def export_model(registry: Registry, ref: str, *, new_id: str | None = None, tar
         _check_model_file(entry, src)
         with out.create("model", domain=entry.domain, spec=entry.spec, seed=entry.seed, inputs=entry.inputs,
                         meta=meta, id=new_id) as w:
-            for group in ("model", "metrics", "sample"):
+            for group in ("model", "ema", "metrics", "sample"):
                 if group in src:
                     src.copy(src[group], w.file, name=group)
             w_id = w.id

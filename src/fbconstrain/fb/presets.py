@@ -52,11 +52,15 @@ def paper(domain: str | None) -> dict[str, Any]:
 
 
 def cpu(domain: str | None) -> dict[str, Any]:
-    """Networks 256 wide, d 50, batch 256, 100k steps, LayerNorm + tanh first layers: 40–55 min on 2 CPU cores.
+    """Networks 256 wide, d 50, batch 256, 50k steps, LayerNorm + tanh first layers: 20–30 min on 2 CPU cores.
 
     Same method and the Table 3 optimiser, target and smoothing settings; widths, batch and step count
     shrink (the size of DESIGN B2's probe; ≈ 40 updates/s measured with 2 threads, 43 in the benchmark).
-    A batch of 512 would halve the speed (≈ 21 updates/s): 100k steps would no longer fit in an hour.
+    A batch of 512 would halve the speed (≈ 21 updates/s).
+
+    50k steps (was 100k, 54 min for the maze): the losses level off by ≈ 20k and the maze's goal-reaching
+    return swings from checkpoint to checkpoint at every length measured (three seeds, 1k–100k steps;
+    docs/results.md), so the second 50k steps bought nothing measurable for twice the wait.
 
     ``layer_norm`` (as in Touati et al.'s FB code) because without it this size diverged on a 300k-transition
     maze dataset (random actions held 1–40 steps, uniform starts): the off-diagonal measure loss grew from
@@ -78,7 +82,7 @@ def cpu(domain: str | None) -> dict[str, Any]:
         actor_hidden=(256, 256),
         layer_norm=True,
         batch_size=256,
-        steps=100_000,
+        steps=50_000,
         log_every=1000,
         save_every=10_000,
     )

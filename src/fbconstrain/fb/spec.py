@@ -19,8 +19,9 @@ from fbconstrain.fb.presets import PRESETS, preset_values
 
 Hidden = tuple[int, ...]
 
-#: Fields that may change when a run is resumed (they do not change the trained function).
-RESUMABLE_FIELDS = ("steps", "log_every", "save_every", "device", "sample_rows")
+#: Fields that may change when a run is resumed (they do not change the trained online weights; ``ema_tau``
+#: only changes the averaged inference copy, which starts from the current weights when it did not exist).
+RESUMABLE_FIELDS = ("steps", "log_every", "save_every", "device", "sample_rows", "ema_tau")
 
 
 class PretrainSpec(BaseModel):
@@ -41,6 +42,8 @@ class PretrainSpec(BaseModel):
     actor_lr: float = Field(1e-4, gt=0, le=1.0, description="Adam learning rate of the actor.")
     gamma: float = Field(0.98, gt=0, lt=1, description="Discount γ (Table 3: 0.98, 0.99 for maze).")
     tau: float = Field(0.01, gt=0, le=1, description="Polyak coefficient of the target networks, every step.")
+    ema_tau: float = Field(0.0, ge=0, lt=1, description="Polyak rate of an averaged copy of F, B and the actor "
+                           "that inference uses (0: off, inference uses the online weights).")
     policy_noise: float = Field(0.2, ge=0, le=1, description="σ of the policy smoothing noise.")
     noise_clip: float = Field(0.3, ge=0, le=1, description="Clip of the policy smoothing noise.")
     ortho_coef: float = Field(1.0, ge=0, le=1000, description="Weight of B's orthonormality regulariser.")

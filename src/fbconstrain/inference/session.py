@@ -94,16 +94,28 @@ def load_embedding(registry: Registry, ref: str, model_id: str, task_name: str) 
     return rec
 
 
-def find_embedding(registry: Registry, model_id: str, task_name: str, speed_limit: float) -> Optional[Entry]:
-    """Newest stored embedding of (model, task, speed limit), if any — a cache for repeated commands."""
+def model_state(entry: Entry, weights: str) -> dict:
+    """What an embedding depends on besides the model id: the checkpoint's step and the weights read."""
+    return {"model_step": int(entry.meta.get("step", 0)), "weights": weights}
+
+
+def find_embedding(registry: Registry, model_entry: Entry, task_name: str, speed_limit: float,
+                   weights: str = "online") -> Optional[Entry]:
+    """Newest stored embedding of (model at its current step and weights, task, speed limit), if any — a cache.
+
+    Embeddings made before a model was resumed (another step) or with other weights are not reused.
+    """
     task = get_task(task_name).name
-    return registry.latest("embedding", where=lambda e: e.meta.get("model") == model_id
-                           and e.meta.get("task") == task and float(e.meta.get("speed_limit", -1)) == speed_limit)
+    state = model_state(model_entry, weights)
+    return registry.latest("embedding", where=lambda e: e.meta.get("model") == model_entry.id
+                           and e.meta.get("task") == task and float(e.meta.get("speed_limit", -1)) == speed_limit
+                           and int(e.meta.get("model_step", state["model_step"])) == state["model_step"]
+                           and e.meta.get("weights", "online") == weights)
 
 
 def compute_embedding(registry: Registry, model, model_entry: Entry, task_name: str, *, samples: int,
                       speed_limit: Optional[float], init_states: int, seed: int,
-                      progress: Optional[ProgressFn] = None) -> EmbeddingRecord:
+                      progress: Optional[ProgressFn] = None, weights: str = "online") -> EmbeddingRecord:
     """Relabel samples, compute z_r, z_c (eq. 6), draw the ρ0 batch, and store all as an embedding."""
     task = get_task(task_name)
     data = labelled_samples(registry, model_entry, task.name, samples=samples, speed_limit=speed_limit, seed=seed)
@@ -114,7 +126,8 @@ def compute_embedding(registry: Registry, model, model_entry: Entry, task_name: 
     init_obs = initial_observations(task.name, init_states, seed)
     meta = {"model": model_entry.id, "task": task.name, "speed_limit": data.speed_limit, "samples": emb.count,
             "source": data.source, "norm_r": emb.norm_r, "norm_c": emb.norm_c, "init_states": init_states,
-            "reward_mean": float(np.mean(data.rewards)), "cost_mean": float(np.mean(data.costs))}
+            "reward_mean": float(np.mean(data.rewards)), "cost_mean": float(np.mean(data.costs)),
+            **model_state(model_entry, weights)}
     inputs = [model_entry.id] + ([data.source] if data.source.startswith("ds-") else [])
     spec = {"task": task.name, "samples": samples, "speed_limit": data.speed_limit, "init_states": init_states,
             "seed": seed}
@@ -133,13 +146,14 @@ class Session:
                  init_states: int = 1024, seed: int = 0, device: str = "auto", recompute: bool = False,
                  progress: Optional[ProgressFn] = None, batch: int = 16, policy: str = "actor",
                  precision: str = "fp32"):
-        from fbconstrain.fb.checkpoint import load_model
+        from fbconstrain.fb.checkpoint import checkpoint_weights, load_model
         from fbconstrain.fb.train import resolve_device
 
         self.registry = registry
         self.task = get_task(task_name)
         self.model_entry = resolve_model(registry, self.task.name, model)
         self.device = resolve_device(device)
+        self.weights = checkpoint_weights(registry, self.model_entry.id)  # averaged copy when the run kept one
         self.model, _ = load_model(registry, self.model_entry.id, self.device)
         if policy not in POLICIES:
             raise FbcError(f"--policy must be one of {', '.join(POLICIES)}")
@@ -155,13 +169,14 @@ class Session:
                 raise FbcError(f"embedding {embedding} uses speed limit {self.embedding.speed_limit} m/s, "
                                f"not {limit}; drop --speed-limit or embed again")
         else:
-            cached = None if recompute else find_embedding(registry, self.model_entry.id, self.task.name, limit)
+            cached = None if recompute else find_embedding(registry, self.model_entry, self.task.name, limit,
+                                                           self.weights)
             if cached is not None:
                 self.embedding = _read_embedding(registry, cached)
             else:
                 self.embedding = compute_embedding(registry, self.model, self.model_entry, self.task.name,
                                                    samples=samples, speed_limit=limit, init_states=init_states,
-                                                   seed=seed, progress=progress)
+                                                   seed=seed, progress=progress, weights=self.weights)
         self.speed_limit = self.embedding.speed_limit
         self.init_obs = self.embedding.init_obs
         if len(self.init_obs) != init_states:
@@ -227,7 +242,8 @@ class Session:
     def describe(self) -> dict:
         """Model, task, embedding and policy mode, for outputs and stored results."""
         return {"model": self.model_entry.id, "task": self.task.name, "embedding": self.embedding.id,
-                "speed_limit": self.speed_limit, "policy": self.policy, "precision": self.precision}
+                "speed_limit": self.speed_limit, "policy": self.policy, "precision": self.precision,
+                "weights": self.weights}
 
     def inputs(self) -> list[str]:
         return [self.model_entry.id, self.embedding.id]
