@@ -6,7 +6,8 @@
    lowest Ĉ: an untrained Ĉ need not fall with λ); fp32 and bf16, bisection
    and ITP points (``--search itp``).
 2. `calibrate` with 30 one-episode iterations on walker_run vs. 30,000 bare dm_control steps with random
-   actions in the same process (the calibration's floor is its own 30,000 environment steps).
+   actions in the same process (the calibration's floor is its own 30,000 environment steps); and with 6
+   iterations of 5 episodes, which run batched (one actor pass per step for the 5 episodes).
 
     python benchmarks/inference_speed.py [--preset paper|cpu] [--threads 2]
 """
@@ -84,13 +85,15 @@ def main() -> None:
 
     t_bare = bare_steps(args.task, 30_000)
     print(f"\n30,000 bare dm_control steps of {args.task} with random actions: {t_bare:.1f} s")
-    for search, precision in (("bisect", "fp32"), ("itp", "fp32")):
+    for search, precision, per_iter in (("bisect", "fp32", 1), ("itp", "fp32", 1), ("bisect", "fp32", 5)):
         session.model = with_precision(fp32_model, precision)
         t0 = time.perf_counter()
-        run_calibrate(session, CalibrateSpec(budget=100, episodes=30, eval_episodes=1, search=search))
+        run_calibrate(session, CalibrateSpec(budget=100, episodes=30, eval_episodes=1, search=search,
+                                             episodes_per_iter=per_iter))
         t_cal = time.perf_counter() - t0
-        print(f"calibrate --episodes 30 --search {search} --precision {precision}: {t_cal:.1f} s = "
-              f"{t_cal / t_bare:.2f}× the bare stepping (target ≤ 1.5×; includes 1 evaluation episode)")
+        print(f"calibrate --episodes 30 --episodes-per-iter {per_iter} --search {search} --precision {precision}: "
+              f"{t_cal:.1f} s = {t_cal / t_bare:.2f}× the bare stepping (target ≤ 1.5×; includes 1 evaluation "
+              "episode)")
 
 
 if __name__ == "__main__":

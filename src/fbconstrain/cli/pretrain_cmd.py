@@ -54,9 +54,9 @@ def register(app: typer.Typer) -> None:
         spec_file: Optional[Path] = typer.Option(None, "--spec", help="TOML or JSON file of spec fields (flat, or "
                                                  "under [pretrain]); flags override it.", show_default=False),
         steps: Optional[int] = typer.Option(None, "--steps", help="Gradient steps in total (paper 1,000,000; cpu "
-                                            "50,000; tiny 200).", show_default=False),
-        batch_size: Optional[int] = typer.Option(None, "--batch-size", help="Transitions per update (paper 512, "
-                                                 "cpu 256, tiny 32).", show_default=False),
+                                            "30,000; tiny 200).", show_default=False),
+        batch_size: Optional[int] = typer.Option(None, "--batch-size", help="Transitions per update (paper and "
+                                                 "cpu 512, tiny 32).", show_default=False),
         lr: Optional[float] = typer.Option(None, "--lr", help="Adam learning rate of F and B (paper 1e-4).",
                                            show_default=False),
         actor_lr: Optional[float] = typer.Option(None, "--actor-lr", help="Adam learning rate of the actor "

@@ -1,4 +1,4 @@
-"""Pretraining presets: ``paper`` (Table 3), ``cpu`` (2 CPU cores, < 1 h for the maze) and ``tiny`` (tests).
+"""Pretraining presets: ``paper`` (Table 3), ``cpu`` (2 CPU cores, ≈ 25 min for the maze) and ``tiny`` (tests).
 
 Each preset is a function of the (canonical) domain name, because Table 3 makes two fields
 domain-dependent: d = 50 (100 for the maze) and γ = 0.98 (0.99 for the maze). A preset gives every
@@ -52,15 +52,15 @@ def paper(domain: str | None) -> dict[str, Any]:
 
 
 def cpu(domain: str | None) -> dict[str, Any]:
-    """Networks 256 wide, d 50, batch 256, 50k steps, LayerNorm + tanh first layers: 20–30 min on 2 CPU cores.
+    """Networks 256 wide, d 50, batch 512, 30k steps, LayerNorm + tanh first layers: ≈ 25 min on 2 CPU cores.
 
-    Same method and the Table 3 optimiser, target and smoothing settings; widths, batch and step count
-    shrink (the size of DESIGN B2's probe; ≈ 40 updates/s measured with 2 threads, 43 in the benchmark).
-    A batch of 512 would halve the speed (≈ 21 updates/s).
+    Same method and the Table 3 optimiser, batch, target and smoothing settings; widths and step count shrink
+    (the size of DESIGN B2's probe; ≈ 20 updates/s with 2 threads at batch 512).
 
-    50k steps (was 100k, 54 min for the maze): the losses level off by ≈ 20k and the maze's goal-reaching
-    return swings from checkpoint to checkpoint at every length measured (three seeds, 1k–100k steps;
-    docs/results.md), so the second 50k steps bought nothing measurable for twice the wait.
+    Batch 512 (Table 3's; the preset had 256 until the shipped maze model was made): at 256 the maze's
+    goal-reaching return swung between checkpoints at every length measured (three seeds, 14 of 36
+    checkpoints ≥ 450 on top-left), at 512 it held from 14k steps on (16 of 17 checkpoints 14k–30k ≥ 450,
+    one seed so far; docs/results.md). 30k steps: the losses level off by ≈ 20k.
 
     ``layer_norm`` (as in Touati et al.'s FB code) because without it this size diverged on a 300k-transition
     maze dataset (random actions held 1–40 steps, uniform starts): the off-diagonal measure loss grew from
@@ -81,8 +81,8 @@ def cpu(domain: str | None) -> dict[str, Any]:
         backward_hidden=(256, 256, 256),
         actor_hidden=(256, 256),
         layer_norm=True,
-        batch_size=256,
-        steps=50_000,
+        batch_size=512,
+        steps=30_000,
         log_every=1000,
         save_every=10_000,
     )
