@@ -109,8 +109,10 @@ class FBAgent:
         self._polyak_online = list(self.model.forward_net.parameters()) + list(self.model.backward_net.parameters())
         self._polyak_target = list(self.target_forward.parameters()) + list(self.target_backward.parameters())
         self.ema: FBModel | None = None
+        self._ema_params: list[torch.Tensor] = []
         if spec.ema_tau > 0:
             self.ema = copy.deepcopy(self.model).requires_grad_(False).eval()
+            self._ema_params = list(self.ema.parameters())  # load_state_dict copies in place: stays valid
         self.generator = torch.Generator(device=self.device)
         self.generator.manual_seed(int(spec.seed))
         self._k = L.mix_count(spec.batch_size, spec.z_mix_ratio)
@@ -189,7 +191,7 @@ class FBAgent:
         self.optimizer.step()
         L.polyak_(self._polyak_target, self._polyak_online, self.spec.tau)
         if self.ema is not None:
-            L.polyak_(list(self.ema.parameters()), self.params_all, self.spec.ema_tau)
+            L.polyak_(self._ema_params, self.params_all, self.spec.ema_tau)
         return metrics
 
     def step(self, data: DeviceData) -> torch.Tensor:
@@ -223,6 +225,6 @@ class FBAgent:
 
     def weights_finite(self) -> bool:
         """True when every online and target weight is finite (checked before each checkpoint)."""
-        tensors = self.params + self._polyak_target + (list(self.ema.parameters()) if self.ema is not None else [])
+        tensors = self.params + self._polyak_target + self._ema_params
         flags = torch.stack([torch.isfinite(t).all() for t in tensors])
         return bool(flags.all().item())
