@@ -6,8 +6,8 @@
 ``--tasks`` takes any tasks of one domain with a model in the registry (docs/results.md runs it on the four
 walker tasks too).
 
-Results are stored in the registry (so `fbc report --table 2|4` renders them) and the figures are printed
-as a markdown table with the wall time.
+Results are stored in the registry, so `fbc report --table 2|4` renders them as tables; the script prints
+one line per calibration (λ, return and cost of ours and ours + mix) and the wall time.
 """
 
 from __future__ import annotations

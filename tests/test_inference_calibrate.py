@@ -178,3 +178,26 @@ def test_safe_selection_keeps_a_margin_of_the_estimated_noise() -> None:
     idx, ok = select_entry(trace, 100.0, "safe")
     assert trace[idx].lam == 2.0 and ok
     assert trace[select_entry(trace, 100.0, "safe", z=0.5)[0]].lam == 1.0  # a smaller margin accepts λ = 1
+
+
+def test_cost_that_rises_with_lambda_keeps_the_cheap_lambda_zero() -> None:
+    # λ = 0 costs 70 ± 25 per episode, every λ > 0 costs 200 (seen on the maze's far goals, docs/results.md).
+    # With seed 0 the third λ = 0 episode costs 104, the search tries λ > 0, and the isotonic fit would pool
+    # λ = 0 with the dearer λ's above it and return λ = Λ flagged infeasible; the per-λ estimates keep λ = 0.
+    cost = lambda lam: 70.0 if lam == 0.0 else 200.0  # noqa: E731
+    res = calibrate(100.0, _deploy(cost, noise=25.0), _problem(), episodes=30, rule="bracket", select="safe", seed=0)
+    assert any(t.lam > 0 for t in res.trace)
+    assert res.lam == 0.0 and res.feasible
+    assert any("rose with λ" in n for n in res.notes)
+    assert sum(t.lam == 0.0 for t in res.trace) >= 25  # the remaining episodes went back to λ = 0
+
+
+def test_monotonicity_is_rejected_only_beyond_the_noise() -> None:
+    flat = [_entry(0, 0.0, 50.0), _entry(1, 0.0, 60.0), _entry(2, 1.0, 58.0), _entry(3, 1.0, 62.0)]
+    assert all(p.isotonic for p in pool_history(flat))  # means 55 → 60: +5 against s.e. σ_pe·√(1/2 + 1/2) = √29
+    rising = [_entry(0, 0.0, 20.0), _entry(1, 0.0, 22.0), _entry(2, 1.0, 120.0), _entry(3, 1.0, 118.0)]
+    pts = pool_history(rising)
+    assert not any(p.isotonic for p in pts)
+    assert [p.cost_fit for p in pts] == [21.0, 119.0]
+    assert pts[0].cost_ucb == pytest.approx(21.0 + 1.645 * math.sqrt(2.0) / math.sqrt(2))  # σ_pe² = 4 / (4 − 2)
+    assert select_entry(rising, 50.0, "safe") == (1, True)

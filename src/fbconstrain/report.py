@@ -46,9 +46,13 @@ def _cell(values_mean: list[float], values_std: list[float]) -> tuple[float, flo
 
 
 def _fmt(mean: float, std: float) -> str:
+    """mean±std: integers from 10 up, two decimals below; values that round to 0.00 (e.g. a return of 1e-129,
+    the reward's tolerance tail) print as 0±0 like an exact zero."""
     if not np.isfinite(mean):
         return "—"
-    return f"{mean:.0f}±{std:.0f}" if abs(mean) >= 10 or mean == 0 else f"{mean:.2f}±{std:.2f}"
+    if abs(mean) >= 10 or (abs(mean) < 5e-3 and abs(std) < 5e-3):
+        return f"{abs(mean) if abs(mean) < 5e-3 else mean:.0f}±{std:.0f}"
+    return f"{mean:.2f}±{std:.2f}"
 
 
 def _budget_key(b: Any) -> float | None:

@@ -27,6 +27,12 @@ Selection: ``closest`` is Alg. 2 line 23 literally (the feasible entry, C̄ ≤ 
 infeasible λ is not selected; ``safe`` requires the fit's upper bound fit + z·σ̂/√n_block ≤ η (z = 1.645,
 a one-sided 95% normal bound with σ̂ the pooled per-episode spread). No feasible entry → the cheapest one,
 flagged infeasible.
+
+The isotonic fit assumes what the method does (a larger λ buys a cheaper policy). When the measurements
+contradict it — some λ_j > λ_i costs more than λ_i by over 3 standard errors of the difference (pure
+replication error, so only once some λ was measured twice) — pooling would average a cheap λ with the
+dearer ones above it and hide it (on the maze a large λ can make the policy faster, not slower). Then the
+per-λ means and their own bounds mean + z·σ̂/√n_λ are used instead, by the search and the selection alike.
 """
 
 from __future__ import annotations
@@ -128,6 +134,30 @@ class PooledPoint:
     cost_ucb: float
     latent_cost: float
     threshold: float
+    isotonic: bool = True  # False: the measured cost contradicted monotonicity; cost_fit is the per-λ mean
+
+
+MONOTONE_Z = 3.0  # standard errors by which a larger λ must cost more before monotonicity is rejected
+
+
+def cost_increases(pts: Sequence[PooledPoint], entries: Sequence[Any], z: float = MONOTONE_Z) -> tuple[bool, float]:
+    """Whether some λ_j > λ_i costs significantly more than λ_i, and the pure-error per-episode spread σ_pe.
+
+    σ_pe² pools the within-entry variances and the spread of repeated entries around their λ's mean over
+    N − (number of λ's) degrees of freedom; with none (no λ measured twice) monotonicity is not rejected.
+    """
+    mean_of = {p.lam: p.cost for p in pts}
+    ss = sum(e.episodes * (getattr(e, "cost_std", 0.0) ** 2 + (e.cost - mean_of[float(e.lam)]) ** 2) for e in entries)
+    dof = sum(int(e.episodes) for e in entries) - len(pts)
+    if dof <= 0:
+        return False, 0.0
+    sigma = math.sqrt(ss / dof)
+    for i, a in enumerate(pts):
+        for b in pts[i + 1 :]:
+            diff = b.cost - a.cost
+            if diff > 1e-9 * max(1.0, abs(a.cost)) and diff > z * sigma * math.sqrt(1.0 / a.episodes + 1.0 / b.episodes):
+                return True, sigma
+    return False, sigma
 
 
 def pool_history(entries: Sequence[Any], z: float = 1.645) -> list[PooledPoint]:
@@ -135,6 +165,7 @@ def pool_history(entries: Sequence[Any], z: float = 1.645) -> list[PooledPoint]:
 
     σ̂ is the per-episode cost spread: within-entry variances (``cost_std``) plus the residuals of the
     entry means around the fit, over N − (number of fit blocks) degrees of freedom (0 when N = blocks).
+    When :func:`cost_increases` rejects monotonicity, each λ keeps its own mean and bound (σ̂ = σ_pe).
     """
     groups: dict[float, list[Any]] = {}
     for e in entries:
@@ -148,6 +179,12 @@ def pool_history(entries: Sequence[Any], z: float = 1.645) -> list[PooledPoint]:
         ret = sum(e.ret * e.episodes for e in es) / n
         pts.append(PooledPoint(lam, cost, ret, n, cost, cost, float(es[-1].latent_cost), float(es[-1].threshold)))
     if not pts:
+        return pts
+    increases, sigma_pe = cost_increases(pts, entries)
+    if increases:
+        for p in pts:
+            p.cost_fit, p.isotonic = p.cost, False
+            p.cost_ucb = p.cost + z * sigma_pe / math.sqrt(p.episodes)
         return pts
     fit, weight, nblocks = isotonic_blocks(np.array([p.cost for p in pts]), np.array([p.episodes for p in pts], dtype=float))
     fit_of = dict(zip(lams, fit))
@@ -346,8 +383,9 @@ class BracketRule:
                     return Proposal("expand-lambda", lam=fallback)
                 return Proposal("expand", threshold=min(top + step, hi_span), lam=fallback, bounds=(-math.inf, lam_min))
             lam_top = max(p.lam for p in infeas)  # everything infeasible: spend less, towards λ = Λ
-            if lam_top >= lam_max:
-                return Proposal("remeasure", lam=lam_max)
+            if lam_top >= lam_max:  # Λ tried: re-measure the most promising λ (Λ itself when cost is monotone)
+                best = min(pts, key=lambda p: (p.cost_fit, -p.lam))
+                return Proposal("remeasure", lam=best.lam)
             fallback = min(lam_max, max(4.0 * lam_top, self.tol_lambda))
             bottom = min(p.latent_cost for p in infeas)
             if bottom <= lo_span:
@@ -467,6 +505,8 @@ def calibrate(
         notes.append("no feasible entry in the history: returned the cheapest one")
     if any(not t.monotone for t in trace):
         notes.append("the latent cost was non-monotone in λ for at least one bisection")
+    if select in ("pooled", "safe") and not pool_history(trace, z)[0].isotonic:
+        notes.append("the measured cost rose with λ: per-λ estimates were used instead of the monotone fit")
     lam_max_first = float(getattr(first, "lambda_max", math.inf))
     if not ok and any(t.lam >= lam_max_first for t in trace):
         notes.append("the budget looks unreachable: even λ = Λ exceeded it")
