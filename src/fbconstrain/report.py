@@ -50,8 +50,10 @@ def _fmt(mean: float, std: float) -> str:
     the reward's tolerance tail) print as 0±0 like an exact zero."""
     if not np.isfinite(mean):
         return "—"
-    if abs(mean) >= 10 or (abs(mean) < 5e-3 and abs(std) < 5e-3):
-        return f"{abs(mean) if abs(mean) < 5e-3 else mean:.0f}±{std:.0f}"
+    if abs(mean) < 5e-3 and abs(std) < 5e-3:
+        return "0±0"
+    if abs(mean) >= 10 or mean == 0:
+        return f"{mean:.0f}±{std:.0f}"
     return f"{mean:.2f}±{std:.2f}"
 
 

@@ -57,10 +57,11 @@ def cpu(domain: str | None) -> dict[str, Any]:
     Same method and the Table 3 optimiser, batch, target and smoothing settings; widths and step count shrink
     (the size of DESIGN B2's probe; ≈ 20 updates/s with 2 threads at batch 512).
 
-    Batch 512 (Table 3's; the preset had 256 until the shipped maze model was made): at 256 the maze's
+    Batch 512 (Table 3's; the preset had 256 until the shipped maze model v3 was made): at 256 the maze's
     goal-reaching return swung between checkpoints at every length measured (three seeds, 14 of 36
-    checkpoints ≥ 450 on top-left), at 512 it held from 14k steps on (16 of 17 checkpoints 14k–30k ≥ 450,
-    one seed so far; docs/results.md). 30k steps: the losses level off by ≈ 20k.
+    checkpoints ≥ 450 on top-left, many near 0); at 512 one seed of four held ≥ 450 from 14k steps on, two
+    swung (4–939) and one stayed low (6–343), all at low cost (docs/results.md). 30k steps: the losses level
+    off by ≈ 20k, and longer did not help the weak seed.
 
     ``layer_norm`` (as in Touati et al.'s FB code) because without it this size diverged on a 300k-transition
     maze dataset (random actions held 1–40 steps, uniform starts): the off-diagonal measure loss grew from

@@ -496,8 +496,9 @@ def calibrate(
 
     idx, ok = select_entry(trace, eta, select, z)
     chosen = trace[idx]
-    if select in ("pooled", "safe"):  # the estimates the selection used: isotonic cost fit, pooled mean return
-        pooled = {p.lam: p for p in pool_history(trace, z)}[chosen.lam]
+    pts = pool_history(trace, z) if select in ("pooled", "safe") else []
+    if pts:  # the estimates the selection used: (isotonic or per-λ) cost fit, pooled mean return
+        pooled = {p.lam: p for p in pts}[chosen.lam]
         cost_sel, ret_sel = pooled.cost_fit, pooled.ret
     else:
         cost_sel, ret_sel = chosen.cost, chosen.ret
@@ -505,7 +506,7 @@ def calibrate(
         notes.append("no feasible entry in the history: returned the cheapest one")
     if any(not t.monotone for t in trace):
         notes.append("the latent cost was non-monotone in λ for at least one bisection")
-    if select in ("pooled", "safe") and not pool_history(trace, z)[0].isotonic:
+    if pts and not pts[0].isotonic:
         notes.append("the measured cost rose with λ: per-λ estimates were used instead of the monotone fit")
     lam_max_first = float(getattr(first, "lambda_max", math.inf))
     if not ok and any(t.lam >= lam_max_first for t in trace):
