@@ -75,6 +75,17 @@ def test_spec_file_is_used(root, tmp_path):
     assert entry.spec["layer_norm"] and entry.meta["arch"]["layer_norm"]
 
 
+def test_obs_norm_and_lr_decay_flags_reach_the_spec(root):
+    res = _cli(["pretrain", "--domain", "maze", "--preset", "tiny", "--steps", "6", "--obs-norm", "--lr-decay",
+                "0.5", "--registry", root, "--json"])
+    assert res.exit_code == 0, res.output
+    entry = Registry(root).resolve(json.loads(res.stdout)["id"], "model")
+    assert entry.spec["obs_norm"] and entry.spec["lr_decay"] == 0.5
+    assert len(entry.meta["arch"]["obs_shift"]) == 4 and min(entry.meta["arch"]["obs_scale"]) > 0
+    bad = _cli(["pretrain", "--domain", "maze", "--preset", "tiny", "--lr-decay", "-0.1", "--registry", root])
+    assert bad.exit_code == 2 and "lr_decay" in bad.output and "Traceback" not in bad.output
+
+
 @pytest.mark.parametrize(
     "args, words",
     [

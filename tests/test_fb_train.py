@@ -239,3 +239,63 @@ def test_averaged_weights_resume_exactly_and_are_what_inference_loads(reg, tmp_p
     resume(reg, plain.id, overrides={"steps": 12, "ema_tau": 0.5})
     ck = load_checkpoint(reg, plain.id)
     assert ck.state["ema"] is not None and ck.entry.spec["ema_tau"] == 0.5
+
+
+def test_lr_decay_is_a_cosine_over_the_last_share_of_steps():
+    from fbconstrain.fb.agent import lr_scale
+
+    assert [lr_scale(s, 100, 0.0) for s in (0, 50, 99)] == [1.0, 1.0, 1.0]  # Table 3: constant
+    assert lr_scale(69, 100, 0.3) == 1.0 and lr_scale(70, 100, 0.3) == 1.0
+    assert lr_scale(85, 100, 0.3) == pytest.approx(0.5)  # half-way through the 30-step cosine
+    assert lr_scale(80, 100, 0.3) == pytest.approx(0.5 * (1 + math.cos(math.pi / 3)))  # 0.75
+    assert lr_scale(100, 100, 0.3) == pytest.approx(0.0) and lr_scale(0, 100, 1.0) == 1.0
+
+
+def test_lr_decay_sets_the_optimiser_rates_and_resumes_exactly(reg):
+    spec = tiny(steps=30, log_every=5, save_every=10, seed=7, lr_decay=0.5)
+    full = pretrain(reg, "maze", spec)
+    lrs = [g["lr"] for g in full.agent.optimizer.param_groups]  # the rate of the last update, step 29 of 30
+    last = 0.5 * (1 + math.cos(math.pi * 14 / 15))
+    assert lrs == pytest.approx([spec.lr * last, spec.actor_lr * last])
+    _train_interrupted(reg, spec, "fb-maze-decay-interrupted", at=20)
+    resume(reg, "fb-maze-decay-interrupted")
+    a, b = load_checkpoint(reg, full.id), load_checkpoint(reg, "fb-maze-decay-interrupted")
+    assert _states_equal(a.state["model"], b.state["model"])
+    constant = pretrain(reg, "maze", tiny(steps=30, log_every=5, save_every=10, seed=7))
+    assert not _states_equal(load_checkpoint(reg, constant.id).state["model"], a.state["model"])
+    with pytest.raises(SpecError, match="lr_decay"):
+        tiny(lr_decay=1.5)
+
+
+def test_obs_norm_stores_the_dataset_statistics_and_inference_applies_them(reg, tmp_path):
+    from fbconstrain.fb.checkpoint import export_model
+    from fbconstrain.fb.networks import FBModel
+
+    ds = load_dataset(reg, reg.list("dataset")[0].id).transitions()
+    spec = tiny(steps=20, log_every=5, save_every=10, seed=8, obs_norm=True)
+    full = pretrain(reg, "maze", spec)
+    arch = reg.resolve(full.id, "model").meta["arch"]
+    assert arch["obs_shift"] == pytest.approx(ds.obs.mean(0).tolist(), abs=1e-6)
+    assert arch["obs_scale"] == pytest.approx(ds.obs.std(0).tolist(), rel=1e-4)
+    model, _ = load_model(reg, full.id)
+    # The same weights without the statistics, fed standardised observations, give the same B and actions.
+    plain = FBModel.from_arch({k: v for k, v in arch.items() if k not in ("obs_shift", "obs_scale")})
+    plain.load_state_dict(model.state_dict())
+    obs = torch.as_tensor(ds.next_obs[:16])
+    std_obs = (obs - torch.tensor(arch["obs_shift"])) / torch.tensor(arch["obs_scale"])
+    z = model.project(torch.randn(16, model.d))
+    with torch.no_grad():
+        assert torch.allclose(model.backward(obs), plain.backward(std_obs), atol=1e-5)
+        assert torch.allclose(model.policy(obs, z), plain.policy(std_obs, z), atol=1e-5)
+        assert not torch.allclose(model.backward(obs), plain.backward(obs), atol=1e-3)
+    # Resume continues exactly (the statistics come from the checkpoint), and a slim copy keeps them.
+    _train_interrupted(reg, spec, "fb-maze-norm-interrupted", at=10)
+    resume(reg, "fb-maze-norm-interrupted")
+    a, b = load_checkpoint(reg, full.id), load_checkpoint(reg, "fb-maze-norm-interrupted")
+    assert _states_equal(a.state["model"], b.state["model"]) and b.arch["obs_scale"] == arch["obs_scale"]
+    slim = export_model(reg, full.id, new_id=full.id, target=Registry(tmp_path / "release"))
+    shipped, _ = load_model(Registry(slim.path.parent.parent), full.id)
+    with torch.no_grad():
+        assert torch.equal(shipped.backward(obs), model.backward(obs))
+    with pytest.raises(ValueError, match="positive"):
+        FBModel.from_arch({**arch, "obs_scale": [0.0] * 4})

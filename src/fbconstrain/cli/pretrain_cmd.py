@@ -61,6 +61,9 @@ def register(app: typer.Typer) -> None:
                                            show_default=False),
         actor_lr: Optional[float] = typer.Option(None, "--actor-lr", help="Adam learning rate of the actor "
                                                  "(paper 1e-4).", show_default=False),
+        lr_decay: Optional[float] = typer.Option(None, "--lr-decay", help="Share of the final steps over which both "
+                                                 "learning rates anneal to 0 on a cosine, in [0, 1] (paper 0: "
+                                                 "constant).", show_default=False),
         latent_dim: Optional[int] = typer.Option(None, "--latent-dim", "-d", help="Latent dimension d of z, F and B "
                                                  "(paper 50, 100 for maze).", show_default=False),
         gamma: Optional[float] = typer.Option(None, "--gamma", help="Discount γ in (0, 1) (paper 0.98, 0.99 for "
@@ -84,6 +87,9 @@ def register(app: typer.Typer) -> None:
         layer_norm: Optional[bool] = typer.Option(None, "--layer-norm/--no-layer-norm", help="LayerNorm + tanh after "
                                                   "the first layer of the embeddings and B (paper off, cpu on).",
                                                   show_default=False),
+        obs_norm: Optional[bool] = typer.Option(None, "--obs-norm/--no-obs-norm", help="Standardise observations "
+                                                "with the dataset's mean and std inside F, B and the actor "
+                                                "(paper off).", show_default=False),
         ortho_coef: Optional[float] = typer.Option(None, "--ortho-coef", help="Weight of B's orthonormality "
                                                    "regulariser (default 1).", show_default=False),
         z_mix_ratio: Optional[float] = typer.Option(None, "--z-mix-ratio", help="Share of training z's taken from B "
@@ -124,11 +130,12 @@ def register(app: typer.Typer) -> None:
         from fbconstrain.registry import Registry
 
         overrides: dict[str, Any] = {
-            "steps": steps, "batch_size": batch_size, "lr": lr, "actor_lr": actor_lr, "latent_dim": latent_dim,
+            "steps": steps, "batch_size": batch_size, "lr": lr, "actor_lr": actor_lr, "lr_decay": lr_decay,
+            "latent_dim": latent_dim,
             "gamma": gamma, "tau": tau, "ema_tau": ema_tau, "preprocessor_hidden": preprocessor_hidden,
             "embed_dim": embed_dim,
             "forward_hidden": forward_hidden, "backward_hidden": backward_hidden, "actor_hidden": actor_hidden,
-            "layer_norm": layer_norm, "ortho_coef": ortho_coef, "z_mix_ratio": z_mix_ratio,
+            "layer_norm": layer_norm, "obs_norm": obs_norm, "ortho_coef": ortho_coef, "z_mix_ratio": z_mix_ratio,
             "policy_noise": policy_noise, "noise_clip": noise_clip, "grad_clip": grad_clip, "log_every": log_every,
             "save_every": save_every,
             "sample_rows": sample_rows, "seed": seed, "device": device.value if device else None,

@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import contextlib
 import copy
+import math
 from dataclasses import dataclass
 from typing import Any, Iterator
 
@@ -91,6 +92,19 @@ def _adam(groups: list[dict[str, Any]]) -> torch.optim.Adam:
     raise RuntimeError("no Adam implementation available")  # pragma: no cover
 
 
+def lr_scale(step: int, steps: int, decay: float) -> float:
+    """Learning-rate factor of update ``step`` (0-based) of ``steps``: 1, then a cosine to 0 over the last ``decay``·steps.
+
+    Annealing the step size at the end is the standard way to make the final iterate a low-noise one
+    (Loshchilov & Hutter 2017's cosine); it depends on the step alone, so a resumed run follows it exactly.
+    """
+    span = decay * steps
+    start = steps - span
+    if span <= 0 or step < start:
+        return 1.0
+    return 0.5 * (1.0 + math.cos(math.pi * min(1.0, (step - start) / span)))
+
+
 class FBAgent:
     """An FB model with its target networks, optimiser and random generator: everything a training step needs."""
 
@@ -106,6 +120,7 @@ class FBAgent:
         self.params = fb_params + actor_params
         self.params_all = list(self.model.parameters())  # in the order of the EMA copy's parameters
         self.optimizer = _adam([{"params": fb_params, "lr": spec.lr}, {"params": actor_params, "lr": spec.actor_lr}])
+        self._base_lrs = (spec.lr, spec.actor_lr)
         self._polyak_online = list(self.model.forward_net.parameters()) + list(self.model.backward_net.parameters())
         self._polyak_target = list(self.target_forward.parameters()) + list(self.target_backward.parameters())
         self.ema: FBModel | None = None
@@ -197,6 +212,11 @@ class FBAgent:
     def step(self, data: DeviceData) -> torch.Tensor:
         """Sample a batch on the device and update (the training loop's body)."""
         return self.update(data.batch(self.sample_indices(data.rows)))
+
+    def set_lr_scale(self, scale: float) -> None:
+        """Multiply both groups' base learning rates by ``scale`` for the next updates (a host float: no sync)."""
+        for group, base in zip(self.optimizer.param_groups, self._base_lrs):
+            group["lr"] = base * scale
 
     # ------------------------------------------------------------------ state for checkpoints
     def state(self) -> dict[str, Any]:

@@ -10,6 +10,11 @@ Structure (the one public FB code for the paper's model uses, Jeen et al. 2024):
 - ``layer_norm=True`` also puts LayerNorm + tanh after the first layer of every embedding MLP and of B,
   as the original FB code of Touati et al. does (Jeen et al.'s code, hence ``paper``, does not).
 
+``obs_shift``/``obs_scale`` (optional, the run's ``obs_norm``): each network standardises its observation
+input first, (s − shift)/scale with the dataset's mean and std, so that position and velocity enter on the
+scale of z's entries (≈ 1) instead of theirs (maze: std 0.18 m and 0.04 m/s). The statistics live in
+``arch`` (the checkpoint's JSON), not in the state dict, so older checkpoints load unchanged.
+
 Every ``forward`` takes ``detach_params``: with it the layers read detached views of their weights, so a
 loss can send gradients *through* a network to its inputs without producing gradients for its weights
 (the actor loss goes through F this way; DESIGN B2 trains F only by the measure loss).
@@ -32,6 +37,30 @@ def project_sphere(z: torch.Tensor, d: int) -> torch.Tensor:
 
 def _w(p: torch.Tensor, detach: bool) -> torch.Tensor:
     return p.detach() if detach else p
+
+
+class ObsNorm(nn.Module):
+    """(s − shift) / scale with fixed per-dimension statistics; the identity when none are given."""
+
+    def __init__(self, obs_dim: int, shift: Sequence[float] | None = None, scale: Sequence[float] | None = None):
+        super().__init__()
+        self.active = shift is not None and scale is not None
+        if self.active:
+            if len(shift) != obs_dim or len(scale) != obs_dim or min(scale) <= 0:
+                raise ValueError(f"obs_shift/obs_scale need {obs_dim} entries and positive scales")
+        sh = torch.tensor(list(shift) if self.active else [0.0] * obs_dim, dtype=torch.float32)
+        sc = torch.tensor(list(scale) if self.active else [1.0] * obs_dim, dtype=torch.float32)
+        self.register_buffer("shift", sh, persistent=False)  # persistent=False: not in the state dict
+        self.register_buffer("inv_scale", 1.0 / sc, persistent=False)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return (obs - self.shift) * self.inv_scale if self.active else obs
+
+
+def obs_stats(obs: "torch.Tensor | Sequence", floor: float = 1e-3) -> tuple[list[float], list[float]]:
+    """Per-dimension mean and std (floored, so a constant input stays finite) of a dataset's observations."""
+    x = torch.as_tensor(obs, dtype=torch.float64)
+    return x.mean(0).tolist(), x.std(0, correction=0).clamp_min(floor).tolist()
 
 
 class MLP(nn.Module):
@@ -121,8 +150,11 @@ class ForwardNet(nn.Module):
         forward_hidden: Sequence[int],
         heads: int = 2,
         layer_norm: bool = False,
+        obs_shift: Sequence[float] | None = None,
+        obs_scale: Sequence[float] | None = None,
     ):
         super().__init__()
+        self.norm = ObsNorm(obs_dim, obs_shift, obs_scale)
         self.embed_sa = MLP(obs_dim + act_dim, preprocessor_hidden, embed_dim, first_norm=layer_norm, out_relu=True)
         self.embed_sz = MLP(obs_dim + d, preprocessor_hidden, embed_dim, first_norm=layer_norm, out_relu=True)
         self.heads = EnsembleHeads(2 * embed_dim, forward_hidden, d, heads)
@@ -130,6 +162,7 @@ class ForwardNet(nn.Module):
     def forward(
         self, obs: torch.Tensor, action: torch.Tensor, z: torch.Tensor, detach_params: bool = False
     ) -> torch.Tensor:
+        obs = self.norm(obs)
         e_sa = self.embed_sa(torch.cat([obs, action], dim=-1), detach_params)
         e_sz = self.embed_sz(torch.cat([obs, z], dim=-1), detach_params)
         return self.heads(torch.cat([e_sa, e_sz], dim=-1), detach_params)
@@ -138,13 +171,15 @@ class ForwardNet(nn.Module):
 class BackwardNet(nn.Module):
     """B(s') → (N, d) on the sphere of radius √d (DESIGN B2: B ends with a projection to norm √d)."""
 
-    def __init__(self, obs_dim: int, d: int, hidden: Sequence[int], layer_norm: bool = False):
+    def __init__(self, obs_dim: int, d: int, hidden: Sequence[int], layer_norm: bool = False,
+                 obs_shift: Sequence[float] | None = None, obs_scale: Sequence[float] | None = None):
         super().__init__()
         self.d = d
+        self.norm = ObsNorm(obs_dim, obs_shift, obs_scale)
         self.mlp = MLP(obs_dim, hidden, d, first_norm=layer_norm)
 
     def forward(self, obs: torch.Tensor, detach_params: bool = False) -> torch.Tensor:
-        return project_sphere(self.mlp(obs, detach_params), self.d)
+        return project_sphere(self.mlp(self.norm(obs), detach_params), self.d)
 
 
 class Actor(nn.Module):
@@ -159,13 +194,17 @@ class Actor(nn.Module):
         embed_dim: int,
         actor_hidden: Sequence[int],
         layer_norm: bool = False,
+        obs_shift: Sequence[float] | None = None,
+        obs_scale: Sequence[float] | None = None,
     ):
         super().__init__()
+        self.norm = ObsNorm(obs_dim, obs_shift, obs_scale)
         self.embed_s = MLP(obs_dim, preprocessor_hidden, embed_dim, first_norm=layer_norm, out_relu=True)
         self.embed_sz = MLP(obs_dim + d, preprocessor_hidden, embed_dim, first_norm=layer_norm, out_relu=True)
         self.trunk = MLP(2 * embed_dim, actor_hidden, act_dim, first_norm=True)
 
     def forward(self, obs: torch.Tensor, z: torch.Tensor, detach_params: bool = False) -> torch.Tensor:
+        obs = self.norm(obs)
         h = torch.cat([self.embed_s(obs, detach_params), self.embed_sz(torch.cat([obs, z], -1), detach_params)], -1)
         return torch.tanh(self.trunk(h, detach_params))
 
@@ -189,6 +228,8 @@ class FBModel(nn.Module):
         actor_hidden: Sequence[int] = (1024, 1024),
         heads: int = 2,
         layer_norm: bool = False,
+        obs_shift: Sequence[float] | None = None,
+        obs_scale: Sequence[float] | None = None,
     ):
         super().__init__()
         self.d = int(d)
@@ -207,11 +248,15 @@ class FBModel(nn.Module):
             "heads": self.heads,
             "layer_norm": bool(layer_norm),
         }
+        norm = {}
+        if obs_shift is not None and obs_scale is not None:
+            norm = {"obs_shift": [float(v) for v in obs_shift], "obs_scale": [float(v) for v in obs_scale]}
+            self.arch.update(norm)
         self.forward_net = ForwardNet(
-            obs_dim, act_dim, d, preprocessor_hidden, embed_dim, forward_hidden, heads, layer_norm
+            obs_dim, act_dim, d, preprocessor_hidden, embed_dim, forward_hidden, heads, layer_norm, **norm
         )
-        self.backward_net = BackwardNet(obs_dim, d, backward_hidden, layer_norm)
-        self.actor = Actor(obs_dim, act_dim, d, preprocessor_hidden, embed_dim, actor_hidden, layer_norm)
+        self.backward_net = BackwardNet(obs_dim, d, backward_hidden, layer_norm, **norm)
+        self.actor = Actor(obs_dim, act_dim, d, preprocessor_hidden, embed_dim, actor_hidden, layer_norm, **norm)
 
     @classmethod
     def from_arch(cls, arch: dict) -> "FBModel":

@@ -37,9 +37,13 @@ class PretrainSpec(BaseModel):
     backward_hidden: Hidden = Field((256, 256, 256), description="Hidden widths of B.")
     actor_hidden: Hidden = Field((1024, 1024), description="Hidden widths of the actor trunk.")
     layer_norm: bool = Field(False, description="LayerNorm + tanh after the first layer of the embeddings and B.")
+    obs_norm: bool = Field(False, description="Standardise observations with the dataset's mean and std inside "
+                           "F, B and the actor (the statistics are stored with the model).")
     batch_size: int = Field(512, ge=2, le=65536, description="Transitions per update (≥ 2: the loss needs i ≠ j).")
     lr: float = Field(1e-4, gt=0, le=1.0, description="Adam learning rate of F and B.")
     actor_lr: float = Field(1e-4, gt=0, le=1.0, description="Adam learning rate of the actor.")
+    lr_decay: float = Field(0.0, ge=0, le=1, description="Share of the final steps over which both learning "
+                            "rates anneal to 0 on a cosine (0: constant, as Table 3).")
     gamma: float = Field(0.98, gt=0, lt=1, description="Discount γ (Table 3: 0.98, 0.99 for maze).")
     tau: float = Field(0.01, gt=0, le=1, description="Polyak coefficient of the target networks, every step.")
     ema_tau: float = Field(0.0, ge=0, lt=1, description="Polyak rate of an averaged copy of F, B and the actor "

@@ -27,9 +27,9 @@ import numpy as np
 import torch
 
 from fbconstrain.errors import DataError, DomainMismatchError, RegistryError, SpecError, TrainingError
-from fbconstrain.fb.agent import METRIC_NAMES, DeviceData, FBAgent
+from fbconstrain.fb.agent import METRIC_NAMES, DeviceData, FBAgent, lr_scale
 from fbconstrain.fb.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
-from fbconstrain.fb.networks import FBModel
+from fbconstrain.fb.networks import FBModel, obs_stats
 from fbconstrain.fb.spec import RESUMABLE_FIELDS, PretrainSpec, make_spec
 from fbconstrain.registry import Registry
 
@@ -147,6 +147,8 @@ def train(
     if len(data) < 1:
         raise DataError("dataset has no transitions")
     arch = spec.arch(obs_dim, act_dim)
+    if spec.obs_norm:
+        arch["obs_shift"], arch["obs_scale"] = obs_stats(np.asarray(data.obs))
     dims = (obs_dim, act_dim)
     if checkpoint is not None and (checkpoint.arch.get("obs_dim"), checkpoint.arch.get("act_dim")) != dims:
         raise DataError(
@@ -236,6 +238,8 @@ def train(
         return vals
 
     while step < total:
+        if spec.lr_decay > 0:
+            agent.set_lr_scale(lr_scale(step, total, spec.lr_decay))
         metrics = agent.step(dev_data)
         buf[step - interval_start].copy_(metrics)
         step += 1
