@@ -13,8 +13,8 @@ What one :meth:`FBAgent.update` computes, and how it avoids redundant work:
    through a_π, and F gets none (F is trained by the measure loss only; no F weight gradients are even
    computed, unlike a separate backward through F).
 6. One backward of (measure + ortho_coef·orthonormality + actor loss), elementwise gradient clamp (as in
-   public FB code), one fused Adam step over the two parameter groups, Polyak τ on F̄ and B̄ in one
-   ``_foreach_lerp_``.
+   public FB code), one fused Adam step over the two parameter groups (their rates scaled by
+   :func:`lr_scale` when the run has ``lr_decay``), Polyak τ on F̄ and B̄ in one ``_foreach_lerp_``.
 
 Target networks: F and B only, as in the public FB code of Jeen et al. (2024); the actor has none (the target
 action comes from the online actor with smoothing noise). The actor loss uses F before this step's Adam
