@@ -10,6 +10,7 @@ resting point (mean distance to the goal over the last 300 steps). Prints one li
 from __future__ import annotations
 
 import argparse
+import sys
 
 import numpy as np
 import torch
@@ -72,5 +73,6 @@ def main() -> None:
 if __name__ == "__main__":
     try:
         main()
-    except FbcError as exc:
-        raise SystemExit(f"error: {exc}") from None
+    except FbcError as exc:  # one line, exit 2, like the CLI
+        print(f"error: {exc}", file=sys.stderr)
+        raise SystemExit(2) from None

@@ -45,13 +45,13 @@ class ObsNorm(nn.Module):
     def __init__(self, obs_dim: int, shift: Sequence[float] | None = None, scale: Sequence[float] | None = None):
         super().__init__()
         self.active = shift is not None and scale is not None
-        if self.active:
-            if len(shift) != obs_dim or len(scale) != obs_dim or min(scale) <= 0:
-                raise ValueError(f"obs_shift/obs_scale need {obs_dim} entries and positive scales")
-        sh = torch.tensor(list(shift) if self.active else [0.0] * obs_dim, dtype=torch.float32)
-        sc = torch.tensor(list(scale) if self.active else [1.0] * obs_dim, dtype=torch.float32)
-        self.register_buffer("shift", sh, persistent=False)  # persistent=False: not in the state dict
-        self.register_buffer("inv_scale", 1.0 / sc, persistent=False)
+        if not self.active:
+            return
+        if len(shift) != obs_dim or len(scale) != obs_dim or min(scale) <= 0:
+            raise ValueError(f"obs_shift/obs_scale need {obs_dim} entries and positive scales")
+        # persistent=False: not in the state dict (the statistics are in ``arch``)
+        self.register_buffer("shift", torch.tensor(list(shift), dtype=torch.float32), persistent=False)
+        self.register_buffer("inv_scale", 1.0 / torch.tensor(list(scale), dtype=torch.float32), persistent=False)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         return (obs - self.shift) * self.inv_scale if self.active else obs

@@ -147,8 +147,6 @@ def train(
     if len(data) < 1:
         raise DataError("dataset has no transitions")
     arch = spec.arch(obs_dim, act_dim)
-    if spec.obs_norm:
-        arch["obs_shift"], arch["obs_scale"] = obs_stats(np.asarray(data.obs))
     dims = (obs_dim, act_dim)
     if checkpoint is not None and (checkpoint.arch.get("obs_dim"), checkpoint.arch.get("act_dim")) != dims:
         raise DataError(
@@ -156,7 +154,9 @@ def train(
             f"{checkpoint.entry.id} (obs {checkpoint.arch.get('obs_dim')}, act {checkpoint.arch.get('act_dim')})"
         )
     if checkpoint is not None:
-        arch = dict(checkpoint.arch)
+        arch = dict(checkpoint.arch)  # a resumed run keeps its observation statistics too
+    elif spec.obs_norm:
+        arch["obs_shift"], arch["obs_scale"] = obs_stats(np.asarray(data.obs))
 
     with torch.random.fork_rng(devices=[]):  # deterministic init without touching the caller's RNG
         torch.manual_seed(int(spec.seed))

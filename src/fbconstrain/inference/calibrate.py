@@ -140,18 +140,22 @@ class PooledPoint:
 MONOTONE_Z = 3.0  # standard errors by which a larger λ must cost more before monotonicity is rejected
 
 
+def _spread(entries: Sequence[Any], centre: dict[float, float], blocks: int) -> float:
+    """Per-episode cost spread: within-entry variances plus entry means around ``centre[λ]``, over N − blocks dof."""
+    ss = sum(e.episodes * (getattr(e, "cost_std", 0.0) ** 2 + (e.cost - centre[float(e.lam)]) ** 2) for e in entries)
+    dof = sum(int(e.episodes) for e in entries) - blocks
+    return math.sqrt(ss / dof) if dof > 0 else 0.0
+
+
 def cost_increases(pts: Sequence[PooledPoint], entries: Sequence[Any], z: float = MONOTONE_Z) -> tuple[bool, float]:
     """Whether some λ_j > λ_i costs significantly more than λ_i, and the pure-error per-episode spread σ_pe.
 
     σ_pe² pools the within-entry variances and the spread of repeated entries around their λ's mean over
     N − (number of λ's) degrees of freedom; with none (no λ measured twice) monotonicity is not rejected.
     """
-    mean_of = {p.lam: p.cost for p in pts}
-    ss = sum(e.episodes * (getattr(e, "cost_std", 0.0) ** 2 + (e.cost - mean_of[float(e.lam)]) ** 2) for e in entries)
-    dof = sum(int(e.episodes) for e in entries) - len(pts)
-    if dof <= 0:
+    if sum(int(e.episodes) for e in entries) <= len(pts):
         return False, 0.0
-    sigma = math.sqrt(ss / dof)
+    sigma = _spread(entries, {p.lam: p.cost for p in pts}, len(pts))
     for i, a in enumerate(pts):
         for b in pts[i + 1 :]:
             diff = b.cost - a.cost
@@ -187,10 +191,7 @@ def pool_history(entries: Sequence[Any], z: float = 1.645) -> list[PooledPoint]:
             p.cost_ucb = p.cost + z * sigma_pe / math.sqrt(p.episodes)
         return pts
     fit, weight, nblocks = isotonic_blocks(np.array([p.cost for p in pts]), np.array([p.episodes for p in pts], dtype=float))
-    fit_of = dict(zip(lams, fit))
-    ss = sum(e.episodes * (getattr(e, "cost_std", 0.0) ** 2 + (e.cost - fit_of[float(e.lam)]) ** 2) for e in entries)
-    dof = sum(int(e.episodes) for e in entries) - nblocks
-    sigma = math.sqrt(ss / dof) if dof > 0 else 0.0
+    sigma = _spread(entries, dict(zip(lams, fit)), nblocks)
     for p, f, bw in zip(pts, fit, weight):
         p.cost_fit = float(f)
         p.cost_ucb = float(f + z * sigma / math.sqrt(bw))
