@@ -5,6 +5,7 @@ import os
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 from typer.testing import CliRunner
 
@@ -33,7 +34,8 @@ def test_collect_json_in_a_real_process(tmp_path):
     assert set(out["summary"]["rooms"]) == {"top_left", "top_right", "bottom_left", "bottom_right"}
     reg = Registry(tmp_path / "home")
     ds = load_dataset(reg, out["id"])
-    assert ds.entry.meta["summary"] == out["summary"] and ds.entry.meta["agent_params"] == {"hold": [1, 30]}
+    assert ds.entry.meta["summary"] == out["summary"] and ds.entry.meta["agent_params"] == {"hold": [1, 30],
+                                                                                  "rest_share": 0.0}
 
 
 def test_collect_prints_id_and_summary_and_registry_show_reads_it(tmp_path):
@@ -48,6 +50,21 @@ def test_collect_prints_id_and_summary_and_registry_show_reads_it(tmp_path):
     assert show.exit_code == 0 and "maze_reach_top_left" in show.stdout and "reward > 0" in show.stdout
 
 
+def test_rest_share_reaches_the_dataset_and_slows_the_mass(tmp_path):
+    """--rest-share zeroes a share of the held actions: stored in the meta, and the data holds more slow states."""
+    reg_root = str(tmp_path / "reg")
+    speeds = {}
+    for share in ("0", "0.5"):
+        res = _cli(["collect", "--episodes", "2", "--workers", "1", "--hold", "1-40", "--start", "uniform",
+                    "--rest-share", share, "--registry", reg_root, "--json"])
+        assert res.exit_code == 0, res.output
+        ds = load_dataset(Registry(reg_root), json.loads(res.stdout)["id"])
+        assert ds.entry.meta["agent_params"] == {"hold": [1, 40], "rest_share": float(share)}
+        assert np.mean(np.all(ds.action[:, 1:] == 0, axis=-1)) >= 0.3 * float(share)
+        speeds[share] = np.linalg.norm(ds.observation[:, 1:, 2:], axis=-1)
+    assert np.mean(speeds["0.5"] < 0.01) > 2 * np.mean(speeds["0"] < 0.01)
+
+
 @pytest.mark.parametrize(
     "args, words",
     [
@@ -56,6 +73,8 @@ def test_collect_prints_id_and_summary_and_registry_show_reads_it(tmp_path):
         (["--domain", "mars"], ["unknown domain"]),
         (["--domain", "walker", "--start", "uniform"], ["only for the maze"]),
         (["--speed-limit", "-1"], ["speed_limit"]),
+        (["--rest-share", "1.5"], ["rest_share"]),
+        (["--rest-share", "-0.1"], ["rest_share"]),
     ],
 )
 def test_bad_options_one_line_exit_2(tmp_path, args, words):
@@ -70,7 +89,7 @@ def test_bad_options_one_line_exit_2(tmp_path, args, words):
 def test_help_texts_name_units_and_defaults():
     text = _cli(["collect", "--help"]).stdout
     for option in ("--domain", "--agent", "--episodes", "--seed", "--workers", "--speed-limit", "--hold",
-                   "--action-repeat", "--start", "--rnd-warmup", "--registry", "--json"):
+                   "--action-repeat", "--rest-share", "--start", "--rnd-warmup", "--registry", "--json"):
         assert option in text
     assert "m/s" in text and "1000 control steps" in text and "cores" in text
     text = _cli(["import-exorl", "--help"]).stdout

@@ -58,7 +58,7 @@ def test_layout_meta_and_transition_convention(tmp_path):
     meta = ds.entry.meta
     assert ds.entry.package_version == __version__ and ds.entry.seed == 3
     assert (meta["domain"], meta["agent"], meta["seed"], meta["workers"]) == ("point_mass_maze", "random", 3, 1)
-    assert meta["speed_limit"] == get_domain("maze").speed_limit and meta["agent_params"] == {"hold": [1, 1]}
+    assert meta["speed_limit"] == get_domain("maze").speed_limit and meta["agent_params"] == {"hold": [1, 1], "rest_share": 0.0}
     assert meta["episodes"] == 2 and meta["transitions"] == 2000 and meta["episode_length"] == 1000
     summ = meta["summary"]
     assert summ["transitions"] == 2000 and set(summ["rooms"]) == set(ROOMS)
@@ -94,6 +94,25 @@ def test_held_actions_respect_the_hold_range():
     assert runs[:-1].min() >= 5 and runs.max() <= 9  # the last run may be cut by the episode end
     fixed = _held_actions(np.random.default_rng(1), 100, 3, (4, 4))
     assert all(np.all(fixed[i:i + 4] == fixed[i]) for i in range(0, 100, 4))
+
+
+@pytest.mark.parametrize("hold", [(1, 1), (3, 8)])
+def test_rest_share_zeroes_whole_segments_and_keeps_the_others(hold):
+    """rest_share p zeroes each fresh action with probability p; its draw comes last, so the other actions are
+    those of rest_share 0 (older datasets stay reproducible)."""
+    plain = _held_actions(np.random.default_rng(5), 4000, 2, hold)
+    rest = _held_actions(np.random.default_rng(5), 4000, 2, hold, rest_share=0.3)
+    zero = np.all(rest == 0, axis=1)
+    np.testing.assert_array_equal(rest[~zero], plain[~zero])
+    assert 0.25 < zero.mean() < 0.35 and not np.any(plain == 0)
+    if hold[1] > 1:  # a zeroed segment is zero for its whole hold
+        np.testing.assert_array_equal(zero, np.all(plain == 0, axis=1) | zero)
+        change = np.flatnonzero(zero[1:] != zero[:-1]) + 1
+        runs = np.diff(np.concatenate([[0], change, [4000]]))
+        assert runs[1:-1].min() >= hold[0]
+    np.testing.assert_array_equal(_held_actions(np.random.default_rng(5), 4000, 2, hold, rest_share=1.0), 0)
+    with pytest.raises(ValueError, match="rest_share"):
+        CollectSpec(domain="maze", episodes=1, rest_share=1.2)
 
 
 def test_uniform_start_leaves_the_start_room_and_validation(tmp_path):

@@ -81,6 +81,9 @@ def register(app: typer.Typer) -> None:
         hold: str = typer.Option("1", "--hold", "--action-repeat", help="random agent: hold each random action for K "
                                  "control steps, or for K drawn uniformly from LO-HI per action (e.g. 1-40); every "
                                  "step is still stored. 1 = a fresh action every step."),
+        rest_share: float = typer.Option(0.0, "--rest-share", help="random agent: probability in [0, 1] that a "
+                                         "fresh action is zero, held like the others, so the damped mass comes "
+                                         "to rest (gives the data slow states at the goals; e.g. 0.25)."),
         start: Start = typer.Option(Start.default, "--start", help="Reset distribution: default (the domain's own; "
                                     "maze: the top-left room) or uniform (maze only: anywhere in the free area, a "
                                     "stand-in for exploration)."),
@@ -94,7 +97,8 @@ def register(app: typer.Typer) -> None:
         from fbconstrain.data.rnd import RNDConfig
 
         spec = CollectSpec(domain=domain, agent=agent.value, episodes=episodes, seed=seed, workers=workers,
-                           speed_limit=speed_limit, hold=parse_hold(hold), start=start.value,
+                           speed_limit=speed_limit, hold=parse_hold(hold), rest_share=rest_share,
+                           start=start.value,
                            rnd=RNDConfig(warmup_steps=rnd_warmup))
         reg = registry_from(registry)
         with progress_bar(f"collect {spec.domain} ({spec.agent})") as progress:

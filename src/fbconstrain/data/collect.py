@@ -3,7 +3,9 @@
 Agents
 - ``random``: uniform actions in [−1, 1]; with ``hold = (lo, hi)`` each fresh random action is held for k
   steps, k drawn uniformly from lo..hi (every step is still stored). DESIGN.md B4: uniform random actions
-  (hold 1) never leave the maze's start room; holding them helps a little.
+  (hold 1) never leave the maze's start room; holding them helps a little. With ``rest_share`` p each fresh
+  action is zero with probability p, so the damped mass comes (nearly) to rest: without it a maze dataset holds
+  almost no slow states at a goal with near-zero actions, which is what staying on a goal is made of.
 - ``rnd``: Random Network Distillation driving a TD3-style actor-critic (:mod:`fbconstrain.data.rnd`), as
   ExORL collected its data.
 
@@ -66,6 +68,8 @@ class CollectSpec(BaseModel):
     workers: Optional[int] = Field(None, ge=1, description="worker processes (None: cores available)")
     speed_limit: Optional[float] = Field(None, gt=0, description="v_max for the cost summary (m/s)")
     hold: tuple[int, int] = Field((1, 1), description="random agent: hold each action lo..hi steps")
+    rest_share: float = Field(0.0, ge=0.0, le=1.0,
+                              description="random agent: probability that a fresh (held) action is zero")
     start: Literal["default", "uniform"] = Field(
         "default", description="reset distribution: the domain's, or (maze only) uniform over the free area")
     episode_length: Optional[int] = Field(None, ge=1, description="steps per episode (None: domain's, 1000)")
@@ -130,17 +134,23 @@ def _worker_seed(seed: int, worker: int) -> int:
     return int(np.random.SeedSequence(int(seed), spawn_key=(1, int(worker))).generate_state(1)[0])
 
 
-def _held_actions(rng: np.random.Generator, length: int, act_dim: int, hold: tuple[int, int]) -> np.ndarray:
-    """``length`` uniform actions in [−1, 1], each fresh one repeated k ~ U{lo..hi} steps (vectorised)."""
+def _held_actions(rng: np.random.Generator, length: int, act_dim: int, hold: tuple[int, int],
+                  rest_share: float = 0.0) -> np.ndarray:
+    """``length`` uniform actions in [−1, 1], each fresh one repeated k ~ U{lo..hi} steps (vectorised) and
+    zeroed with probability ``rest_share`` (drawn after the rest, so rest_share 0 keeps older datasets)."""
     lo, hi = hold
     if hi == 1:
-        return rng.uniform(-1.0, 1.0, (length, act_dim)).astype(np.float32)
-    holds = rng.integers(lo, hi + 1, size=length)  # at least `length` segments of length ≥ 1
-    starts = np.cumsum(holds) - holds
-    n_seg = int(np.searchsorted(starts, length))
-    fresh = rng.uniform(-1.0, 1.0, (n_seg, act_dim)).astype(np.float32)
-    seg_of_step = np.repeat(np.arange(n_seg), holds[:n_seg])[:length]
-    return fresh[seg_of_step]
+        fresh = rng.uniform(-1.0, 1.0, (length, act_dim)).astype(np.float32)
+        seg_of_step = None
+    else:
+        holds = rng.integers(lo, hi + 1, size=length)  # at least `length` segments of length ≥ 1
+        starts = np.cumsum(holds) - holds
+        n_seg = int(np.searchsorted(starts, length))
+        fresh = rng.uniform(-1.0, 1.0, (n_seg, act_dim)).astype(np.float32)
+        seg_of_step = np.repeat(np.arange(n_seg), holds[:n_seg])[:length]
+    if rest_share > 0:
+        fresh[rng.random(len(fresh)) < rest_share] = 0.0
+    return fresh if seg_of_step is None else fresh[seg_of_step]
 
 
 class _Rollout:
@@ -235,7 +245,7 @@ def _worker_episodes(spec: CollectSpec, worker: int, workers: int, stride: int, 
         env_seed, rng = _episode_seeds(spec.seed, i)
         env.task.random.seed(env_seed)  # the reset distribution of episode i depends on (seed, i) only
         if agent is None:
-            actions = _held_actions(rng, length, dom.act_dim, spec.hold)
+            actions = _held_actions(rng, length, dom.act_dim, spec.hold, spec.rest_share)
             obs, act, phys, disc = roll.run(lambda t, _o: actions[t - 1])
             info = None
         else:
@@ -347,7 +357,8 @@ def collect(registry: Registry, spec: CollectSpec, progress: ProgressFn | None =
     stride = summary_stride(spec.episodes * length, spec.summary_rows)
     speed_limit = float(dom.speed_limit if spec.speed_limit is None else spec.speed_limit)
     agent_params: dict[str, Any] = (
-        {"hold": list(spec.hold)} if spec.agent == "random" else spec.rnd.model_dump()
+        {"hold": list(spec.hold), "rest_share": spec.rest_share} if spec.agent == "random"
+        else spec.rnd.model_dump()
     )
     meta: dict[str, Any] = {
         "source": "collect", "domain": dom.name, "agent": spec.agent, "seed": spec.seed,
