@@ -153,6 +153,10 @@ def test_resumed_or_averaged_model_gets_a_fresh_embedding(tmp_path):
     ev = ["evaluate", "--task", TASK, "--episodes", "1", "--samples", "3000", "--json"]
     first, again = _json(_cli(ev, tmp_path)), _json(_cli(ev, tmp_path))
     assert first["embedding"] == again["embedding"] and first["weights"] == "online"  # cached for the same weights
+    other_draws = [_json(_cli(ev[:-1] + extra + ["--json"], tmp_path))["embedding"]
+                   for extra in (["--samples", "2000"], ["--seed", "1"])]  # another sample count or sampling seed
+    assert len({first["embedding"], *other_draws}) == 3
+    assert Registry(tmp_path).resolve(other_draws[0], "embedding").spec["samples"] == 2000  # asked (data: 1000)
     out = _cli(["pretrain", "--resume", model, "--steps", "30", "--ema-tau", "0.1", "--json"], tmp_path)
     assert out.exit_code == 0, out.output
     after = _json(_cli(ev, tmp_path))

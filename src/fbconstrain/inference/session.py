@@ -100,17 +100,25 @@ def model_state(entry: Entry, weights: str) -> dict:
 
 
 def find_embedding(registry: Registry, model_entry: Entry, task_name: str, speed_limit: float,
-                   weights: str = "online") -> Optional[Entry]:
-    """Newest stored embedding of (model at its current step and weights, task, speed limit), if any — a cache.
+                   weights: str = "online", samples: Optional[int] = None,
+                   seed: Optional[int] = None) -> Optional[Entry]:
+    """Newest stored embedding of (model at its current step and weights, task, speed limit, and — when given —
+    the requested sample count and sampling seed), if any — a cache.
 
-    Embeddings made before a model was resumed (another step) or with other weights are not reused.
+    Embeddings made before a model was resumed (another step), with other weights, or from another
+    ``--samples`` / seed are not reused, so a result never depends on what an earlier command happened to store.
     """
     task = get_task(task_name).name
     state = model_state(model_entry, weights)
+
+    def same_draw(e: Entry) -> bool:
+        return ((samples is None or int(e.spec.get("samples", samples)) == samples)
+                and (seed is None or int(e.spec.get("seed", seed)) == seed))
+
     return registry.latest("embedding", where=lambda e: e.meta.get("model") == model_entry.id
                            and e.meta.get("task") == task and float(e.meta.get("speed_limit", -1)) == speed_limit
                            and int(e.meta.get("model_step", state["model_step"])) == state["model_step"]
-                           and e.meta.get("weights", "online") == weights)
+                           and e.meta.get("weights", "online") == weights and same_draw(e))
 
 
 def compute_embedding(registry: Registry, model, model_entry: Entry, task_name: str, *, samples: int,
@@ -170,7 +178,7 @@ class Session:
                                f"not {limit}; drop --speed-limit or embed again")
         else:
             cached = None if recompute else find_embedding(registry, self.model_entry, self.task.name, limit,
-                                                           self.weights)
+                                                           self.weights, samples=samples, seed=seed)
             if cached is not None:
                 self.embedding = _read_embedding(registry, cached)
             else:
