@@ -299,3 +299,48 @@ def test_obs_norm_stores_the_dataset_statistics_and_inference_applies_them(reg, 
         assert torch.equal(shipped.backward(obs), model.backward(obs))
     with pytest.raises(ValueError, match="positive"):
         FBModel.from_arch({**arch, "obs_scale": [0.0] * 4})
+
+
+def test_fourier_encoder_appends_exact_sin_cos_features():
+    from fbconstrain.fb.networks import ObsEncoder, fourier_frequencies
+
+    w = [[1.0, 0.0, 2.0], [0.0, 0.5, -1.0]]
+    enc = ObsEncoder(2, fourier=w)
+    x = torch.tensor([[0.25, 0.5], [0.1, -0.2]])
+    phase = 2 * math.pi * x @ torch.tensor(w)
+    assert enc.out_dim == 8
+    assert torch.allclose(enc(x), torch.cat([x, torch.sin(phase), torch.cos(phase)], -1), atol=1e-6)
+    # hand value: s = (0.25, 0.5), first frequency (1, 0): phase π/2 → sin 1, cos 0
+    assert enc(x)[0, 2].item() == pytest.approx(1.0) and enc(x)[0, 5].item() == pytest.approx(0.0, abs=1e-6)
+    normed = ObsEncoder(2, shift=[0.25, 0.5], scale=[2.0, 2.0], fourier=w)
+    assert torch.allclose(normed(x[:1]), torch.tensor([[0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 1.0, 1.0]]), atol=1e-6)
+    assert ObsEncoder(2).out_dim == 2 and not list(ObsEncoder(2, fourier=w).state_dict())  # kept in arch
+    for bad in ([[1.0, 2.0]], [[float("nan")], [1.0]], [[], []]):
+        with pytest.raises(ValueError, match="obs_fourier"):
+            ObsEncoder(2, fourier=bad)
+    a, b = fourier_frequencies(4, 512, 10.0, seed=3), fourier_frequencies(4, 512, 10.0, seed=3)
+    assert a == b and a != fourier_frequencies(4, 512, 10.0, seed=4)
+    assert np.std(a) == pytest.approx(10.0, rel=0.05) and np.shape(a) == (4, 512)
+
+
+def test_fourier_features_are_drawn_once_per_run_and_kept_by_resume_and_slim_copies(reg, tmp_path):
+    from fbconstrain.fb.checkpoint import export_model
+    from fbconstrain.fb.networks import fourier_frequencies
+
+    spec = tiny(steps=20, log_every=5, save_every=10, seed=9, fourier_features=6, fourier_scale=5.0)
+    full = pretrain(reg, "maze", spec)
+    arch = reg.resolve(full.id, "model").meta["arch"]
+    assert arch["obs_fourier"] == fourier_frequencies(4, 6, 5.0, seed=9)
+    model, _ = load_model(reg, full.id)
+    assert model.backward_net.mlp.layers[0].in_features == 4 + 12
+    _train_interrupted(reg, spec, "fb-maze-fourier-interrupted", at=10)
+    resume(reg, "fb-maze-fourier-interrupted")
+    a, b = load_checkpoint(reg, full.id), load_checkpoint(reg, "fb-maze-fourier-interrupted")
+    assert _states_equal(a.state["model"], b.state["model"]) and b.arch["obs_fourier"] == arch["obs_fourier"]
+    slim = export_model(reg, full.id, new_id=full.id, target=Registry(tmp_path / "release"))
+    shipped, _ = load_model(Registry(slim.path.parent.parent), full.id)
+    obs = torch.as_tensor(load_dataset(reg, reg.list("dataset")[0].id).transitions().next_obs[:8])
+    with torch.no_grad():
+        assert torch.equal(shipped.backward(obs), model.backward(obs))
+    with pytest.raises(Exception, match="fourier"):
+        tiny(fourier_features=-1)

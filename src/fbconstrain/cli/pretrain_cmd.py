@@ -90,6 +90,13 @@ def register(app: typer.Typer) -> None:
         obs_norm: Optional[bool] = typer.Option(None, "--obs-norm/--no-obs-norm", help="Standardise observations "
                                                 "with the dataset's mean and std inside F, B and the actor "
                                                 "(paper off).", show_default=False),
+        fourier_features: Optional[int] = typer.Option(None, "--fourier-features", help="Append K random Fourier "
+                                                       "features sin/cos(2π sW) of the observation in F, B and the "
+                                                       "actor (0 = off, every preset).", show_default=False),
+        fourier_scale: Optional[float] = typer.Option(None, "--fourier-scale", help="Std of the frequencies W, in "
+                                                      "cycles per unit of observation (default 10: maze "
+                                                      "positions in metres → features down to a few cm).",
+                                                      show_default=False),
         ortho_coef: Optional[float] = typer.Option(None, "--ortho-coef", help="Weight of B's orthonormality "
                                                    "regulariser (default 1).", show_default=False),
         z_mix_ratio: Optional[float] = typer.Option(None, "--z-mix-ratio", help="Share of training z's taken from B "
@@ -135,7 +142,9 @@ def register(app: typer.Typer) -> None:
             "gamma": gamma, "tau": tau, "ema_tau": ema_tau, "preprocessor_hidden": preprocessor_hidden,
             "embed_dim": embed_dim,
             "forward_hidden": forward_hidden, "backward_hidden": backward_hidden, "actor_hidden": actor_hidden,
-            "layer_norm": layer_norm, "obs_norm": obs_norm, "ortho_coef": ortho_coef, "z_mix_ratio": z_mix_ratio,
+            "layer_norm": layer_norm, "obs_norm": obs_norm,
+            "fourier_features": fourier_features, "fourier_scale": fourier_scale, "ortho_coef": ortho_coef,
+            "z_mix_ratio": z_mix_ratio,
             "policy_noise": policy_noise, "noise_clip": noise_clip, "grad_clip": grad_clip, "log_every": log_every,
             "save_every": save_every,
             "sample_rows": sample_rows, "seed": seed, "device": device.value if device else None,

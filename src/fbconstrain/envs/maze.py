@@ -23,6 +23,7 @@ GOALS = {
     "reach_bottom_left": (-0.15, -0.15),
     "reach_bottom_right": (0.15, -0.15),
 }
+TARGET_SIZE = 0.015  # radius of the ``target`` geom in the MJCF: the reward is 1 within it (B4)
 START_X = (-0.29, -0.15)
 START_Y = (0.15, 0.29)
 ROOMS = ("top_left", "top_right", "bottom_left", "bottom_right")

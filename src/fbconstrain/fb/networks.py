@@ -15,6 +15,11 @@ input first, (s − shift)/scale with the dataset's mean and std, so that positi
 scale of z's entries (≈ 1) instead of theirs (maze: std 0.18 m and 0.04 m/s). The statistics live in
 ``arch`` (the checkpoint's JSON), not in the state dict, so older checkpoints load unchanged.
 
+``obs_fourier`` (optional, the run's ``fourier_features``): after that, each network appends random
+Fourier features sin(2π sW), cos(2π sW) of its observation (Tancik et al., 2020), W a fixed obs_dim × K
+matrix drawn once per run and kept in ``arch``. A plain MLP of a 4-number maze state is smooth on the scale
+of centimetres, which blurs a 1.5 cm goal; the features let it resolve that scale.
+
 Every ``forward`` takes ``detach_params``: with it the layers read detached views of their weights, so a
 loss can send gradients *through* a network to its inputs without producing gradients for its weights
 (the actor loss goes through F this way; DESIGN B2 trains F only by the measure loss).
@@ -55,6 +60,38 @@ class ObsNorm(nn.Module):
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         return (obs - self.shift) * self.inv_scale if self.active else obs
+
+
+class ObsEncoder(nn.Module):
+    """The observation input of every network: :class:`ObsNorm`, then [s, sin(2π sW), cos(2π sW)] when a
+    frequency matrix W (obs_dim × K) is given; ``out_dim`` is obs_dim + 2K."""
+
+    def __init__(self, obs_dim: int, shift: Sequence[float] | None = None, scale: Sequence[float] | None = None,
+                 fourier: Sequence[Sequence[float]] | None = None):
+        super().__init__()
+        self.norm = ObsNorm(obs_dim, shift, scale)
+        self.out_dim = obs_dim
+        self.active = fourier is not None
+        if not self.active:
+            return
+        w = torch.tensor([list(row) for row in fourier], dtype=torch.float32)
+        if w.ndim != 2 or w.shape[0] != obs_dim or w.shape[1] < 1 or not torch.isfinite(w).all():
+            raise ValueError(f"obs_fourier must be a finite {obs_dim} × K matrix (K ≥ 1)")
+        self.register_buffer("two_pi_w", 2 * math.pi * w, persistent=False)  # in ``arch``, not the state dict
+        self.out_dim = obs_dim + 2 * w.shape[1]
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        x = self.norm(obs)
+        if not self.active:
+            return x
+        phase = x @ self.two_pi_w
+        return torch.cat([x, torch.sin(phase), torch.cos(phase)], dim=-1)
+
+
+def fourier_frequencies(obs_dim: int, features: int, scale: float, seed: int) -> list[list[float]]:
+    """W ~ N(0, scale²) of shape obs_dim × features, from its own generator seeded by the run's seed."""
+    gen = torch.Generator().manual_seed(int(seed) * 7919 + 17)
+    return (scale * torch.randn(obs_dim, features, generator=gen, dtype=torch.float64)).tolist()
 
 
 def obs_stats(obs: "torch.Tensor | Sequence", floor: float = 1e-3) -> tuple[list[float], list[float]]:
@@ -152,11 +189,13 @@ class ForwardNet(nn.Module):
         layer_norm: bool = False,
         obs_shift: Sequence[float] | None = None,
         obs_scale: Sequence[float] | None = None,
+        obs_fourier: Sequence[Sequence[float]] | None = None,
     ):
         super().__init__()
-        self.norm = ObsNorm(obs_dim, obs_shift, obs_scale)
-        self.embed_sa = MLP(obs_dim + act_dim, preprocessor_hidden, embed_dim, first_norm=layer_norm, out_relu=True)
-        self.embed_sz = MLP(obs_dim + d, preprocessor_hidden, embed_dim, first_norm=layer_norm, out_relu=True)
+        self.norm = ObsEncoder(obs_dim, obs_shift, obs_scale, obs_fourier)
+        n = self.norm.out_dim
+        self.embed_sa = MLP(n + act_dim, preprocessor_hidden, embed_dim, first_norm=layer_norm, out_relu=True)
+        self.embed_sz = MLP(n + d, preprocessor_hidden, embed_dim, first_norm=layer_norm, out_relu=True)
         self.heads = EnsembleHeads(2 * embed_dim, forward_hidden, d, heads)
 
     def forward(
@@ -172,11 +211,12 @@ class BackwardNet(nn.Module):
     """B(s') → (N, d) on the sphere of radius √d (DESIGN B2: B ends with a projection to norm √d)."""
 
     def __init__(self, obs_dim: int, d: int, hidden: Sequence[int], layer_norm: bool = False,
-                 obs_shift: Sequence[float] | None = None, obs_scale: Sequence[float] | None = None):
+                 obs_shift: Sequence[float] | None = None, obs_scale: Sequence[float] | None = None,
+                 obs_fourier: Sequence[Sequence[float]] | None = None):
         super().__init__()
         self.d = d
-        self.norm = ObsNorm(obs_dim, obs_shift, obs_scale)
-        self.mlp = MLP(obs_dim, hidden, d, first_norm=layer_norm)
+        self.norm = ObsEncoder(obs_dim, obs_shift, obs_scale, obs_fourier)
+        self.mlp = MLP(self.norm.out_dim, hidden, d, first_norm=layer_norm)
 
     def forward(self, obs: torch.Tensor, detach_params: bool = False) -> torch.Tensor:
         return project_sphere(self.mlp(self.norm(obs), detach_params), self.d)
@@ -196,11 +236,13 @@ class Actor(nn.Module):
         layer_norm: bool = False,
         obs_shift: Sequence[float] | None = None,
         obs_scale: Sequence[float] | None = None,
+        obs_fourier: Sequence[Sequence[float]] | None = None,
     ):
         super().__init__()
-        self.norm = ObsNorm(obs_dim, obs_shift, obs_scale)
-        self.embed_s = MLP(obs_dim, preprocessor_hidden, embed_dim, first_norm=layer_norm, out_relu=True)
-        self.embed_sz = MLP(obs_dim + d, preprocessor_hidden, embed_dim, first_norm=layer_norm, out_relu=True)
+        self.norm = ObsEncoder(obs_dim, obs_shift, obs_scale, obs_fourier)
+        n = self.norm.out_dim
+        self.embed_s = MLP(n, preprocessor_hidden, embed_dim, first_norm=layer_norm, out_relu=True)
+        self.embed_sz = MLP(n + d, preprocessor_hidden, embed_dim, first_norm=layer_norm, out_relu=True)
         self.trunk = MLP(2 * embed_dim, actor_hidden, act_dim, first_norm=True)
 
     def forward(self, obs: torch.Tensor, z: torch.Tensor, detach_params: bool = False) -> torch.Tensor:
@@ -230,6 +272,7 @@ class FBModel(nn.Module):
         layer_norm: bool = False,
         obs_shift: Sequence[float] | None = None,
         obs_scale: Sequence[float] | None = None,
+        obs_fourier: Sequence[Sequence[float]] | None = None,
     ):
         super().__init__()
         self.d = int(d)
@@ -252,6 +295,9 @@ class FBModel(nn.Module):
         if obs_shift is not None and obs_scale is not None:
             norm = {"obs_shift": [float(v) for v in obs_shift], "obs_scale": [float(v) for v in obs_scale]}
             self.arch.update(norm)
+        if obs_fourier is not None:
+            norm["obs_fourier"] = [[float(v) for v in row] for row in obs_fourier]
+            self.arch["obs_fourier"] = norm["obs_fourier"]
         self.forward_net = ForwardNet(
             obs_dim, act_dim, d, preprocessor_hidden, embed_dim, forward_hidden, heads, layer_norm, **norm
         )

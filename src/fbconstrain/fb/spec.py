@@ -39,6 +39,10 @@ class PretrainSpec(BaseModel):
     layer_norm: bool = Field(False, description="LayerNorm + tanh after the first layer of the embeddings and B.")
     obs_norm: bool = Field(False, description="Standardise observations with the dataset's mean and std inside "
                            "F, B and the actor (the statistics are stored with the model).")
+    fourier_features: int = Field(0, ge=0, le=4096, description="K random Fourier features sin/cos(2π sW) of "
+                                  "the observation appended in F, B and the actor (0: off).")
+    fourier_scale: float = Field(10.0, gt=0, le=1e4, description="Std of W's entries, in cycles per unit of the "
+                                 "(standardised, with obs_norm) observation.")
     batch_size: int = Field(512, ge=2, le=65536, description="Transitions per update (≥ 2: the loss needs i ≠ j).")
     lr: float = Field(1e-4, gt=0, le=1.0, description="Adam learning rate of F and B.")
     actor_lr: float = Field(1e-4, gt=0, le=1.0, description="Adam learning rate of the actor.")

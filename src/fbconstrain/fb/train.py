@@ -29,7 +29,7 @@ import torch
 from fbconstrain.errors import DataError, DomainMismatchError, RegistryError, SpecError, TrainingError
 from fbconstrain.fb.agent import METRIC_NAMES, DeviceData, FBAgent, lr_scale
 from fbconstrain.fb.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
-from fbconstrain.fb.networks import FBModel, obs_stats
+from fbconstrain.fb.networks import FBModel, fourier_frequencies, obs_stats
 from fbconstrain.fb.spec import RESUMABLE_FIELDS, PretrainSpec, make_spec
 from fbconstrain.registry import Registry
 
@@ -155,8 +155,11 @@ def train(
         )
     if checkpoint is not None:
         arch = dict(checkpoint.arch)  # a resumed run keeps its observation statistics too
-    elif spec.obs_norm:
-        arch["obs_shift"], arch["obs_scale"] = obs_stats(np.asarray(data.obs))
+    else:
+        if spec.obs_norm:
+            arch["obs_shift"], arch["obs_scale"] = obs_stats(np.asarray(data.obs))
+        if spec.fourier_features:
+            arch["obs_fourier"] = fourier_frequencies(obs_dim, spec.fourier_features, spec.fourier_scale, spec.seed)
 
     with torch.random.fork_rng(devices=[]):  # deterministic init without touching the caller's RNG
         torch.manual_seed(int(spec.seed))

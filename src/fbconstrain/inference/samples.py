@@ -54,6 +54,20 @@ def _model_sample(registry: Registry, model: Entry) -> tuple[np.ndarray, np.ndar
         return g["next_obs"][()], g["action"][()], g["next_physics"][()]
 
 
+def model_transitions(registry: Registry, model: Entry) -> tuple[np.ndarray, np.ndarray, np.ndarray, str]:
+    """(next_obs, action, next_physics, source) of the model's data: its dataset when the registry has it,
+    else the sample stored in the checkpoint."""
+    dataset_id = next((i for i in model.inputs if i.startswith("ds-")), None)
+    if dataset_id is not None:
+        try:
+            data = load_dataset(registry, dataset_id).transitions()
+            return data.next_obs, data.action, data.next_physics, dataset_id
+        except RegistryError:
+            pass
+    next_obs, action, next_physics = _model_sample(registry, model)
+    return next_obs, action, next_physics, f"{model.id}/{SAMPLE_GROUP}"
+
+
 def labelled_samples(registry: Registry, model: Entry, task_name: str, *, samples: int = 50_000,
                      speed_limit: float | None = None, seed: int = 0) -> LabelledSamples:
     """Up to ``samples`` labelled next-states of the model's data distribution for one task."""
@@ -63,18 +77,7 @@ def labelled_samples(registry: Registry, model: Entry, task_name: str, *, sample
                                   f"was trained on {model.domain}")
     if samples < 1:
         raise DataError("--samples must be ≥ 1")
-    dataset_id = next((i for i in model.inputs if i.startswith("ds-")), None)
-    source = None
-    if dataset_id is not None:
-        try:
-            data = load_dataset(registry, dataset_id).transitions()
-            next_obs, action, next_physics = data.next_obs, data.action, data.next_physics
-            source = dataset_id
-        except RegistryError:
-            source = None
-    if source is None:
-        next_obs, action, next_physics = _model_sample(registry, model)
-        source = f"{model.id}/{SAMPLE_GROUP}"
+    next_obs, action, next_physics, source = model_transitions(registry, model)
     rng = np.random.default_rng(seed)
     if len(next_obs) > samples:
         idx = np.sort(rng.choice(len(next_obs), size=samples, replace=False))

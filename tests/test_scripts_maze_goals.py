@@ -1,0 +1,68 @@
+"""scripts/maze_goals.py: the random-goal reward is the environment's, and the script runs on a real model."""
+
+import importlib.util
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+from dm_control.rl import control
+
+from fbconstrain.envs import maze
+from fbconstrain.fb.spec import resolve_spec
+from fbconstrain.fb.train import pretrain
+from fbconstrain.registry import Registry
+
+from _maze_data import maze_rollouts
+
+SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "maze_goals.py"
+
+
+def _script():
+    spec = importlib.util.spec_from_file_location("maze_goals", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_target_size_is_the_mjcf_geom():
+    physics = maze.Physics.from_xml_path(str(maze.ASSET))
+    assert physics.named.model.geom_size["target", 0] == maze.TARGET_SIZE
+
+
+def test_goal_reward_equals_the_environment_reward_at_that_goal():
+    goals_mod = _script()
+    goals, starts = goals_mod.goals_and_starts(6, seed=1)
+    assert all(maze.room_of(g) == maze.room_of(s) for g, s in zip(goals, starts))
+    assert all(not maze._in_wall(*g, clearance=0.04) for g in goals)
+    rng = np.random.default_rng(0)
+    for goal in goals[:3]:
+        env = control.Environment(maze.Physics.from_xml_path(str(maze.ASSET)), maze.ReachGoal(tuple(goal), random=0),
+                                  time_limit=maze.EPISODE_SECONDS)
+        env.reset()
+        with env.physics.reset_context():  # start on the goal, so the reward is not a far tail
+            env.physics.named.data.qpos["root_x"], env.physics.named.data.qpos["root_y"] = goal + 0.01
+        for _ in range(20):
+            u = rng.uniform(-1, 1, 2)
+            reward = env.step(u).reward
+            mine = goals_mod.goal_reward(env.physics.position()[None], u[None].astype(np.float32), goal)[0]
+            assert mine == np.float64(reward) or abs(mine - reward) < 1e-6
+
+
+def test_script_prints_one_json_object_and_refuses_bad_input(tmp_path):
+    reg = Registry(tmp_path)
+    maze_rollouts(reg, episodes=2, length=200)
+    spec = resolve_spec("point_mass_maze", preset="tiny", overrides={"device": "cpu", "steps": 10})
+    model = pretrain(reg, "maze", spec).id
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    run = subprocess.run([sys.executable, str(SCRIPT), "--registry", str(tmp_path), "--model", model, "--goals", "2",
+                          "--json"], capture_output=True, text=True, env=env, timeout=300)
+    assert run.returncode == 0, run.stderr
+    out = json.loads(run.stdout)
+    assert out["model"] == model and out["goals"] == 2 and 0 <= out["hit_share"] <= 1
+    assert 0 <= out["return_mean"] <= 1000 and out["rest_median_cm"] > 0 and out["reward_half_max_radius_cm"] > 0
+    bad = subprocess.run([sys.executable, str(SCRIPT), "--registry", str(tmp_path), "--model", model, "--goals", "0"],
+                         capture_output=True, text=True, env=env, timeout=120)
+    assert bad.returncode == 2 and bad.stderr.strip().startswith("error:") and len(bad.stderr.strip().splitlines()) == 1
