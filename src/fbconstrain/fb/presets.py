@@ -61,8 +61,10 @@ def cpu(domain: str | None) -> dict[str, Any]:
     goal-reaching return swung between checkpoints at every length measured (three seeds, 14 of 36
     checkpoints ≥ 450 on top-left, many near 0); at 512 one seed of four held ≥ 450 from 14k steps on, two
     swung (4–939) and one stayed low (6–343), all at low cost (docs/results.md). 30k steps: the losses level
-    off by ≈ 20k, and longer did not help the weak seed. The miss is a value peak 0.5–5.5 cm off the goal;
-    d = 100, ``obs_norm`` and ``lr_decay`` (measured on seeds 0 and 1) did not remove it, so none is on.
+    off by ≈ 20k, and longer did not help the weak seed. The miss is precision: on 32 random goals every
+    seed stops a median 3–6 cm away (hits 12–41 %), its inferred reward 7–8 times broader than the goal;
+    d = 100, ``obs_norm``, ``lr_decay``, ``fourier_features`` and resting-state data (measured on seeds 0
+    and 1) did not remove it, so none is on.
 
     ``layer_norm`` (as in Touati et al.'s FB code) because without it this size diverged on a 300k-transition
     maze dataset (random actions held 1–40 steps, uniform starts): the off-diagonal measure loss grew from
