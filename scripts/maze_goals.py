@@ -70,10 +70,8 @@ def goal_reward(next_xy: np.ndarray, action: np.ndarray, goal: np.ndarray) -> np
 def half_max_radius(model, z: torch.Tensor, goal: np.ndarray, step: float = 0.0025) -> float:
     """Radius (m) of the disc with the area where B(s)ᵀz exceeds half-way from its 5th percentile to its peak,
     on a zero-velocity grid over the goal's room."""
-    lo_x, lo_y = np.sign(goal) * 0.005, np.sign(goal) * 0.29
-    xs = np.arange(min(lo_x[0], lo_y[0]), max(lo_x[0], lo_y[0]), step)
-    ys = np.arange(min(lo_x[1], lo_y[1]), max(lo_x[1], lo_y[1]), step)
-    gx, gy = np.meshgrid(xs, ys)
+    room = np.arange(0.005, 0.29, step)  # distances from the centre lines, into the goal's quadrant
+    gx, gy = np.meshgrid(np.sign(goal[0]) * room, np.sign(goal[1]) * room)
     grid = np.stack([gx.ravel(), gy.ravel(), 0 * gx.ravel(), 0 * gx.ravel()], 1).astype(np.float32)
     with torch.no_grad():
         r = (model.backward(torch.as_tensor(grid)) @ z).numpy()
