@@ -93,8 +93,14 @@ def test_fourier_flags_reach_the_spec_and_the_arch(root):
     entry = Registry(root).resolve(json.loads(res.stdout)["id"], "model")
     assert entry.spec["fourier_features"] == 5 and entry.spec["fourier_scale"] == 3.0
     assert np.shape(entry.meta["arch"]["obs_fourier"]) == (4, 5)
-    for flag, value, field in (("--fourier-features", "-1", "fourier_features"), ("--fourier-scale", "0",
-                                                                                   "fourier_scale")):
+    assert entry.meta["arch"]["fourier_in"] == "all"
+    res = _cli(["pretrain", "--domain", "maze", "--preset", "tiny", "--steps", "6", "--fourier-features", "5",
+                "--fourier-in", "backward", "--registry", root, "--json"])
+    assert res.exit_code == 0, res.output
+    entry = Registry(root).resolve(json.loads(res.stdout)["id"], "model")
+    assert entry.spec["fourier_in"] == "backward" and entry.meta["arch"]["fourier_in"] == "backward"
+    for flag, value, field in (("--fourier-features", "-1", "fourier_features"),
+                               ("--fourier-scale", "0", "fourier_scale"), ("--fourier-in", "actor", "fourier_in")):
         bad = _cli(["pretrain", "--domain", "maze", "--preset", "tiny", flag, value, "--registry", root])
         lines = bad.stderr.strip().splitlines()
         assert bad.exit_code == 2 and len(lines) == 1 and field in lines[0] and "Traceback" not in bad.output

@@ -344,3 +344,19 @@ def test_fourier_features_are_drawn_once_per_run_and_kept_by_resume_and_slim_cop
         assert torch.equal(shipped.backward(obs), model.backward(obs))
     with pytest.raises(Exception, match="fourier"):
         tiny(fourier_features=-1)
+
+
+def test_fourier_features_in_b_alone():
+    from fbconstrain.fb.networks import FBModel, fourier_frequencies
+
+    w = fourier_frequencies(4, 3, 2.0, seed=0)
+    arch = dict(obs_dim=4, act_dim=2, d=4, preprocessor_hidden=(8,), embed_dim=8, forward_hidden=(8,),
+                backward_hidden=(8,), actor_hidden=(8,))
+    only_b = FBModel(**arch, obs_fourier=w, fourier_in="backward")
+    assert only_b.backward_net.mlp.layers[0].in_features == 4 + 6
+    assert only_b.actor.embed_s.layers[0].in_features == 4 and only_b.forward_net.embed_sa.layers[0].in_features == 6
+    rebuilt = FBModel.from_arch(only_b.arch)  # what a checkpoint stores rebuilds the same layout
+    assert rebuilt.arch == only_b.arch and rebuilt.backward_net.norm.out_dim == 10
+    assert FBModel(**arch, obs_fourier=w).actor.embed_s.layers[0].in_features == 10  # default: every network
+    with pytest.raises(ValueError, match="fourier_in"):
+        FBModel(**arch, obs_fourier=w, fourier_in="actor")

@@ -97,6 +97,10 @@ def register(app: typer.Typer) -> None:
                                                       "cycles per unit of observation (default 10: maze "
                                                       "positions in metres → features down to a few cm).",
                                                       show_default=False),
+        fourier_in: Optional[str] = typer.Option(None, "--fourier-in", help="Which networks get the Fourier "
+                                                 "features: all (F, B and the actor; the default) or backward "
+                                                 "(B alone: a sharper inferred reward, a smooth F and actor).",
+                                                 show_default=False),
         ortho_coef: Optional[float] = typer.Option(None, "--ortho-coef", help="Weight of B's orthonormality "
                                                    "regulariser (default 1).", show_default=False),
         z_mix_ratio: Optional[float] = typer.Option(None, "--z-mix-ratio", help="Share of training z's taken from B "
@@ -143,7 +147,8 @@ def register(app: typer.Typer) -> None:
             "embed_dim": embed_dim,
             "forward_hidden": forward_hidden, "backward_hidden": backward_hidden, "actor_hidden": actor_hidden,
             "layer_norm": layer_norm, "obs_norm": obs_norm,
-            "fourier_features": fourier_features, "fourier_scale": fourier_scale, "ortho_coef": ortho_coef,
+            "fourier_features": fourier_features, "fourier_scale": fourier_scale,
+            "fourier_in": fourier_in, "ortho_coef": ortho_coef,
             "z_mix_ratio": z_mix_ratio,
             "policy_noise": policy_noise, "noise_clip": noise_clip, "grad_clip": grad_clip, "log_every": log_every,
             "save_every": save_every,

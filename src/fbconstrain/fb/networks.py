@@ -17,7 +17,7 @@ scale of z's entries (≈ 1) instead of theirs (maze: std 0.18 m and 0.04 m/s). 
 
 ``obs_fourier`` (optional, the run's ``fourier_features``): after that, each network appends random
 Fourier features sin(2π sW), cos(2π sW) of its observation (Tancik et al., 2020), W a fixed obs_dim × K
-matrix drawn once per run and kept in ``arch``. A plain MLP of a 4-number maze state is smooth on the scale
+matrix drawn once per run and kept in ``arch``; ``fourier_in="backward"`` gives them to B alone. A plain MLP of a 4-number maze state is smooth on the scale
 of centimetres, which blurs a 1.5 cm goal; the features let it resolve that scale.
 
 Every ``forward`` takes ``detach_params``: with it the layers read detached views of their weights, so a
@@ -273,6 +273,7 @@ class FBModel(nn.Module):
         obs_shift: Sequence[float] | None = None,
         obs_scale: Sequence[float] | None = None,
         obs_fourier: Sequence[Sequence[float]] | None = None,
+        fourier_in: str = "all",
     ):
         super().__init__()
         self.d = int(d)
@@ -295,13 +296,18 @@ class FBModel(nn.Module):
         if obs_shift is not None and obs_scale is not None:
             norm = {"obs_shift": [float(v) for v in obs_shift], "obs_scale": [float(v) for v in obs_scale]}
             self.arch.update(norm)
+        if fourier_in not in ("all", "backward"):
+            raise ValueError(f"fourier_in must be 'all' or 'backward', got {fourier_in!r}")
+        b_norm = dict(norm)
         if obs_fourier is not None:
-            norm["obs_fourier"] = [[float(v) for v in row] for row in obs_fourier]
-            self.arch["obs_fourier"] = norm["obs_fourier"]
+            b_norm["obs_fourier"] = self.arch["obs_fourier"] = [[float(v) for v in row] for row in obs_fourier]
+            self.arch["fourier_in"] = fourier_in
+            if fourier_in == "all":
+                norm = b_norm
         self.forward_net = ForwardNet(
             obs_dim, act_dim, d, preprocessor_hidden, embed_dim, forward_hidden, heads, layer_norm, **norm
         )
-        self.backward_net = BackwardNet(obs_dim, d, backward_hidden, layer_norm, **norm)
+        self.backward_net = BackwardNet(obs_dim, d, backward_hidden, layer_norm, **b_norm)
         self.actor = Actor(obs_dim, act_dim, d, preprocessor_hidden, embed_dim, actor_hidden, layer_norm, **norm)
 
     @classmethod

@@ -43,6 +43,8 @@ class PretrainSpec(BaseModel):
                                   "the observation appended in F, B and the actor (0: off).")
     fourier_scale: float = Field(10.0, gt=0, le=1e4, description="Std of W's entries, in cycles per unit of the "
                                  "(standardised, with obs_norm) observation.")
+    fourier_in: Literal["all", "backward"] = Field("all", description="Which networks get the Fourier "
+                                                   "features: all (F, B, actor) or backward (B alone).")
     batch_size: int = Field(512, ge=2, le=65536, description="Transitions per update (≥ 2: the loss needs i ≠ j).")
     lr: float = Field(1e-4, gt=0, le=1.0, description="Adam learning rate of F and B.")
     actor_lr: float = Field(1e-4, gt=0, le=1.0, description="Adam learning rate of the actor.")

@@ -160,6 +160,7 @@ def train(
             arch["obs_shift"], arch["obs_scale"] = obs_stats(np.asarray(data.obs))
         if spec.fourier_features:
             arch["obs_fourier"] = fourier_frequencies(obs_dim, spec.fourier_features, spec.fourier_scale, spec.seed)
+            arch["fourier_in"] = spec.fourier_in
 
     with torch.random.fork_rng(devices=[]):  # deterministic init without touching the caller's RNG
         torch.manual_seed(int(spec.seed))
