@@ -63,8 +63,8 @@ def cpu(domain: str | None) -> dict[str, Any]:
     swung (4–939) and one stayed low (6–343), all at low cost (docs/results.md). 30k steps: the losses level
     off by ≈ 20k, and longer did not help the weak seed. The miss is precision: on 32 random goals every
     seed stops a median 3–6 cm away (hits 12–41 %), its inferred reward 7–8 times broader than the goal;
-    d = 100, ``obs_norm``, ``lr_decay``, ``fourier_features`` (in all nets or B alone) and resting-state data (measured on seeds 0
-    and 1) did not remove it, so none is on.
+    d = 100, ``obs_norm``, ``lr_decay``, ``fourier_features`` (in all nets or B alone) and resting-state
+    data (measured on seeds 0 and 1) did not remove it, so none is on.
 
     ``layer_norm`` (as in Touati et al.'s FB code) because without it this size diverged on a 300k-transition
     maze dataset (random actions held 1–40 steps, uniform starts): the off-diagonal measure loss grew from
