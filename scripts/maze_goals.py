@@ -5,7 +5,7 @@
 One task's return decides little: a model's policy comes to rest a few centimetres from most goals, and
 which goals it happens to hit changes from checkpoint to checkpoint. This script draws ``--goals`` goals
 uniformly over the free area (4 cm from any wall), gives each the maze reward of DESIGN B4 centred on it,
-infers its z = E[r(s') B(s')] from the model's samples (eq. 6), and runs one 1000-step episode of π_z from
+infers its z = E[r(s') B(s')] from all of the model's transitions (eq. 6), and runs one 1000-step episode of π_z from
 a random start in the goal's room (at least 5 cm away), all goals batched. It prints the mean return, the
 share of goals with return > 450, the median resting distance (mean over the last 300 steps), and the
 radius of the region where the inferred reward B(s)ᵀz_r of top-left exceeds half its peak (zero velocity;
@@ -27,7 +27,7 @@ from fbconstrain.envs import maze
 from fbconstrain.errors import FbcError
 from fbconstrain.fb.checkpoint import load_model
 from fbconstrain.inference.embed import embed_labels
-from fbconstrain.inference.samples import labelled_samples, model_transitions
+from fbconstrain.inference.samples import model_transitions
 from fbconstrain.registry import Registry
 
 EPISODE_STEPS = 1000
@@ -98,10 +98,12 @@ def main() -> None:
     next_obs, action, next_physics, _ = model_transitions(reg, entry)
     goals, starts = goals_and_starts(args.goals, args.seed)
     obs_t = torch.as_tensor(next_obs, dtype=torch.float32)
-    zs = [model.project(embed_labels(model, obs_t, torch.as_tensor(goal_reward(next_physics[:, :2], action, g),
-                                                                    dtype=torch.float32))).reshape(-1)
-          for g in goals]
-    z_all = torch.stack(zs)
+
+    def goal_z(goal: np.ndarray) -> torch.Tensor:  # eq. 6 on all of the model's transitions
+        r = torch.as_tensor(goal_reward(next_physics[:, :2], action, goal), dtype=torch.float32)
+        return model.project(embed_labels(model, obs_t, r)).reshape(-1)
+
+    z_all = torch.stack([goal_z(g) for g in goals])
 
     envs = []
     for g, s in zip(goals, starts):
@@ -123,8 +125,7 @@ def main() -> None:
                 rest[i] += env.physics.mass_to_target_dist() / REST_STEPS
 
     top_left = np.array(maze.GOALS["reach_top_left"])
-    samples = labelled_samples(reg, entry, "maze_reach_top_left")
-    z_tl = model.project(embed_labels(model, samples.next_obs, torch.as_tensor(samples.rewards)))
+    z_tl = goal_z(top_left)
     out = {"model": entry.id, "goals": args.goals, "seed": args.seed, "return_mean": round(float(returns.mean()), 1),
            "hit_share": round(float(np.mean(returns > HIT_RETURN)), 3),
            "rest_median_cm": round(100 * float(np.median(rest)), 2),

@@ -9,7 +9,7 @@ import torch
 
 from fbconstrain.data.dataset import Transitions, load_dataset
 from fbconstrain.errors import DataError, SpecError, TrainingError
-from fbconstrain.fb.checkpoint import load_checkpoint, load_model, read_metrics
+from fbconstrain.fb.checkpoint import export_model, load_checkpoint, load_model, read_metrics
 from fbconstrain.fb.spec import PretrainSpec, load_spec_file, make_spec, resolve_spec
 from fbconstrain.fb.train import COLUMNS, metrics_paths, pretrain, resume, train
 from fbconstrain.inference.model import LatentModel
@@ -176,7 +176,6 @@ def test_checkpoint_keeps_a_data_sample_and_exports_slim(reg, tmp_path):
     import h5py
 
     from fbconstrain.errors import RegistryError
-    from fbconstrain.fb.checkpoint import export_model
     from fbconstrain.inference.samples import SAMPLE_GROUP
 
     res = pretrain(reg, "maze", tiny(steps=5, log_every=5, sample_rows=300))
@@ -217,7 +216,6 @@ def test_averaged_weights_follow_the_polyak_rule_and_start_from_the_online_ones(
 
 def test_averaged_weights_resume_exactly_and_are_what_inference_loads(reg, tmp_path):
     from fbconstrain.errors import RegistryError
-    from fbconstrain.fb.checkpoint import export_model
 
     spec = tiny(steps=30, log_every=5, save_every=10, seed=5, ema_tau=0.1)
     full = pretrain(reg, "maze", spec)
@@ -267,8 +265,22 @@ def test_lr_decay_sets_the_optimiser_rates_and_resumes_exactly(reg):
         tiny(lr_decay=1.5)
 
 
+def _resume_and_slim_copy_keep(reg, tmp_path, spec: PretrainSpec, model_id: str, arch_key: str, obs) -> None:
+    """An interrupted-then-resumed run of ``spec`` ends with ``model_id``'s weights and ``arch[arch_key]``, and a
+    slim copy of ``model_id`` gives the same B."""
+    copy_id = f"{model_id}-interrupted"
+    _train_interrupted(reg, spec, copy_id, at=10)
+    resume(reg, copy_id)
+    a, b = load_checkpoint(reg, model_id), load_checkpoint(reg, copy_id)
+    assert _states_equal(a.state["model"], b.state["model"]) and b.arch[arch_key] == a.arch[arch_key]
+    slim = export_model(reg, model_id, new_id=model_id, target=Registry(tmp_path / "release"))
+    shipped, _ = load_model(Registry(slim.path.parent.parent), model_id)
+    model, _ = load_model(reg, model_id)
+    with torch.no_grad():
+        assert torch.equal(shipped.backward(obs), model.backward(obs))
+
+
 def test_obs_norm_stores_the_dataset_statistics_and_inference_applies_them(reg, tmp_path):
-    from fbconstrain.fb.checkpoint import export_model
     from fbconstrain.fb.networks import FBModel
 
     ds = load_dataset(reg, reg.list("dataset")[0].id).transitions()
@@ -289,14 +301,7 @@ def test_obs_norm_stores_the_dataset_statistics_and_inference_applies_them(reg, 
         assert torch.allclose(model.policy(obs, z), plain.policy(std_obs, z), atol=1e-5)
         assert not torch.allclose(model.backward(obs), plain.backward(obs), atol=1e-3)
     # Resume continues exactly (the statistics come from the checkpoint), and a slim copy keeps them.
-    _train_interrupted(reg, spec, "fb-maze-norm-interrupted", at=10)
-    resume(reg, "fb-maze-norm-interrupted")
-    a, b = load_checkpoint(reg, full.id), load_checkpoint(reg, "fb-maze-norm-interrupted")
-    assert _states_equal(a.state["model"], b.state["model"]) and b.arch["obs_scale"] == arch["obs_scale"]
-    slim = export_model(reg, full.id, new_id=full.id, target=Registry(tmp_path / "release"))
-    shipped, _ = load_model(Registry(slim.path.parent.parent), full.id)
-    with torch.no_grad():
-        assert torch.equal(shipped.backward(obs), model.backward(obs))
+    _resume_and_slim_copy_keep(reg, tmp_path, spec, full.id, "obs_scale", obs)
     with pytest.raises(ValueError, match="positive"):
         FBModel.from_arch({**arch, "obs_scale": [0.0] * 4})
 
@@ -324,7 +329,6 @@ def test_fourier_encoder_appends_exact_sin_cos_features():
 
 
 def test_fourier_features_are_drawn_once_per_run_and_kept_by_resume_and_slim_copies(reg, tmp_path):
-    from fbconstrain.fb.checkpoint import export_model
     from fbconstrain.fb.networks import fourier_frequencies
 
     spec = tiny(steps=20, log_every=5, save_every=10, seed=9, fourier_features=6, fourier_scale=5.0)
@@ -333,16 +337,9 @@ def test_fourier_features_are_drawn_once_per_run_and_kept_by_resume_and_slim_cop
     assert arch["obs_fourier"] == fourier_frequencies(4, 6, 5.0, seed=9)
     model, _ = load_model(reg, full.id)
     assert model.backward_net.mlp.layers[0].in_features == 4 + 12
-    _train_interrupted(reg, spec, "fb-maze-fourier-interrupted", at=10)
-    resume(reg, "fb-maze-fourier-interrupted")
-    a, b = load_checkpoint(reg, full.id), load_checkpoint(reg, "fb-maze-fourier-interrupted")
-    assert _states_equal(a.state["model"], b.state["model"]) and b.arch["obs_fourier"] == arch["obs_fourier"]
-    slim = export_model(reg, full.id, new_id=full.id, target=Registry(tmp_path / "release"))
-    shipped, _ = load_model(Registry(slim.path.parent.parent), full.id)
     obs = torch.as_tensor(load_dataset(reg, reg.list("dataset")[0].id).transitions().next_obs[:8])
-    with torch.no_grad():
-        assert torch.equal(shipped.backward(obs), model.backward(obs))
-    with pytest.raises(Exception, match="fourier"):
+    _resume_and_slim_copy_keep(reg, tmp_path, spec, full.id, "obs_fourier", obs)
+    with pytest.raises(SpecError, match="fourier_features"):
         tiny(fourier_features=-1)
 
 
@@ -356,7 +353,7 @@ def test_fourier_features_in_b_alone():
     assert only_b.backward_net.mlp.layers[0].in_features == 4 + 6
     assert only_b.actor.embed_s.layers[0].in_features == 4 and only_b.forward_net.embed_sa.layers[0].in_features == 6
     rebuilt = FBModel.from_arch(only_b.arch)  # what a checkpoint stores rebuilds the same layout
-    assert rebuilt.arch == only_b.arch and rebuilt.backward_net.norm.out_dim == 10
+    assert rebuilt.arch == only_b.arch and rebuilt.backward_net.obs_in.out_dim == 10
     assert FBModel(**arch, obs_fourier=w).actor.embed_s.layers[0].in_features == 10  # default: every network
     with pytest.raises(ValueError, match="fourier_in"):
         FBModel(**arch, obs_fourier=w, fourier_in="actor")

@@ -192,8 +192,8 @@ class ForwardNet(nn.Module):
         obs_fourier: Sequence[Sequence[float]] | None = None,
     ):
         super().__init__()
-        self.norm = ObsEncoder(obs_dim, obs_shift, obs_scale, obs_fourier)
-        n = self.norm.out_dim
+        self.obs_in = ObsEncoder(obs_dim, obs_shift, obs_scale, obs_fourier)
+        n = self.obs_in.out_dim
         self.embed_sa = MLP(n + act_dim, preprocessor_hidden, embed_dim, first_norm=layer_norm, out_relu=True)
         self.embed_sz = MLP(n + d, preprocessor_hidden, embed_dim, first_norm=layer_norm, out_relu=True)
         self.heads = EnsembleHeads(2 * embed_dim, forward_hidden, d, heads)
@@ -201,7 +201,7 @@ class ForwardNet(nn.Module):
     def forward(
         self, obs: torch.Tensor, action: torch.Tensor, z: torch.Tensor, detach_params: bool = False
     ) -> torch.Tensor:
-        obs = self.norm(obs)
+        obs = self.obs_in(obs)
         e_sa = self.embed_sa(torch.cat([obs, action], dim=-1), detach_params)
         e_sz = self.embed_sz(torch.cat([obs, z], dim=-1), detach_params)
         return self.heads(torch.cat([e_sa, e_sz], dim=-1), detach_params)
@@ -215,11 +215,11 @@ class BackwardNet(nn.Module):
                  obs_fourier: Sequence[Sequence[float]] | None = None):
         super().__init__()
         self.d = d
-        self.norm = ObsEncoder(obs_dim, obs_shift, obs_scale, obs_fourier)
-        self.mlp = MLP(self.norm.out_dim, hidden, d, first_norm=layer_norm)
+        self.obs_in = ObsEncoder(obs_dim, obs_shift, obs_scale, obs_fourier)
+        self.mlp = MLP(self.obs_in.out_dim, hidden, d, first_norm=layer_norm)
 
     def forward(self, obs: torch.Tensor, detach_params: bool = False) -> torch.Tensor:
-        return project_sphere(self.mlp(self.norm(obs), detach_params), self.d)
+        return project_sphere(self.mlp(self.obs_in(obs), detach_params), self.d)
 
 
 class Actor(nn.Module):
@@ -239,14 +239,14 @@ class Actor(nn.Module):
         obs_fourier: Sequence[Sequence[float]] | None = None,
     ):
         super().__init__()
-        self.norm = ObsEncoder(obs_dim, obs_shift, obs_scale, obs_fourier)
-        n = self.norm.out_dim
+        self.obs_in = ObsEncoder(obs_dim, obs_shift, obs_scale, obs_fourier)
+        n = self.obs_in.out_dim
         self.embed_s = MLP(n, preprocessor_hidden, embed_dim, first_norm=layer_norm, out_relu=True)
         self.embed_sz = MLP(n + d, preprocessor_hidden, embed_dim, first_norm=layer_norm, out_relu=True)
         self.trunk = MLP(2 * embed_dim, actor_hidden, act_dim, first_norm=True)
 
     def forward(self, obs: torch.Tensor, z: torch.Tensor, detach_params: bool = False) -> torch.Tensor:
-        obs = self.norm(obs)
+        obs = self.obs_in(obs)
         h = torch.cat([self.embed_s(obs, detach_params), self.embed_sz(torch.cat([obs, z], -1), detach_params)], -1)
         return torch.tanh(self.trunk(h, detach_params))
 
@@ -292,23 +292,22 @@ class FBModel(nn.Module):
             "heads": self.heads,
             "layer_norm": bool(layer_norm),
         }
-        norm = {}
         if obs_shift is not None and obs_scale is not None:
-            norm = {"obs_shift": [float(v) for v in obs_shift], "obs_scale": [float(v) for v in obs_scale]}
-            self.arch.update(norm)
+            self.arch["obs_shift"] = [float(v) for v in obs_shift]
+            self.arch["obs_scale"] = [float(v) for v in obs_scale]
         if fourier_in not in ("all", "backward"):
             raise ValueError(f"fourier_in must be 'all' or 'backward', got {fourier_in!r}")
-        b_norm = dict(norm)
         if obs_fourier is not None:
-            b_norm["obs_fourier"] = self.arch["obs_fourier"] = [[float(v) for v in row] for row in obs_fourier]
+            self.arch["obs_fourier"] = [[float(v) for v in row] for row in obs_fourier]
             self.arch["fourier_in"] = fourier_in
-            if fourier_in == "all":
-                norm = b_norm
+        # the observation-input arguments of B, and of F and the actor (without the features if B alone has them)
+        obs_b = {k: self.arch[k] for k in ("obs_shift", "obs_scale", "obs_fourier") if k in self.arch}
+        obs_fa = obs_b if fourier_in == "all" else {k: v for k, v in obs_b.items() if k != "obs_fourier"}
         self.forward_net = ForwardNet(
-            obs_dim, act_dim, d, preprocessor_hidden, embed_dim, forward_hidden, heads, layer_norm, **norm
+            obs_dim, act_dim, d, preprocessor_hidden, embed_dim, forward_hidden, heads, layer_norm, **obs_fa
         )
-        self.backward_net = BackwardNet(obs_dim, d, backward_hidden, layer_norm, **b_norm)
-        self.actor = Actor(obs_dim, act_dim, d, preprocessor_hidden, embed_dim, actor_hidden, layer_norm, **norm)
+        self.backward_net = BackwardNet(obs_dim, d, backward_hidden, layer_norm, **obs_b)
+        self.actor = Actor(obs_dim, act_dim, d, preprocessor_hidden, embed_dim, actor_hidden, layer_norm, **obs_fa)
 
     @classmethod
     def from_arch(cls, arch: dict) -> "FBModel":
