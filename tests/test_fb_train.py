@@ -54,7 +54,8 @@ def test_paper_preset_is_table_3():
     m = resolve_spec("point_mass_maze", preset="paper")
     assert (m.latent_dim, m.gamma) == (100, 0.99)
     c = resolve_spec("point_mass_maze", preset="cpu")
-    assert (c.latent_dim, c.gamma) == (50, 0.99) and c.preset == "cpu"  # d 50: d 100 degraded at batch 256
+    # d 50: d 100 degraded at batch 256; γ 0.98: the maze models came to rest closer to their goals than at 0.99
+    assert (c.latent_dim, c.gamma) == (50, 0.98) and c.preset == "cpu"
 
 
 def test_spec_precedence_and_validation(tmp_path):

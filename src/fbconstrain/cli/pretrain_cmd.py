@@ -67,7 +67,7 @@ def register(app: typer.Typer) -> None:
         latent_dim: Optional[int] = typer.Option(None, "--latent-dim", "-d", help="Latent dimension d of z, F and B "
                                                  "(paper 50, 100 for maze).", show_default=False),
         gamma: Optional[float] = typer.Option(None, "--gamma", help="Discount γ in (0, 1) (paper 0.98, 0.99 for "
-                                              "maze).", show_default=False),
+                                              "maze; cpu 0.98 everywhere).", show_default=False),
         tau: Optional[float] = typer.Option(None, "--tau", help="Polyak coefficient of the target networks, applied "
                                             "every step (paper 0.01).", show_default=False),
         ema_tau: Optional[float] = typer.Option(None, "--ema-tau", help="Polyak rate of an averaged copy of F, B "

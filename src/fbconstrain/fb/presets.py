@@ -52,19 +52,25 @@ def paper(domain: str | None) -> dict[str, Any]:
 
 
 def cpu(domain: str | None) -> dict[str, Any]:
-    """Networks 256 wide, d 50, batch 512, 30k steps, LayerNorm + tanh first layers: ≈ 25 min on 2 CPU cores.
+    """Networks 256 wide, d 50, γ 0.98, batch 512, 30k steps, LayerNorm + tanh first layers: ≈ 25 min on 2 cores.
 
     Same method and the Table 3 optimiser, batch, target and smoothing settings; widths and step count shrink
     (the size of DESIGN B2's probe; ≈ 20 updates/s with 2 threads at batch 512).
+
+    γ = 0.98 for every domain, the maze included (Table 3 has 0.99 there): on the same three seeds (0, 1, 3)
+    the maze models at 0.98 hit 38 / 50 / 19 % of 32 random goals at 30k against 16 / 41 / 16 % at 0.99,
+    came to rest a median 3.2 / 2.4 / 3.6 cm from them against 6.1 / 3.1 / 4.9 cm, and scored ≥ 450 on
+    top-left at 6 of 9 checkpoints (18k, 24k, 30k) against 2 of 9 (docs/results.md). 0.95 (seed 0) was no
+    better than 0.98.
 
     Batch 512 (Table 3's; the preset had 256 until the shipped maze model v3 was made): at 256 the maze's
     goal-reaching return swung between checkpoints at every length measured (three seeds, 14 of 36
     checkpoints ≥ 450 on top-left, many near 0); at 512 one seed of four held ≥ 450 from 14k steps on, two
     swung (4–939) and one stayed low (6–343), all at low cost (docs/results.md). 30k steps: the losses level
     off by ≈ 20k, and longer did not help the weak seed. The miss is precision: on 32 random goals every
-    seed stops a median 3–6 cm away (hits 12–41 %), its inferred reward 7–8 times broader than the goal;
-    d = 100, ``obs_norm``, ``lr_decay``, ``fourier_features`` (in all nets or B alone) and resting-state
-    data (measured on seeds 0 and 1) did not remove it, so none is on.
+    seed at γ 0.99 stopped a median 3–6 cm away (hits 12–41 %; at 0.98 2.4–3.6 cm, 19–50 %), its inferred
+    reward 7–8 times broader than the goal; d = 100, ``obs_norm``, ``lr_decay``, ``fourier_features`` (in
+    all nets or B alone) and resting-state data (measured on seeds 0 and 1) did not remove it, so none is on.
 
     ``layer_norm`` (as in Touati et al.'s FB code) because without it this size diverged on a 300k-transition
     maze dataset (random actions held 1–40 steps, uniform starts): the off-diagonal measure loss grew from
@@ -85,6 +91,7 @@ def cpu(domain: str | None) -> dict[str, Any]:
         backward_hidden=(256, 256, 256),
         actor_hidden=(256, 256),
         layer_norm=True,
+        gamma=0.98,
         batch_size=512,
         steps=30_000,
         log_every=1000,
