@@ -60,8 +60,8 @@ def cpu(domain: str | None) -> dict[str, Any]:
     γ = 0.98 for every domain, the maze included (Table 3 has 0.99 there): on the same three seeds (0, 1, 3)
     the maze models at 0.98 hit 38 / 50 / 19 % of 32 random goals at 30k against 16 / 41 / 16 % at 0.99,
     came to rest a median 3.2 / 2.4 / 3.6 cm from them against 6.1 / 3.1 / 4.9 cm, and scored ≥ 450 on
-    top-left at 6 of 9 checkpoints (18k, 24k, 30k) against 2 of 9 (docs/results.md). 0.95 (seed 0) was no
-    better than 0.98.
+    top-left at 6 of 9 checkpoints (18k, 24k, 30k) against 2 of 9 (docs/results.md). 0.95 (seed 0) hit
+    fewer random goals than 0.98 (25 %).
 
     Batch 512 (Table 3's; the preset had 256 until the shipped maze model v3 was made): at 256 the maze's
     goal-reaching return swung between checkpoints at every length measured (three seeds, 14 of 36
