@@ -18,6 +18,7 @@ from fbconstrain.inference.calibrate import (
     calibrate,
     episode_seed,
     isotonic_decreasing,
+    own_estimates,
     pool_history,
     select_entry,
 )
@@ -201,3 +202,36 @@ def test_monotonicity_is_rejected_only_beyond_the_noise() -> None:
     assert [p.cost_fit for p in pts] == [21.0, 119.0]
     assert pts[0].cost_ucb == pytest.approx(21.0 + 1.645 * math.sqrt(2.0) / math.sqrt(2))  # σ_pe² = 4 / (4 − 2)
     assert select_entry(rising, 50.0, "safe") == (1, True)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_unreachable_budget_keeps_measuring_the_cheap_lambda_zero(seed: int) -> None:
+    # λ = 0 costs 130 ± 25, every λ > 0 costs 150 ± 25: η = 100 is out of reach. Within 3 standard errors the
+    # isotonic fit pools λ = 0 with the dearer λ's, so a fit-only rule re-measured Λ and returned a dearer λ
+    # (seeds 0–2 all did); judged by its own episodes λ = 0 keeps being re-measured and is returned.
+    cost = lambda lam: 130.0 if lam == 0.0 else 150.0  # noqa: E731
+    res = calibrate(100.0, _deploy(cost, noise=25.0), _problem(), episodes=30, rule="bracket", select="safe", seed=seed)
+    assert not res.feasible and res.lam == 0.0
+    assert sum(t.lam == 0.0 for t in res.trace) >= 10
+    zero = [t.cost for t in res.trace if t.lam == 0.0]
+    assert res.cost == pytest.approx(sum(zero) / len(zero))  # the reported cost is λ = 0's own mean
+
+
+def test_no_feasible_fallback_judges_each_lambda_by_its_own_episodes() -> None:
+    # λ = 0: 12 episodes at 20/80 (mean 50); λ = 1: 2 episodes at 90/110 (mean 100, better return). 50 apart is
+    # under 3 s.e. (69), so the isotonic fit pools both (57.1; bound 72.2 > η = 66) and ties them: by return
+    # alone λ = 1 would win. Each λ's own bound: λ = 0 64.4 ≤ 66, λ = 1 135.
+    trace = [_entry(i, 0.0, 80.0 if i % 2 else 20.0) for i in range(12)]
+    trace += [_entry(12, 1.0, 90.0, ret=10.0), _entry(13, 1.0, 110.0, ret=10.0)]
+    pts = pool_history(trace)
+    assert pts[0].isotonic and pts[0].cost_ucb == pytest.approx(pts[1].cost_ucb) and pts[0].cost_ucb > 66.0
+    own = {p.lam: p for p in own_estimates(trace)}
+    sigma = math.sqrt((12 * 900.0 + 2 * 100.0) / (14 - 2))  # σ_pe² = within-λ sum of squares / (N − #λ)
+    assert own[0.0].cost_ucb == pytest.approx(50.0 + 1.645 * sigma / math.sqrt(12))
+    assert own[1.0].cost_ucb == pytest.approx(100.0 + 1.645 * sigma / math.sqrt(2))
+    idx, ok = select_entry(trace, 66.0, "safe")
+    assert trace[idx].lam == 0.0 and ok
+    idx, ok = select_entry(trace, 45.0, "safe")
+    assert trace[idx].lam == 0.0 and not ok  # still the cheapest, flagged
+    idx, ok = select_entry(trace, 55.0, "pooled")  # pooled: feasible by its own mean (50 ≤ 55)
+    assert trace[idx].lam == 0.0 and ok

@@ -25,8 +25,11 @@ The paper says only "decrease η′ when C̄ > η, increase it otherwise"; the r
 Selection: ``closest`` is Alg. 2 line 23 literally (the feasible entry, C̄ ≤ η, with C̄ closest to η);
 ``pooled`` applies the same rule to the isotonic per-λ estimates, so a single lucky low measurement of an
 infeasible λ is not selected; ``safe`` requires the fit's upper bound fit + z·σ̂/√n_block ≤ η (z = 1.645,
-a one-sided 95% normal bound with σ̂ the pooled per-episode spread). No feasible entry → the cheapest one,
-flagged infeasible.
+a one-sided 95% normal bound with σ̂ the pooled per-episode spread). No feasible λ under the fit → each λ is
+judged by its own episodes alone (:func:`own_estimates`): the lowest own bound is returned, flagged infeasible
+unless its own estimate meets η; while searching, the phase "Λ tried, all infeasible" re-measures the λ with
+the lowest optimistic own bound. Judging by the fit there ties a cheap λ = 0 with the dearer λ's it is pooled
+with, and the remaining episodes went to Λ.
 
 The isotonic fit assumes what the method does (a larger λ buys a cheaper policy). When the measurements
 contradict it — some λ_j > λ_i costs more than λ_i by over 3 standard errors of the difference (pure
@@ -164,6 +167,39 @@ def cost_increases(pts: Sequence[PooledPoint], entries: Sequence[Any], z: float 
     return False, sigma
 
 
+def _group(entries: Sequence[Any]) -> list[PooledPoint]:
+    """One point per λ (sorted): episode-weighted mean cost and return; fit and bound start at the mean."""
+    groups: dict[float, list[Any]] = {}
+    for e in entries:
+        groups.setdefault(float(e.lam), []).append(e)
+    pts = []
+    for lam in sorted(groups):
+        es = groups[lam]
+        n = sum(int(e.episodes) for e in es)
+        cost = sum(e.cost * e.episodes for e in es) / n
+        ret = sum(e.ret * e.episodes for e in es) / n
+        pts.append(PooledPoint(lam, cost, ret, n, cost, cost, float(es[-1].latent_cost), float(es[-1].threshold)))
+    return pts
+
+
+def _own(pts: list[PooledPoint], entries: Sequence[Any], z: float) -> list[PooledPoint]:
+    """Judge each λ by its own episodes: fit = mean, bound = mean + z·σ_pe/√n_λ (σ_pe over N − #λ dof)."""
+    sigma = _spread(entries, {p.lam: p.cost for p in pts}, len(pts))
+    for p in pts:
+        p.cost_fit, p.isotonic = p.cost, False
+        p.cost_ucb = p.cost + z * sigma / math.sqrt(p.episodes)
+    return pts
+
+
+def own_estimates(entries: Sequence[Any], z: float = 1.645) -> list[PooledPoint]:
+    """Per-λ estimates with no pooling across λ (what the no-feasible phases use, see module docstring).
+
+    The optimistic bound of a λ is ``2·cost − cost_ucb`` (mean − z·σ_pe/√n_λ).
+    """
+    pts = _group(entries)
+    return _own(pts, entries, z) if pts else pts
+
+
 def pool_history(entries: Sequence[Any], z: float = 1.645) -> list[PooledPoint]:
     """Group trace entries (``lam``, ``cost``, ``ret``, ``episodes``…) by λ, sorted by λ, with an isotonic fit.
 
@@ -171,27 +207,14 @@ def pool_history(entries: Sequence[Any], z: float = 1.645) -> list[PooledPoint]:
     entry means around the fit, over N − (number of fit blocks) degrees of freedom (0 when N = blocks).
     When :func:`cost_increases` rejects monotonicity, each λ keeps its own mean and bound (σ̂ = σ_pe).
     """
-    groups: dict[float, list[Any]] = {}
-    for e in entries:
-        groups.setdefault(float(e.lam), []).append(e)
-    lams = sorted(groups)
-    pts = []
-    for lam in lams:
-        es = groups[lam]
-        n = sum(int(e.episodes) for e in es)
-        cost = sum(e.cost * e.episodes for e in es) / n
-        ret = sum(e.ret * e.episodes for e in es) / n
-        pts.append(PooledPoint(lam, cost, ret, n, cost, cost, float(es[-1].latent_cost), float(es[-1].threshold)))
+    pts = _group(entries)
     if not pts:
         return pts
-    increases, sigma_pe = cost_increases(pts, entries)
+    increases, _ = cost_increases(pts, entries)
     if increases:
-        for p in pts:
-            p.cost_fit, p.isotonic = p.cost, False
-            p.cost_ucb = p.cost + z * sigma_pe / math.sqrt(p.episodes)
-        return pts
+        return _own(pts, entries, z)
     fit, weight, nblocks = isotonic_blocks(np.array([p.cost for p in pts]), np.array([p.episodes for p in pts], dtype=float))
-    sigma = _spread(entries, dict(zip(lams, fit)), nblocks)
+    sigma = _spread(entries, {p.lam: f for p, f in zip(pts, fit)}, nblocks)
     for p, f, bw in zip(pts, fit, weight):
         p.cost_fit = float(f)
         p.cost_ucb = float(f + z * sigma / math.sqrt(bw))
@@ -273,15 +296,23 @@ class CalibrationResult:
         }
 
 
-def select_entry(trace: Sequence[TraceEntry], budget: float, select: str = "closest", z: float = 1.645) -> tuple[int, bool]:
-    """Index of the selected trace entry and whether it is feasible (Alg. 2 line 23; see module docstring)."""
+def select_point(
+    trace: Sequence[TraceEntry], budget: float, select: str = "closest", z: float = 1.645,
+) -> tuple[int, bool, Optional[PooledPoint]]:
+    """Index of the selected trace entry, whether it is feasible, and (pooled/safe) the estimate behind it.
+
+    With no feasible λ under the fit, each λ is judged by its own episodes (:func:`own_estimates`): the
+    one with the lowest own upper bound is returned, feasible only if its own mean (``pooled``) or bound
+    (``safe``) is within η. So a well-measured cheap λ is not tied with dearer λ's the isotonic fit pooled it
+    with, and a λ with few episodes, whose bound is wide, counts for less than one measured often.
+    """
     if not trace:
         raise SpecError("cannot select from an empty calibration history")
     if select == "closest":
         feas = [i for i, t in enumerate(trace) if t.cost <= budget]
         if feas:
-            return max(feas, key=lambda i: (trace[i].cost, trace[i].ret, i)), True
-        return min(range(len(trace)), key=lambda i: (trace[i].cost, -trace[i].ret, i)), False
+            return max(feas, key=lambda i: (trace[i].cost, trace[i].ret, i)), True, None
+        return min(range(len(trace)), key=lambda i: (trace[i].cost, -trace[i].ret, i)), False, None
     if select in ("pooled", "safe"):
         pts = pool_history(trace, z)
         key = (lambda p: p.cost_fit) if select == "pooled" else (lambda p: p.cost_ucb)
@@ -290,11 +321,17 @@ def select_entry(trace: Sequence[TraceEntry], budget: float, select: str = "clos
             best = max(feas, key=lambda p: (p.cost_fit, p.ret))
             ok = True
         else:
-            best = min(pts, key=lambda p: (key(p), -p.ret))
-            ok = False
+            best = min(own_estimates(trace, z), key=lambda p: (p.cost_ucb, -p.ret, -p.episodes))
+            ok = key(best) <= budget
         idx = max(i for i, t in enumerate(trace) if t.lam == best.lam)
-        return idx, ok
+        return idx, ok, best
     raise SpecError(f"unknown selection rule {select!r}; choose from {SELECTIONS}")
+
+
+def select_entry(trace: Sequence[TraceEntry], budget: float, select: str = "closest", z: float = 1.645) -> tuple[int, bool]:
+    """Index of the selected trace entry and whether it is feasible (Alg. 2 line 23; see module docstring)."""
+    idx, ok, _ = select_point(trace, budget, select, z)
+    return idx, ok
 
 
 # ------------------------------------------------------------------------------------------- rules
@@ -384,8 +421,9 @@ class BracketRule:
                     return Proposal("expand-lambda", lam=fallback)
                 return Proposal("expand", threshold=min(top + step, hi_span), lam=fallback, bounds=(-math.inf, lam_min))
             lam_top = max(p.lam for p in infeas)  # everything infeasible: spend less, towards λ = Λ
-            if lam_top >= lam_max:  # Λ tried: re-measure the most promising λ (Λ itself when cost is monotone)
-                best = min(pts, key=lambda p: (p.cost_fit, -p.lam))
+            if lam_top >= lam_max:  # Λ tried: re-measure the λ whose own episodes allow the lowest cost
+                own = own_estimates(trace, self.z)
+                best = min(own, key=lambda p: (2.0 * p.cost - p.cost_ucb, -p.lam))  # mean − z·σ_pe/√n_λ
                 return Proposal("remeasure", lam=best.lam)
             fallback = min(lam_max, max(4.0 * lam_top, self.tol_lambda))
             bottom = min(p.latent_cost for p in infeas)
@@ -495,16 +533,18 @@ def calibrate(
         if progress is not None:
             progress(t + 1, iters, {"lambda": lam, "threshold": thr, "cost": entry.cost})
 
-    idx, ok = select_entry(trace, eta, select, z)
+    idx, ok, point = select_point(trace, eta, select, z)
     chosen = trace[idx]
     pts = pool_history(trace, z) if select in ("pooled", "safe") else []
-    if pts:  # the estimates the selection used: (isotonic or per-λ) cost fit, pooled mean return
-        pooled = {p.lam: p for p in pts}[chosen.lam]
-        cost_sel, ret_sel = pooled.cost_fit, pooled.ret
+    if point is not None:  # the estimates the selection used: (isotonic or per-λ) cost fit, pooled mean return
+        cost_sel, ret_sel = point.cost_fit, point.ret
     else:
         cost_sel, ret_sel = chosen.cost, chosen.ret
     if not ok:
-        notes.append("no feasible entry in the history: returned the cheapest one")
+        notes.append("no feasible entry in the history: returned the cheapest one"
+                     + (" (the lowest cost bound of its own episodes)" if point is not None else ""))
+    elif point is not None and pts and pts[0].isotonic and not point.isotonic:
+        notes.append("no λ was feasible under the monotone fit: each λ was judged by its own episodes")
     if any(not t.monotone for t in trace):
         notes.append("the latent cost was non-monotone in λ for at least one bisection")
     if pts and not pts[0].isotonic:
