@@ -67,10 +67,11 @@ def cpu(domain: str | None) -> dict[str, Any]:
     goal-reaching return swung between checkpoints at every length measured (three seeds, 14 of 36
     checkpoints ≥ 450 on top-left, many near 0); at 512 one seed of four held ≥ 450 from 14k steps on, two
     swung (4–939) and one stayed low (6–343), all at low cost (docs/results.md). 30k steps: the losses level
-    off by ≈ 20k, and longer did not help the weak seed. The miss is precision: on 32 random goals every
-    seed at γ 0.99 stopped a median 3–6 cm away (hits 12–41 %; at 0.98 2.4–3.6 cm, 19–50 %), its inferred
-    reward 7–8 times broader than the goal; d = 100, ``obs_norm``, ``lr_decay``, ``fourier_features`` (in
-    all nets or B alone) and resting-state data (measured on seeds 0 and 1) did not remove it, so none is on.
+    off by ≈ 20k, and longer did not help (the weak seed at 0.99; two seeds at 0.98 resumed to 50k). The miss
+    is precision: on 32 random goals every seed at γ 0.99 stopped a median 3–6 cm away (hits 12–41 %; five
+    seeds at 0.98: 2.3–3.6 cm, 19–50 %), its inferred reward 7–8 times broader than the goal; d = 100,
+    ``obs_norm``, ``lr_decay``, ``fourier_features`` (in all nets or B alone) and resting-state data
+    (measured on seeds 0 and 1) did not remove it, so none is on.
 
     ``layer_norm`` (as in Touati et al.'s FB code) because without it this size diverged on a 300k-transition
     maze dataset (random actions held 1–40 steps, uniform starts): the off-diagonal measure loss grew from
