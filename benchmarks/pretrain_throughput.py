@@ -7,6 +7,16 @@
 Each configuration runs a short warm-up, then as many updates as fit in ``--seconds`` (at least 3), on
 random transitions of the domain's dimensions already on the device. Prints one row per run and the
 ratio ours / baseline per preset. Keep runs short: the machines are shared.
+
+It also counts the floating-point operations of one update of each implementation (PyTorch's
+``FlopCounterMode``: every matmul, forward and backward), prints the GFLOP/s each one sustains and, on CPU,
+the GFLOP/s of a plain ``batch × width × width`` fp32 matmul (width: the F heads' first layer, 1024 at
+paper size) timed in the same run: the ratio an
+implementation can reach is bounded by (baseline FLOPs / its FLOPs) × (matmul peak / baseline GFLOP/s).
+``--profile`` adds the share of each update's time spent in matmul kernels (``torch.profiler``): with the
+same kernels at the same speed, no implementation of the same FLOPs can beat the baseline by more than
+(baseline FLOPs / its FLOPs) / (baseline's matmul share) — that is, even with every other op free. Both
+shares are ratios within one process, so this bound is steadier on a shared machine than the timings.
 """
 
 from __future__ import annotations
@@ -19,6 +29,7 @@ import time
 from pathlib import Path
 
 import torch
+from torch.utils.flop_counter import FlopCounterMode
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
@@ -55,6 +66,38 @@ def _time(step, device: torch.device, seconds: float) -> tuple[float, float]:
     return n / wall, n / max(cpu / torch.get_num_threads(), 1e-9)
 
 
+def _flops(step) -> int:
+    """Floating-point operations of one call of ``step`` (all matmuls, forward and backward; elementwise work not counted)."""
+    with FlopCounterMode(display=False) as counter:
+        step()
+    return int(counter.get_total_flops())
+
+
+def _matmul_gflops(rows: int, width: int, device: torch.device, seconds: float = 1.0) -> float:
+    """GFLOP/s of a ``rows × width × width`` fp32 matmul: the ceiling for updates made of such layers."""
+    a = torch.randn(rows, width, device=device)
+    b = torch.randn(width, width, device=device)
+    for _ in range(3):
+        a @ b
+    ups, _ = _time(lambda: a @ b, device, seconds)
+    return ups * 2 * rows * width * width / 1e9
+
+
+MATMUL_OPS = ("aten::mm", "aten::addmm", "aten::bmm", "aten::baddbmm")
+
+
+def _matmul_share(step, updates: int = 3) -> float:
+    """Fraction of the self CPU time of ``updates`` calls of ``step`` spent in matmul kernels."""
+    from torch.profiler import ProfilerActivity, profile
+
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        for _ in range(updates):
+            step()
+    events = prof.key_averages()
+    total = sum(e.self_cpu_time_total for e in events)
+    return sum(e.self_cpu_time_total for e in events if e.key in MATMUL_OPS) / max(total, 1e-9)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--presets", default="paper,cpu", help="comma-separated presets (default paper,cpu)")
@@ -67,6 +110,8 @@ def main() -> None:
     ap.add_argument("--bf16", action="store_true", help="also time FBAgent with bf16 autocast")
     ap.add_argument("--compile", action="store_true", help="also time FBAgent with torch.compile")
     ap.add_argument("--no-baseline", action="store_true", help="skip the plain baseline")
+    ap.add_argument("--no-flops", action="store_true", help="skip the FLOP count and the matmul peak")
+    ap.add_argument("--profile", action="store_true", help="also measure the matmul share of the fp32 update")
     ap.add_argument("--json", action="store_true", help="print one JSON object at the end")
     args = ap.parse_args()
 
@@ -105,6 +150,7 @@ def main() -> None:
                 base.update(b.obs, b.action, b.next_obs, b.discount)
 
             steps["baseline"] = base_step
+        flops = {} if args.no_flops else {name: _flops(fn) for name, fn in steps.items()}
         # Warm up every implementation, then interleave short timed rounds so that load from other
         # users of the machine hits all of them alike; report the median round.
         for fn in steps.values():
@@ -118,14 +164,25 @@ def main() -> None:
                 rounds[name].append(wall)
                 cpu_rounds[name].append(cpu)
         per = {name: statistics.median(v) for name, v in rounds.items()}
+        width = int(arch["forward_hidden"][0])
+        peak = None if args.no_flops else _matmul_gflops(spec.batch_size, width, device)
         for name, ups in per.items():
             spread = ", ".join(f"{v:.2f}" for v in rounds[name])
             cpu_ups = statistics.median(cpu_rounds[name])
             extra = f", {cpu_ups:.2f} per CPU-s/thread" if device.type == "cpu" else ""
             print(f"{preset:6s} {name:12s} {ups:9.2f} updates/s median (rounds: {spread}{extra}; batch "
                   f"{spec.batch_size})", flush=True)
-            results.append({"preset": preset, "impl": name, "updates_per_s": ups, "rounds": rounds[name],
-                            "updates_per_cpu_s": cpu_ups, "batch": spec.batch_size})
+            row = {"preset": preset, "impl": name, "updates_per_s": ups, "rounds": rounds[name],
+                   "updates_per_cpu_s": cpu_ups, "batch": spec.batch_size}
+            if name in flops:
+                row["gflop_per_update"] = flops[name] / 1e9
+                row["gflops"] = ups * flops[name] / 1e9
+                share = f", {row['gflops'] / peak:.0%} of the fp32 matmul peak" if peak else ""
+                print(f"{preset:6s} {name:12s} {row['gflop_per_update']:9.2f} GFLOP/update, "
+                      f"{row['gflops']:.0f} GFLOP/s{share}", flush=True)
+            results.append(row)
+        if peak:
+            print(f"{preset:6s} matmul peak  {peak:9.0f} GFLOP/s ({spec.batch_size} x {width} x {width} fp32)", flush=True)
         if "baseline" in per:
             for name, ups in per.items():
                 if name != "baseline":
@@ -134,6 +191,17 @@ def main() -> None:
                     extra = f"; by CPU time {cpu_ratio:.2f}x" if device.type == "cpu" else ""
                     print(f"{preset:6s} ratio {name} / baseline = {ups / per['baseline']:.2f}x "
                           f"(per round: {', '.join(f'{r:.2f}' for r in ratios)}{extra})", flush=True)
+                    if peak and name in flops and "baseline" in flops and name == "fbc fp32":
+                        fewer = flops["baseline"] / flops[name]
+                        base_gflops = per["baseline"] * flops["baseline"] / 1e9
+                        print(f"{preset:6s} {name}: {fewer:.2f}x fewer FLOPs than the baseline; at the matmul "
+                              f"peak it would reach {fewer * peak / base_gflops:.2f}x", flush=True)
+                    if args.profile and name == "fbc fp32" and device.type == "cpu":
+                        ours_mm, base_mm = _matmul_share(steps[name]), _matmul_share(steps["baseline"])
+                        print(f"{preset:6s} matmul kernels take {ours_mm:.0%} of {name}'s update time and "
+                              f"{base_mm:.0%} of the baseline's; at equal kernel speed {name} can reach at "
+                              f"most {flops['baseline'] / flops[name] / base_mm:.2f}x (FLOP ratio / baseline "
+                              f"share: every other op free)" if flops else "", flush=True)
     if args.json:
         print(json.dumps({"device": str(device), "threads": args.threads, "domain": args.domain, "results": results}))
 
