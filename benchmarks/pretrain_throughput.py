@@ -1,7 +1,7 @@
 """Updates/s of FB pretraining: ``FBAgent`` vs the plain eager baseline, same architecture and batch.
 
     python benchmarks/pretrain_throughput.py                      # paper + cpu presets, maze dims, 2 threads
-    python benchmarks/pretrain_throughput.py --presets paper --seconds 5 --device cuda
+    python benchmarks/pretrain_throughput.py --presets paper --seconds 5 --device cuda --bf16 --tf32
     python benchmarks/pretrain_throughput.py --bf16 --compile     # also time bf16 autocast / torch.compile
 
 Each configuration runs a short warm-up, then as many updates as fit in ``--seconds`` (at least 3), on
@@ -108,6 +108,7 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=3, help="interleaved timing rounds (default 3)")
     ap.add_argument("--warmup", type=int, default=2, help="untimed updates per implementation (default 2)")
     ap.add_argument("--bf16", action="store_true", help="also time FBAgent with bf16 autocast")
+    ap.add_argument("--tf32", action="store_true", help="also time FBAgent with TF32 matmuls (GPUs with tensor cores)")
     ap.add_argument("--compile", action="store_true", help="also time FBAgent with torch.compile")
     ap.add_argument("--no-baseline", action="store_true", help="skip the plain baseline")
     ap.add_argument("--no-flops", action="store_true", help="skip the FLOP count and the matmul peak")
@@ -132,6 +133,8 @@ def main() -> None:
         variants = [("fbc fp32", {})]
         if args.bf16:
             variants.append(("fbc bf16", {"precision": "bf16"}))
+        if args.tf32:
+            variants.append(("fbc tf32", {"precision": "tf32"}))
         if args.compile:
             variants.append(("fbc compile", {"compile": True}))
         steps = {}
