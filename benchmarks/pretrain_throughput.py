@@ -9,8 +9,8 @@ random transitions of the domain's dimensions already on the device. Prints one 
 ratio ours / baseline per preset. Keep runs short: the machines are shared.
 
 It also counts the floating-point operations of one update of each implementation (PyTorch's
-``FlopCounterMode``: every matmul, forward and backward), prints the GFLOP/s each one sustains and, on CPU,
-the GFLOP/s of a plain ``batch × width × width`` fp32 matmul (width: the F heads' first layer, 1024 at
+``FlopCounterMode``: every matmul, forward and backward), prints the GFLOP/s each one sustains and the
+GFLOP/s of a plain ``batch × width × width`` fp32 matmul (width: the F heads' first layer, 1024 at
 paper size) timed in the same run: the ratio an
 implementation can reach is bounded by (baseline FLOPs / its FLOPs) × (matmul peak / baseline GFLOP/s).
 ``--profile`` adds the share of each update's time spent in matmul kernels (``torch.profiler``): with the
@@ -199,12 +199,14 @@ def main() -> None:
                         base_gflops = per["baseline"] * flops["baseline"] / 1e9
                         print(f"{preset:6s} {name}: {fewer:.2f}x fewer FLOPs than the baseline; at the matmul "
                               f"peak it would reach {fewer * peak / base_gflops:.2f}x", flush=True)
-                    if args.profile and name == "fbc fp32" and device.type == "cpu":
+                    if args.profile and flops and name == "fbc fp32" and device.type == "cpu":
                         ours_mm, base_mm = _matmul_share(steps[name]), _matmul_share(steps["baseline"])
+                        bound = flops["baseline"] / flops[name] / base_mm
                         print(f"{preset:6s} matmul kernels take {ours_mm:.0%} of {name}'s update time and "
                               f"{base_mm:.0%} of the baseline's; at equal kernel speed {name} can reach at "
-                              f"most {flops['baseline'] / flops[name] / base_mm:.2f}x (FLOP ratio / baseline "
-                              f"share: every other op free)" if flops else "", flush=True)
+                              f"most {bound:.2f}x (FLOP ratio / baseline share: every other op free)", flush=True)
+                        results.append({"preset": preset, "impl": name, "matmul_share": ours_mm,
+                                        "baseline_matmul_share": base_mm, "ratio_bound": bound})
     if args.json:
         print(json.dumps({"device": str(device), "threads": args.threads, "domain": args.domain, "results": results}))
 

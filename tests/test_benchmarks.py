@@ -16,9 +16,12 @@ def test_pretrain_throughput_counts_fewer_flops_than_the_plain_baseline():
          "--seconds", "0.3", "--rounds", "1", "--warmup", "1", "--profile", "--json"],
         capture_output=True, text=True, timeout=300, check=True,
     ).stdout
-    rows = {r["impl"]: r for r in json.loads(out.strip().splitlines()[-1])["results"]}
+    results = json.loads(out.strip().splitlines()[-1])["results"]
+    rows = {r["impl"]: r for r in results if "updates_per_s" in r}
+    bound = next(r for r in results if "ratio_bound" in r)
     ours, base = rows["fbc fp32"], rows["baseline"]
     assert ours["updates_per_s"] > 0 and base["updates_per_s"] > 0
     # Same architecture and batch: the baseline's second actor pass and F weight gradients cost extra FLOPs.
     assert 0 < ours["gflop_per_update"] < base["gflop_per_update"]
-    assert "matmul kernels take" in out and "can reach at most" in out
+    assert 0 < bound["matmul_share"] <= 1 and 0 < bound["baseline_matmul_share"] <= 1
+    assert bound["ratio_bound"] > 1  # fewer FLOPs: some headroom exists, however small
