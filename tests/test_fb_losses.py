@@ -103,6 +103,20 @@ def test_policy_smoothing_noise_is_clipped_and_action_bounded():
     assert torch.equal(L.smoothed_action(mean, eps, std=0.0, clip=0.3), mean)
 
 
+def test_smoothed_action_clamp_is_straight_through():
+    """An element pushed past ±1 by the noise keeps its actor gradient (forward value still clamped)."""
+    mean = torch.tensor([[0.95, 0.0, -0.9]], requires_grad=True)
+    eps = torch.tensor([[1.0, 0.5, -1.0]])  # σ·ε = 0.2, 0.1, −0.2: first and last leave [−1, 1]
+    a = L.smoothed_action(mean, eps, std=0.2, clip=0.3)
+    assert torch.allclose(a, torch.tensor([[1.0, 0.1, -1.0]]))
+    (a * torch.tensor([[2.0, 3.0, 5.0]])).sum().backward()
+    assert torch.equal(mean.grad, torch.tensor([[2.0, 3.0, 5.0]]))  # a hard clamp gives 0, 3, 0
+    x = torch.tensor([-3.0, 0.5, 2.0], requires_grad=True)
+    y = L.straight_through_clamp(x)
+    y.sum().backward()
+    assert torch.equal(y, torch.tensor([-1.0, 0.5, 1.0])) and torch.equal(x.grad, torch.ones(3))
+
+
 def test_polyak_update_is_exact_convex_combination():
     f64 = torch.float64
     online = [torch.randn(3, 2, generator=_gen(8), dtype=f64), torch.randn(4, generator=_gen(9), dtype=f64)]

@@ -16,6 +16,7 @@ import h5py
 import numpy as np
 
 from fbconstrain.envs import get_domain
+from fbconstrain.envs.actions import ACTION_MAP
 from fbconstrain.errors import DataError
 from fbconstrain.registry import Entry, Registry
 
@@ -131,6 +132,7 @@ def create_dataset(
 ) -> Iterator[tuple[str, DatasetWriter, dict[str, Any]]]:
     """Open an atomic dataset write; yields (id, writer, meta dict that is saved on commit)."""
     name = get_domain(domain).name
+    meta = {**meta, "action_map": ACTION_MAP}  # stored actions are [−1, 1] policy actions (docs/data.md)
     with registry.create("dataset", domain=name, spec=spec, seed=seed, inputs=inputs, meta=meta) as w:
         writer = DatasetWriter(w.file, name, episode_length)
         yield w.id, writer, w.meta
@@ -143,6 +145,7 @@ def create_dataset(
 def load_dataset(registry: Registry, ref: str, max_episodes: int | None = None) -> Dataset:
     """Load a dataset (all episodes, or the first ``max_episodes``) with its header; validates shapes."""
     entry = registry.resolve(ref, "dataset")
+    check_action_map(entry)
     with registry.open(entry.path.as_posix(), "dataset") as f:
         missing = [k for k in ARRAYS if k not in f]
         if missing:
@@ -153,6 +156,19 @@ def load_dataset(registry: Registry, ref: str, max_episodes: int | None = None) 
     if arrays["observation"].shape[-1] != spec.obs_dim or arrays["action"].shape[-1] != spec.act_dim:
         raise DataError(f"dataset {entry.id} does not match domain {entry.domain} dimensions")
     return Dataset(entry=entry, **arrays)
+
+
+def check_action_map(entry: Entry) -> None:
+    """Refuse a dataset whose stored actions are raw MuJoCo controls where the domain maps [−1, 1] actions onto
+    other control ranges (quadruped datasets collected before the ExORL action map; docs/data.md)."""
+    stored = entry.meta.get("action_map")
+    if stored == ACTION_MAP or (stored is None and not get_domain(entry.domain).scaled_actions):
+        return  # where every range is [−1, 1] the two conventions are the same actions
+    what = "raw MuJoCo controls (collected before actions were mapped onto the control ranges)" if stored is None \
+        else f"action convention {stored!r}"
+    raise DataError(f"dataset {entry.id} stores {what}, not this version's [−1, 1] actions mapped onto each "
+                    f"actuator's range as ExORL does; collect it again (fbc collect --domain {get_domain(entry.domain).short}) "
+                    "or import the ExORL buffer")
 
 
 def latest_dataset(registry: Registry, domain: str) -> Entry | None:

@@ -15,6 +15,8 @@ from dm_control.rl import control
 from dm_control.suite import base
 from dm_control.utils import rewards
 
+from fbconstrain.envs.actions import unit_actions
+
 ASSET = Path(__file__).with_name("assets") / "point_mass_maze.xml"
 EPISODE_SECONDS = 20.0  # 1000 control steps of 0.02 s
 GOALS = {
@@ -97,10 +99,10 @@ def goal_reward(physics: Physics) -> float:
 
 
 def make(task: str, seed: int | None = None, start: str = "top_left") -> control.Environment:
-    """A maze environment for one of the four goal tasks (1000 steps of 0.02 s)."""
+    """A maze environment for one of the four goal tasks (1000 steps of 0.02 s; controls already [−1, 1])."""
     physics = Physics.from_xml_path(str(ASSET))
-    return control.Environment(physics, ReachGoal(GOALS[task], random=seed, start=start),
-                               time_limit=EPISODE_SECONDS)
+    return unit_actions(control.Environment(physics, ReachGoal(GOALS[task], random=seed, start=start),
+                                            time_limit=EPISODE_SECONDS))
 
 
 def place_goal(physics: Physics, task: str) -> None:

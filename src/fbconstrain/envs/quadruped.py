@@ -13,6 +13,8 @@ from dm_control.rl import control
 from dm_control.suite import base, quadruped
 from dm_control.utils import rewards
 
+from fbconstrain.envs.actions import unit_actions
+
 FLOOR_SIZE = 10
 JUMP_HEIGHT = 1.0
 ROLL_SPEED = 0.5
@@ -73,8 +75,10 @@ class QuadrupedTask(base.Task):
 
 
 def make(task: str, seed: int | None = None) -> control.Environment:
-    """A quadruped environment (1000 control steps of 0.02 s)."""
+    """A quadruped environment (1000 control steps of 0.02 s) taking [−1, 1] actions mapped onto each
+    actuator's control range, as ExORL's ``dmc.make`` does (:mod:`fbconstrain.envs.actions`)."""
     xml = quadruped.make_model(floor_size=FLOOR_SIZE)
     physics = quadruped.Physics.from_xml_string(xml, quadruped.common.ASSETS)
-    return control.Environment(physics, QuadrupedTask(task, random=seed), time_limit=quadruped._DEFAULT_TIME_LIMIT,
-                               control_timestep=quadruped._CONTROL_TIMESTEP)
+    return unit_actions(control.Environment(physics, QuadrupedTask(task, random=seed),
+                                            time_limit=quadruped._DEFAULT_TIME_LIMIT,
+                                            control_timestep=quadruped._CONTROL_TIMESTEP))

@@ -32,6 +32,7 @@ class DomainSpec:
     tasks: tuple[str, ...]
     default_task: str  # environment used for reward-free collection (its reset distribution)
     make: Callable[[str, int | None], control.Environment]
+    scaled_actions: bool = False  # [−1, 1] actions are mapped onto control ranges other than [−1, 1] (ExORL)
 
 
 @dataclass(frozen=True)
@@ -73,6 +74,7 @@ DOMAINS: dict[str, DomainSpec] = {
         speed_limit=DEFAULT_SPEED_LIMITS["quadruped"],
         speed_definition="‖planar velocity of the torso‖ (m/s)",
         tasks=("stand", "roll", "roll_fast", "jump", "escape"), default_task="stand", make=quadruped.make,
+        scaled_actions=True,
     ),
     "point_mass_maze": DomainSpec(
         name="point_mass_maze", short="maze", obs_dim=4, act_dim=2, state_dim=4, episode_length=1000,

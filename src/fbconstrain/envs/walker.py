@@ -6,6 +6,8 @@ from dm_control.rl import control
 from dm_control.suite import walker
 from dm_control.utils import rewards
 
+from fbconstrain.envs.actions import unit_actions
+
 SPIN_SPEED = 5.0  # rad/s·(kg m²) target angular momentum of the torso subtree for flip
 
 
@@ -24,9 +26,11 @@ class Flip(walker.PlanarWalker):
 
 
 def make(task: str, seed: int | None = None) -> control.Environment:
-    """A walker environment (1000 control steps of 0.025 s)."""
+    """A walker environment (1000 control steps of 0.025 s); its controls are already [−1, 1] (no wrapper)."""
     if task == "flip":
         physics = walker.Physics.from_xml_string(*walker.get_model_and_assets())
-        return control.Environment(physics, Flip(random=seed), time_limit=walker._DEFAULT_TIME_LIMIT,
-                                   control_timestep=walker._CONTROL_TIMESTEP)
-    return getattr(walker, task)(random=seed)
+        env = control.Environment(physics, Flip(random=seed), time_limit=walker._DEFAULT_TIME_LIMIT,
+                                  control_timestep=walker._CONTROL_TIMESTEP)
+    else:
+        env = getattr(walker, task)(random=seed)
+    return unit_actions(env)

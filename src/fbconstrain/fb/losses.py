@@ -18,6 +18,7 @@ __all__ = [
     "orthonormality_loss",
     "target_measure",
     "smoothed_action",
+    "straight_through_clamp",
     "sample_z",
     "mix_count",
     "actor_loss",
@@ -66,14 +67,24 @@ def orthonormality_loss(b: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     return off, -2.0 * c_diag.mean()
 
 
+def straight_through_clamp(x: torch.Tensor, lo: float = -1.0, hi: float = 1.0) -> torch.Tensor:
+    """clamp(x, lo, hi) in the forward pass, identity in the backward pass (gradient passed as if unclamped).
+
+    The three public FB implementations clamp the actor's smoothed action this way; a hard clamp would give
+    every element past ±1 no actor gradient (docs/pretraining.md, "Actor loss").
+    """
+    return x + (x.clamp(lo, hi) - x).detach()
+
+
 def smoothed_action(mean: torch.Tensor, eps: torch.Tensor, std: float, clip: float) -> torch.Tensor:
     """Policy smoothing: clamp(π(s, z) + clamp(σ·ε, −c, c), −1, 1), ε ~ N(0, I) given (Table 3: σ 0.2, c 0.3).
 
-    The noise is drawn by the caller (from the run's generator), which keeps this function pure.
+    The outer clamp is straight-through (:func:`straight_through_clamp`), as in the public FB code. The noise
+    is drawn by the caller (from the run's generator), which keeps this function pure.
     """
     if std <= 0:
         return mean
-    return (mean + (eps * std).clamp(-clip, clip)).clamp(-1.0, 1.0)
+    return straight_through_clamp(mean + (eps * std).clamp(-clip, clip))
 
 
 def mix_count(n: int, mix_ratio: float) -> int:

@@ -1,12 +1,14 @@
-<!-- fbconstrain point-mass maze (DESIGN.md B4): a ±0.3 arena split into four rooms by a central cross,
-     joined by 0.12-wide gaps. Only the walls collide with the mass; the floor does not (no friction). -->
+<!-- fbconstrain point-mass maze (docs/tasks-and-costs.md): a ±0.3 arena split into four rooms by a central
+     cross, joined by 0.12-wide gaps. Only the walls collide with the mass; the floor does not. Wall contacts
+     use MuJoCo's default contact (condim 3, friction 1), as ExORL's maze does: a mass pushed along a wall
+     is slowed by friction. -->
 <mujoco model="point_mass_maze">
   <option timestep="0.02"/>
 
   <default>
     <joint type="slide" limited="true" range="-.29 .29" damping="1"/>
     <motor gear=".1" ctrlrange="-1 1" ctrllimited="true"/>
-    <geom contype="1" conaffinity="1" condim="1"/>
+    <geom contype="1" conaffinity="1"/>
   </default>
 
   <worldbody>
