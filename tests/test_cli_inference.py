@@ -112,6 +112,10 @@ def test_hoeffding_runs_and_reports_stop_reason(root):
         (["calibrate", "--task", "walker_run", "--budget", "100"], "walker"),
         (["evaluate", "--task", "maze_nowhere"], "unknown task"),
         (["bisect", "--task", TASK, "--threshold", "0", "--model", "fb-nope"], "no model"),
+        (["evaluate", "--task", TASK, "--method", "ours", "--lambda", "-1"], "lambda"),
+        (["evaluate", "--task", TASK, "--method", "ours", "--lambda", "nan"], "lambda"),
+        (["evaluate", "--task", TASK, "--method", "fb", "--lambda", "1"], "lambda"),
+        (["bisect", "--task", TASK, "--threshold", "0", "--cost-shift", "mean"], "cost_shift"),
     ],
 )
 def test_bad_input_one_line_exit_2_nothing_written(root, args, words):
@@ -121,6 +125,29 @@ def test_bad_input_one_line_exit_2_nothing_written(root, args, words):
     lines = [ln for ln in result.output.splitlines() if ln.strip()]
     assert len(lines) == 1 and words in lines[0].lower() and "Traceback" not in result.output
     assert _objects(root) == before
+
+
+def test_evaluate_at_a_given_lambda_probes_the_family_under_either_cost_shift(root):
+    """--lambda deploys z_λ without a calibration (stored as ours-lambda, out of the report's ours cells);
+    --cost-shift picks the cost embedding (λ = 0 is z_r under both); a calibration records its shift."""
+    ev = ["--samples", "3000"]  # evaluate has no ρ0 batch
+    base = ["evaluate", "--task", TASK, "--method", "ours", "--episodes", "2", "--json"] + ev
+    zero = {m: _json(_cli(base + ["--lambda", "0", "--cost-shift", m], root)) for m in ("max", "none")}
+    fb = _json(_cli(["evaluate", "--task", TASK, "--method", "fb", "--episodes", "2", "--json"] + ev, root))
+    for m, out in zero.items():
+        assert out["method"] == "ours-lambda" and out["lambda"] == 0.0 and out["cost_shift"] == m
+        assert out["return_mean"] == fb["return_mean"] and out["cost_mean"] == fb["cost_mean"]
+    far = {m: _json(_cli(base + ["--lambda", "100", "--cost-shift", m], root)) for m in ("max", "none")}
+    stored = Registry(root).resolve(far["max"]["id"], "result").meta
+    assert stored["method"] == "ours-lambda" and stored["lambda"] == 100.0 and stored["cost_shift"] == "max"
+    with Registry(root).open(far["max"]["embedding"], "embedding") as f:  # E_ρ[B] is stored with z_r, z_c
+        assert f["z_one"].shape == (8,)
+    cal = _json(_cli(["calibrate", "--task", TASK, "--budget", "100", "--episodes", "2", "--eval-episodes", "1",
+                      "--cost-shift", "none", "--json"] + FAST, root))
+    assert Registry(root).resolve(cal["id"], "result").meta["cost_shift"] == "none"
+    again = _json(_cli(["evaluate", "--task", TASK, "--method", "ours", "--calibration", cal["id"], "--episodes",
+                        "1", "--json"] + ev, root))
+    assert again["cost_shift"] == "none" and again["lambda"] == cal["lambda"]  # the calibration's family
 
 
 def test_embedding_of_another_task_or_model_is_refused(root):

@@ -147,6 +147,37 @@ def test_dataset_of_another_domain_and_spec_typo(root, tmp_path):
     assert res.stderr.strip().count("\n") == 0
 
 
+def test_quadruped_dataset_in_the_old_action_space_is_refused(tmp_path):
+    """A quadruped dataset stored before the ExORL action map (no ``action_map`` in its meta) holds raw
+    MuJoCo controls: one line, exit 2, nothing written. A walker one loads (there both conventions agree)."""
+    reg = Registry(tmp_path)
+    rng = np.random.default_rng(0)
+    ids = {}
+    for domain in ("quadruped", "walker"):
+        spec = get_domain(domain)
+        with create_dataset(reg, domain, episode_length=5, spec={}, seed=0, meta={}) as (ds_id, w, meta):
+            w.append(rng.normal(size=(6, spec.obs_dim)).astype(np.float32),
+                     rng.uniform(-1, 1, (6, spec.act_dim)).astype(np.float32), rng.normal(size=(6, spec.state_dim)),
+                     np.ones(6, np.float32))
+        ids[domain] = ds_id
+        assert reg.resolve(ds_id, "dataset").meta["action_map"] == "unit-to-ctrlrange"
+    path = reg.resolve(ids["quadruped"], "dataset").path
+    import h5py
+
+    with h5py.File(path, "r+") as f:  # make it look like a dataset written before the action map existed
+        meta = json.loads(f.attrs["meta"])
+        del meta["action_map"]
+        f.attrs["meta"] = json.dumps(meta)
+    before = {e.id for e in reg.list()}
+    res = _cli(["pretrain", "--domain", "quadruped", "--dataset", ids["quadruped"], "--preset", "tiny",
+                "--registry", str(tmp_path)])
+    assert res.exit_code == 2 and "raw MuJoCo controls" in res.stderr and res.stderr.strip().count("\n") == 0
+    assert {e.id for e in reg.list()} == before
+    from fbconstrain.data.dataset import load_dataset
+
+    assert load_dataset(reg, ids["walker"]).episodes == 1
+
+
 def test_no_dataset_names_the_collect_command(tmp_path):
     res = _cli(["pretrain", "--domain", "maze", "--registry", str(tmp_path / "empty")])
     assert res.exit_code == 2

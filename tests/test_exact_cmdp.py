@@ -91,3 +91,25 @@ def test_calibration_and_mixing_reach_the_lp_optimum(setup, budget: float, scale
     stats, picks = deploy_mixture(deploy, mix, 4000, seed=1)
     assert stats.costs.mean() == pytest.approx(real_budget, rel=0.05)
     assert stats.returns.mean() == pytest.approx(mix.expected_return, rel=0.01)
+
+
+def test_cost_shift_changes_nothing_for_an_exact_model(setup):
+    """z_c − C_max·E_ρ[B] (+ C_max/(1 − γ) on the latent scale) is the same constrained problem: on an exact FB
+    model every λ gives the same latent cost, reward and policy as the paper's z_c (docs/inference.md)."""
+    from fbconstrain.envs.cost import COST_MAX
+
+    cmdp, model, emb, problem = setup
+    np.testing.assert_allclose(emb.z_one.numpy(), np.ones(model.d), rtol=1e-12)  # E_ρ[B] = 1 for onehot/ρ
+    init, _ = cmdp.initial_obs()
+    z_cost = emb.z_c - COST_MAX * emb.z_one
+    shifted = LatentProblem(model, emb.z_r, z_cost, init, cost_offset=COST_MAX / (1 - cmdp.gamma),
+                            lambda_max=100.0, tol=TOL)
+    lams = [0.0, 0.1, 0.5, 1.0, 3.0, 30.0]
+    a, b = problem.estimate(lams), shifted.estimate(lams)
+    np.testing.assert_allclose(b.cost, a.cost, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(b.reward, a.reward, rtol=0, atol=1e-9)
+    for lam in lams:
+        assert np.array_equal(model.policy_actions(policy_z(model, emb.z_r, z_cost, lam)),
+                              model.policy_actions(policy_z(model, emb.z_r, emb.z_c, lam)))
+    thr = 0.5 * (a.cost[0] + a.cost[-1])
+    assert shifted.bisect(thr).lam == pytest.approx(problem.bisect(thr).lam, abs=TOL)

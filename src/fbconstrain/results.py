@@ -22,6 +22,7 @@ METHODS = {
     "crl-fb": "CRL_FB",
     "ours": "Ours",
     "ours-mix": "Ours + mix",
+    "ours-lambda": "z_λ at a given λ (no calibration)",
     "hoeffding": "Ours + Hoeffding",
 }
 

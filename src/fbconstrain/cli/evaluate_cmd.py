@@ -8,7 +8,9 @@ from typing import Optional
 import typer
 
 from fbconstrain.cli.common import DeviceOpt, JsonOpt, RegistryOpt, SeedOpt, emit_json, handle_errors, out_console, progress_bar
-from fbconstrain.cli.inference_opts import EmbeddingOpt, ModelOpt, PolicyOpt, PrecisionOpt, SamplesOpt, SpeedLimitOpt, TaskOpt, eval_table
+from fbconstrain.cli.inference_opts import (
+    CostShiftOpt, EmbeddingOpt, ModelOpt, PolicyOpt, PrecisionOpt, SamplesOpt, SpeedLimitOpt, TaskOpt, eval_table,
+)
 from fbconstrain.registry import Registry
 
 
@@ -26,6 +28,10 @@ def register(app: typer.Typer) -> None:
                                                "also picks the calibration made for it)."),
         mix: bool = typer.Option(False, "--mix", help="ours: deploy the two-policy mixture of the calibration history "
                                  "whose expected cost is η, drawn per episode."),
+        lam: Optional[float] = typer.Option(None, "--lambda", help="ours: deploy z_λ = z_r − λ·z_c at this λ ≥ 0 "
+                                            "without a calibration (probe the policy family; stored as method "
+                                            "ours-lambda)."),
+        cost_shift: str = CostShiftOpt,
         model: Optional[str] = ModelOpt,
         embedding: Optional[str] = EmbeddingOpt,
         samples: int = SamplesOpt,
@@ -39,18 +45,17 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Run a policy of the model in the real environment; print mean ± std return and cost, store the result."""
         from fbconstrain.inference.session import Session
-        from fbconstrain.inference.stages import run_evaluate
+        from fbconstrain.inference.stages import check_evaluate, run_evaluate
 
-        if episodes < 1:
-            raise typer.BadParameter("--episodes must be ≥ 1")
+        check_evaluate(method, episodes, budget, lam, calibration, mix)
         reg = Registry(registry)
         with progress_bar("embedding") as bar:
             session = Session(reg, task, model=model, embedding=embedding, samples=samples, speed_limit=speed_limit,
                               seed=seed, device=device, progress=bar, policy=policy,
-                              precision=precision)
+                              precision=precision, cost_shift=cost_shift)
         with progress_bar(f"evaluate {method} on {session.task.name}") as bar:
             out = run_evaluate(session, method, episodes, seed, calibration=calibration, budget=budget, mix=mix,
-                               progress=bar)
+                               lam=lam, progress=bar)
         if as_json:
             emit_json(out)
             return

@@ -12,20 +12,21 @@ from fbconstrain.cli.common import (
     DeviceOpt, JsonOpt, RegistryOpt, SeedOpt, emit_json, err_console, handle_errors, out_console, progress_bar,
 )
 from fbconstrain.cli.inference_opts import (
-    EmbeddingOpt, EvalEpisodesOpt, PolicyOpt, InitStatesOpt, LambdaMaxOpt, MarginOpt, ModelOpt, PrecisionOpt, ProbeOpt,
+    CostShiftOpt, EmbeddingOpt, EvalEpisodesOpt, PolicyOpt, InitStatesOpt, LambdaMaxOpt, MarginOpt, ModelOpt, PrecisionOpt, ProbeOpt,
     SamplesOpt, SearchOpt, SpeedLimitOpt, TaskOpt, TolOpt, eval_table, search_fields, trace_table,
 )
 from fbconstrain.registry import Registry
 
 
 def _session(registry, task, model, embedding, samples, speed_limit, init_states, seed, device, recompute=False,
-             policy="actor", precision="fp32"):
+             policy="actor", precision="fp32", cost_shift="max"):
     from fbconstrain.inference.session import Session
 
     with progress_bar("embedding (B over labelled samples)") as bar:
         return Session(Registry(registry), task, model=model, embedding=embedding, samples=samples,
                        speed_limit=speed_limit, init_states=init_states, seed=seed, device=device,
-                       recompute=recompute, progress=bar, policy=policy, precision=precision)
+                       recompute=recompute, progress=bar, policy=policy, precision=precision,
+                       cost_shift=cost_shift)
 
 
 def register(app: typer.Typer) -> None:
@@ -80,6 +81,7 @@ def register(app: typer.Typer) -> None:
         seed: int = SeedOpt,
         device: str = DeviceOpt,
         policy: str = PolicyOpt,
+        cost_shift: str = CostShiftOpt,
         registry: Optional[Path] = RegistryOpt,
         as_json: bool = JsonOpt,
     ) -> None:
@@ -90,7 +92,7 @@ def register(app: typer.Typer) -> None:
         spec = BisectSpec(threshold=threshold,
                           **search_fields(lambda_max, tol, margin, init_states, probe_points, search))
         session = _session(registry, task, model, embedding, samples, speed_limit, init_states, seed, device,
-                           policy=policy, precision=precision)
+                           policy=policy, precision=precision, cost_shift=cost_shift)
         out = run_bisect(session, spec, seed)
         if as_json:
             emit_json(out)
@@ -144,6 +146,7 @@ def register(app: typer.Typer) -> None:
         seed: int = SeedOpt,
         device: str = DeviceOpt,
         policy: str = PolicyOpt,
+        cost_shift: str = CostShiftOpt,
         registry: Optional[Path] = RegistryOpt,
         as_json: bool = JsonOpt,
     ) -> None:
@@ -155,7 +158,7 @@ def register(app: typer.Typer) -> None:
                              select=select, eval_episodes=eval_episodes, mix=mix, seed=seed,
                              **search_fields(lambda_max, tol, margin, init_states, probe_points, search))
         session = _session(registry, task, model, embedding, samples, speed_limit, init_states, seed, device,
-                           policy=policy, precision=precision)
+                           policy=policy, precision=precision, cost_shift=cost_shift)
         with progress_bar(f"calibrate {session.task.name} (η = {budget:g})") as bar:
             out = run_calibrate(session, spec, compare=compare, progress=bar)
         if as_json:
@@ -197,6 +200,7 @@ def register(app: typer.Typer) -> None:
         seed: int = SeedOpt,
         device: str = DeviceOpt,
         policy: str = PolicyOpt,
+        cost_shift: str = CostShiftOpt,
         registry: Optional[Path] = RegistryOpt,
         as_json: bool = JsonOpt,
     ) -> None:
@@ -208,7 +212,7 @@ def register(app: typer.Typer) -> None:
                              episodes_init=episodes_init, growth=growth, eval_episodes=eval_episodes, seed=seed,
                              **search_fields(lambda_max, tol, 0.0, init_states, probe_points, search))
         session = _session(registry, task, model, embedding, samples, speed_limit, init_states, seed, device,
-                           policy=policy, precision=precision)
+                           policy=policy, precision=precision, cost_shift=cost_shift)
         with progress_bar(f"hoeffding {session.task.name} (η = {budget:g}, δ = {delta:g})") as bar:
             out = run_hoeffding(session, spec, progress=bar)
         if as_json:

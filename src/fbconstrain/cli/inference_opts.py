@@ -35,6 +35,11 @@ PrecisionOpt = typer.Option(
     "fp32", "--precision",
     help="Arithmetic of the actor and F passes: fp32 (default) or bf16 (autocast; several times faster on CPUs "
     "with AMX at paper size, ≈ 3 significant digits). B and the embedding stay fp32.")
+CostShiftOpt = typer.Option(
+    "max", "--cost-shift",
+    help="Cost embedding of ours: max (default: z_c − C_max·E_ρ[B], the embedding of c − 1, so that a large λ "
+    "rewards staying under the speed limit; the same constrained problem) or none (the paper's z_c literally). "
+    "See docs/inference.md.")
 EvalEpisodesOpt = typer.Option(10, "--eval-episodes", help="Fresh evaluation episodes of the selected policy (never the calibration episodes).")
 
 

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
+COST_MAX = 1.0  # the largest per-step cost (the indicator's 1): the shift of the latent cost (docs/inference.md)
+
 # Default speed limits (m/s) and why: they keep the constraint active for unconstrained policies.
 DEFAULT_SPEED_LIMITS = {
     "walker": 1.0,  # dm_control's walking speed; running policies exceed it most of the time

@@ -12,6 +12,7 @@ import numpy as np
 
 from fbconstrain.envs import maze
 from fbconstrain.envs.cost import speed
+from fbconstrain.envs.actions import to_ctrl
 from fbconstrain.envs.tasks import DOMAINS, get_task, make_env
 from fbconstrain.errors import DataError
 
@@ -40,6 +41,7 @@ class Relabeller:
                             f"(state_dim {self.domain.state_dim})")
         if acts.shape != (states.shape[0], self.domain.act_dim):
             raise DataError(f"actions of shape {acts.shape} do not fit {states.shape[0]} states")
+        acts = to_ctrl(acts, self._physics)  # the controls MuJoCo saw (identity where ranges are [−1, 1])
         n = states.shape[0]
         rewards = np.empty(n, dtype=np.float64)
         speeds = np.empty(n, dtype=np.float64)

@@ -7,8 +7,9 @@ domain-dependent: d = 50 (100 for the maze) and γ = 0.98 (0.99 for the maze). A
 Reading of Table 3 (the public code of Jeen et al. 2024, which the paper follows, fixes the layer layout):
 - "Preprocessor dimensions (1024, 1024)": two hidden ReLU layers of 1024 in each embedding MLP, whose
   ReLU output has 512 features (public code's ``preprocessor_output_dimension``);
-- "F / ψ dimensions (1024, 1024)": two hidden layers of 1024 in each of the 2 F heads. (The public
-  config file has 2 × 256 there; we follow the table, which the paper states.)
+- "F / ψ dimensions (1024, 1024)": two hidden layers of 1024 in each of the 2 F heads (the public
+  config, ``agents/fb/config.yaml``, has ``forward_hidden_dimension: 1024`` too; revisions before
+  January 2025 had 256);
 - "B / φ dimensions (256, 256, 256)": three hidden ReLU layers of 256, then d outputs projected to √d;
 - the actor uses the same embedding sizes and a (1024, 1024) trunk, as in the public code.
 """

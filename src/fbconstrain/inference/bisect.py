@@ -181,6 +181,7 @@ class LatentProblem:
         z_c: Any,
         init_obs: Any,
         *,
+        cost_offset: float = 0.0,
         lambda_max: float = 100.0,
         tol: float = 1e-3,
         margin: float = 0.0,
@@ -197,6 +198,7 @@ class LatentProblem:
         self.search = search
         self.warm_start = bool(warm_start)
         self.model, self.z_r, self.z_c, self.init_obs = model, z_r, z_c, init_obs
+        self.cost_offset = float(cost_offset)  # added to F·z_c: C_max/(1 − γ) for a shifted cost (docs/inference.md)
         self.lambda_max, self.tol, self.margin = float(lambda_max), float(tol), float(margin)
         self.probe_points, self.points_per_round = int(probe_points), int(points_per_round)
         self.monotone_rtol, self.max_rows = float(monotone_rtol), int(max_rows)
@@ -209,7 +211,7 @@ class LatentProblem:
         todo = sorted({float(x) for x in lam if float(x) not in self._cache})
         if todo:
             est = latent_estimates(self.model, self.z_r, self.z_c, self.init_obs, todo, max_rows=self.max_rows)
-            for x, c, r in zip(todo, est.cost, est.reward):
+            for x, c, r in zip(todo, est.cost + self.cost_offset, est.reward):
                 if not (math.isfinite(c) and math.isfinite(r)):
                     raise SpecError(f"latent estimate at λ={x} is not finite (model output NaN/inf)")
                 self._cache[x] = (float(c), float(r))

@@ -57,11 +57,16 @@ def as_tensor(x: Any, device: torch.device, dtype: Optional[torch.dtype] = None)
 
 @dataclass
 class Embedding:
-    """Raw (unprojected) reward and cost embeddings with their norms and the sample count."""
+    """Raw (unprojected) reward and cost embeddings, the constant's embedding E_ρ[B], norms and sample count.
+
+    ``z_one`` = E_ρ[1·B] is what a constant shift of a label adds to its embedding: the shifted cost c − k
+    has embedding z_c − k·z_one (docs/inference.md, "The constant component of z_c").
+    """
 
     z_r: torch.Tensor
     z_c: torch.Tensor
     count: int
+    z_one: Optional[torch.Tensor] = None
 
     @property
     def norm_r(self) -> float:
@@ -134,15 +139,15 @@ def embed(
     batch_size: int = 8192,
     progress: Optional[ProgressFn] = None,
 ) -> Embedding:
-    """Reward and cost embeddings from one pass of B over the labelled next-states (eq. 6)."""
+    """Reward, cost and constant embeddings from one pass of B over the labelled next-states (eq. 6)."""
     r = as_tensor(rewards, torch.device("cpu")).reshape(-1)
     c = as_tensor(costs, torch.device("cpu")).reshape(-1)
     if r.shape != c.shape:
         raise DataError(f"{r.shape[0]} rewards but {c.shape[0]} costs")
     dtype = torch.float64 if (r.dtype == torch.float64 or c.dtype == torch.float64) else torch.float32
-    labels = torch.stack([r.to(dtype), c.to(dtype)], dim=1)
+    labels = torch.stack([r.to(dtype), c.to(dtype), torch.ones_like(r, dtype=dtype)], dim=1)
     z = embed_labels(model, next_obs, labels, batch_size=batch_size, progress=progress)
-    emb = Embedding(z_r=z[0], z_c=z[1], count=int(labels.shape[0]))
+    emb = Embedding(z_r=z[0], z_c=z[1], count=int(labels.shape[0]), z_one=z[2])
     if not math.isfinite(emb.norm_r) or not math.isfinite(emb.norm_c):
         raise DataError("embedding norm is not finite")
     return emb

@@ -9,6 +9,12 @@ the three policies of the paper's comparison on the same episodes:
   vectors" (DESIGN B1) — raw z_c of the indicator cost is often orders of magnitude larger than z_r;
 - ``ours``: z = z_r − λ z_c with λ from a calibration (Algorithms 1–3).
 
+``ours`` uses the *shifted* cost embedding by default (``cost_shift="max"``): z_c − C_max·E_ρ[B], the
+embedding of c − C_max ≤ 0, with the latent cost read back on the original scale by adding C_max/(1 − γ).
+For an exact FB model this changes nothing (a constant shift of the cost moves every policy's cost by the
+same amount); for a learned one it removes the constant direction that made large λ fast, not slow
+(docs/inference.md, "The constant component of z_c"). ``cost_shift="none"`` is the paper-literal form.
+
 Every z is projected with ``model.project`` just before it enters the actor (DESIGN B1).
 """
 
@@ -21,6 +27,7 @@ import numpy as np
 import torch
 
 from fbconstrain.envs import get_domain, get_task
+from fbconstrain.envs.cost import COST_MAX
 from fbconstrain.errors import DataError, DomainMismatchError, FbcError, RegistryError
 from fbconstrain.evaluate import EpisodeStats, RolloutPool, initial_observations, latent_policy
 from fbconstrain.inference.argmax import POLICIES, GridArgmaxPolicy, with_policy
@@ -35,6 +42,7 @@ from fbconstrain.registry import Entry, Registry
 ProgressFn = Callable[[int, int, dict], None]
 EVAL_SEED_OFFSET = 1_000_003  # evaluation episodes never reuse calibration episodes' seeds
 BASELINES = ("fb", "fb-minus")
+COST_SHIFTS = ("max", "none")  # how ours treats the constant component of z_c (docs/inference.md)
 
 
 @dataclass
@@ -50,6 +58,7 @@ class EmbeddingRecord:
     speed_limit: float
     samples: int
     source: str
+    z_one: Optional[np.ndarray] = None  # E_ρ[B], the constant's embedding (None: stored before it existed)
 
     def summary(self) -> dict:
         return {"embedding": self.id, "model": self.model, "task": self.task, "samples": self.samples,
@@ -77,9 +86,10 @@ def resolve_model(registry: Registry, task_name: str, model_ref: Optional[str]) 
 def _read_embedding(registry: Registry, entry: Entry) -> EmbeddingRecord:
     with registry.open(entry.id, "embedding") as f:
         z_r, z_c, init_obs = f["z_r"][()], f["z_c"][()], f["init_obs"][()]
+        z_one = f["z_one"][()] if "z_one" in f else None
     m = entry.meta
     return EmbeddingRecord(entry.id, m["model"], m["task"], z_r, z_c, init_obs, float(m["speed_limit"]),
-                           int(m["samples"]), str(m.get("source", "")))
+                           int(m["samples"]), str(m.get("source", "")), z_one)
 
 
 def load_embedding(registry: Registry, ref: str, model_id: str, task_name: str) -> EmbeddingRecord:
@@ -116,7 +126,7 @@ def find_embedding(registry: Registry, model_entry: Entry, task_name: str, speed
                 and (seed is None or int(e.spec.get("seed", seed)) == seed))
 
     return registry.latest("embedding", where=lambda e: e.meta.get("model") == model_entry.id
-                           and e.meta.get("task") == task and float(e.meta.get("speed_limit", -1)) == speed_limit
+                           and e.meta.get("z_one", False) and e.meta.get("task") == task and float(e.meta.get("speed_limit", -1)) == speed_limit
                            and int(e.meta.get("model_step", state["model_step"])) == state["model_step"]
                            and e.meta.get("weights", "online") == weights and same_draw(e))
 
@@ -134,7 +144,7 @@ def compute_embedding(registry: Registry, model, model_entry: Entry, task_name: 
     init_obs = initial_observations(task.name, init_states, seed)
     meta = {"model": model_entry.id, "task": task.name, "speed_limit": data.speed_limit, "samples": emb.count,
             "source": data.source, "norm_r": emb.norm_r, "norm_c": emb.norm_c, "init_states": init_states,
-            "reward_mean": float(np.mean(data.rewards)), "cost_mean": float(np.mean(data.costs)),
+            "reward_mean": float(np.mean(data.rewards)), "cost_mean": float(np.mean(data.costs)), "z_one": True,
             **model_state(model_entry, weights)}
     inputs = [model_entry.id] + ([data.source] if data.source.startswith("ds-") else [])
     spec = {"task": task.name, "samples": samples, "speed_limit": data.speed_limit, "init_states": init_states,
@@ -142,6 +152,7 @@ def compute_embedding(registry: Registry, model, model_entry: Entry, task_name: 
     with registry.create("embedding", domain=task.domain, spec=spec, seed=seed, inputs=inputs, meta=meta) as w:
         w.file["z_r"] = emb.z_r.detach().cpu().double().numpy()
         w.file["z_c"] = emb.z_c.detach().cpu().double().numpy()
+        w.file["z_one"] = emb.z_one.detach().cpu().double().numpy()
         w.file["init_obs"] = init_obs
     return _read_embedding(registry, registry.resolve(w.id, "embedding"))
 
@@ -153,7 +164,7 @@ class Session:
                  embedding: Optional[str] = None, samples: int = 50_000, speed_limit: Optional[float] = None,
                  init_states: int = 1024, seed: int = 0, device: str = "auto", recompute: bool = False,
                  progress: Optional[ProgressFn] = None, batch: int = 16, policy: str = "actor",
-                 precision: str = "fp32"):
+                 precision: str = "fp32", cost_shift: str = "max"):
         from fbconstrain.fb.checkpoint import checkpoint_weights, load_model
         from fbconstrain.fb.train import resolve_device
 
@@ -167,6 +178,8 @@ class Session:
             raise FbcError(f"--policy must be one of {', '.join(POLICIES)}")
         if precision not in PRECISIONS:
             raise FbcError(f"--precision must be one of {', '.join(PRECISIONS)}")
+        if cost_shift not in COST_SHIFTS:  # checked before anything is embedded and stored
+            raise FbcError(f"cost_shift must be one of {', '.join(COST_SHIFTS)}, got {cost_shift!r}")
         self.precision = precision
         self.model = with_policy(with_precision(self.model, precision), policy)
         self.policy = "argmax" if isinstance(self.model, GridArgmaxPolicy) else "actor"
@@ -190,11 +203,30 @@ class Session:
         if len(self.init_obs) != init_states:
             self.init_obs = initial_observations(self.task.name, init_states, seed)
         self.pool = RolloutPool(self.task.name, self.speed_limit, batch=batch)
+        self.gamma = float(self.model_entry.spec.get("gamma", 0.98))
+        self.set_cost_shift(cost_shift)
+
+    # ------------------------------------------------------------------ the cost embedding ours uses
+    def set_cost_shift(self, mode: str) -> None:
+        """Use z_c (``none``, paper-literal) or the embedding of c − C_max (``max``) in z_λ and Ĉ_latent."""
+        if mode not in COST_SHIFTS:
+            raise FbcError(f"cost_shift must be one of {', '.join(COST_SHIFTS)}, got {mode!r}")
+        self.cost_shift = mode
+        emb = self.embedding
+        if mode == "none":
+            self.z_cost, self.cost_offset = emb.z_c, 0.0
+            return
+        if emb.z_one is None:
+            raise FbcError(f"embedding {emb.id} predates the cost shift (no E_ρ[B] stored); embed again "
+                           "(drop --embedding, or fbc embed) or use cost_shift none")
+        # c − C_max has embedding z_c − C_max·E_ρ[B]; its value is V_c − C_max/(1 − γ): add that back.
+        self.z_cost = emb.z_c - COST_MAX * emb.z_one
+        self.cost_offset = COST_MAX / (1.0 - self.gamma)
 
     # ------------------------------------------------------------------ policies
     def z_lambda(self, lam: float) -> torch.Tensor:
-        """ẑ_λ = project(z_r − λ z_c)."""
-        return policy_z(self.model, self.embedding.z_r, self.embedding.z_c, lam)
+        """ẑ_λ = project(z_r − λ z_c), z_c shifted per :meth:`set_cost_shift`."""
+        return policy_z(self.model, self.embedding.z_r, self.z_cost, lam)
 
     def z_method(self, method: str) -> torch.Tensor:
         """Projected z of a baseline: ``fb`` (z_r) or ``fb-minus`` (unit z_r − unit z_c)."""
@@ -242,8 +274,8 @@ class Session:
 
     def problem(self, search: SearchSpec) -> LatentProblem:
         """Algorithm 1's latent problem on this session's ρ0 batch."""
-        return LatentProblem(self.model, self.embedding.z_r, self.embedding.z_c, self.init_obs,
-                             lambda_max=search.lambda_max, tol=search.tol, margin=search.margin,
+        return LatentProblem(self.model, self.embedding.z_r, self.z_cost, self.init_obs,
+                             cost_offset=self.cost_offset, lambda_max=search.lambda_max, tol=search.tol, margin=search.margin,
                              probe_points=search.probe_points, points_per_round=search.points_per_round,
                              search=search.search)
 
@@ -251,7 +283,7 @@ class Session:
         """Model, task, embedding and policy mode, for outputs and stored results."""
         return {"model": self.model_entry.id, "task": self.task.name, "embedding": self.embedding.id,
                 "speed_limit": self.speed_limit, "policy": self.policy, "precision": self.precision,
-                "weights": self.weights}
+                "weights": self.weights, "cost_shift": self.cost_shift}
 
     def inputs(self) -> list[str]:
         return [self.model_entry.id, self.embedding.id]

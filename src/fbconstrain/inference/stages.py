@@ -22,8 +22,9 @@ ProgressFn = Callable[[int, int, dict], None]
 
 
 def _save(session: Session, *, extra: Optional[dict] = None, **kw: Any) -> str:
-    """save_result with the session's policy mode recorded."""
-    return save_result(session.registry, extra={**(extra or {}), "policy": session.policy}, **kw)
+    """save_result with the session's policy mode and cost shift recorded."""
+    return save_result(session.registry, extra={**(extra or {}), "policy": session.policy,
+                                                "cost_shift": session.cost_shift}, **kw)
 
 
 def _common(session: Session) -> dict[str, Any]:
@@ -138,23 +139,37 @@ def latest_calibration(registry: Registry, model: str, task: str, budget: Option
     return entry.id
 
 
-def run_evaluate(session: Session, method: str, episodes: int, seed: int, *, calibration: Optional[str] = None,
-                 budget: Optional[float] = None, mix: bool = False, mix_mode: str = "hull",
-                 progress: Optional[ProgressFn] = None) -> dict[str, Any]:
-    """Evaluate fb, fb-minus or ours (λ of a stored calibration; ``mix`` = its two-policy mixture)."""
+def check_evaluate(method: str, episodes: int, budget: Optional[float], lam: Optional[float],
+                   calibration: Optional[str], mix: bool) -> None:
+    """Refuse inconsistent ``evaluate`` arguments before anything is embedded or stored."""
     if episodes < 1:
         raise SpecError("--episodes must be ≥ 1")
     if budget is not None and not (budget >= 0 and budget != float("inf")):
         raise SpecError("--budget must be a finite number ≥ 0")
+    if lam is not None and not (lam >= 0 and lam != float("inf")):
+        raise SpecError("--lambda must be a finite number ≥ 0")
+    if lam is not None and (method != "ours" or calibration is not None or mix):
+        raise SpecError("--lambda applies to --method ours alone (not with --calibration or --mix)")
+
+
+def run_evaluate(session: Session, method: str, episodes: int, seed: int, *, calibration: Optional[str] = None,
+                 budget: Optional[float] = None, mix: bool = False, mix_mode: str = "hull",
+                 lam: Optional[float] = None, progress: Optional[ProgressFn] = None) -> dict[str, Any]:
+    """Evaluate fb, fb-minus or ours (λ of a stored calibration, or the given ``lam``; ``mix`` = the
+    calibration's two-policy mixture)."""
+    check_evaluate(method, episodes, budget, lam, calibration, mix)
     spec = {"method": method, "episodes": episodes, "seed": seed, "calibration": calibration, "budget": budget,
-            "mix": mix}
-    lam = None
+            "mix": mix, "lambda": lam}
     inputs = session.inputs()
     extra: dict[str, Any] = {}
     if method in BASELINES:
         if mix:
             raise SpecError("--mix applies to --method ours only")
         stats = session.evaluate_method(method, episodes, seed, progress=progress)
+    elif method == "ours" and lam is not None:  # probe the family directly: z_λ at a given λ, no calibration
+        lam = float(lam)
+        extra = {"lambda": lam, "calibration": None}
+        stats = session.evaluate_lambda(lam, episodes, seed, progress=progress)
     elif method == "ours":
         cal_id = calibration or latest_calibration(session.registry, session.model_entry.id, session.task.name,
                                                    budget)
@@ -165,6 +180,7 @@ def run_evaluate(session: Session, method: str, episodes: int, seed: int, *, cal
             raise FbcError(f"calibration {cal_id} is for {cal.meta.get('task')} with model {cal.meta.get('model')}")
         budget = float(cal.meta["budget"]) if budget is None else budget
         inputs = inputs + [cal_id]
+        session.set_cost_shift(str(cal.meta.get("cost_shift", "none")))  # its λ indexes that family
         if mix:
             out = _run_mix(session, load_trace(session.registry, cal_id), budget, episodes, seed, mix_mode, spec,
                            cal_id)
@@ -175,10 +191,11 @@ def run_evaluate(session: Session, method: str, episodes: int, seed: int, *, cal
         stats = session.evaluate_lambda(lam, episodes, seed, progress=progress)
     else:
         raise SpecError(f"unknown method {method!r}; choose fb, fb-minus or ours")
-    rid = _save(session, domain=session.task.domain, task=session.task.name, method=method,
+    stored = "ours-lambda" if extra.get("calibration", "") is None else method  # kept out of the report's ours
+    rid = _save(session, domain=session.task.domain, task=session.task.name, method=stored,
                       model=session.model_entry.id, stats=stats, seed=seed, spec=spec, inputs=inputs,
                       budget=budget, extra=extra)
-    out = {"id": rid, **_common(session), "method": method, "budget": budget, "lambda": lam, **stats.summary(),
+    out = {"id": rid, **_common(session), "method": stored, "budget": budget, "lambda": lam, **stats.summary(),
            "eval_seed": seed + EVAL_SEED_OFFSET}
     if budget:
         out["cost_over_budget"] = stats.summary()["cost_mean"] / budget
