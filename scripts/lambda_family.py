@@ -87,6 +87,11 @@ def main() -> None:
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(rows, fh, indent=1)
+    print("\nsummary: cost (return) at λ = " + " / ".join(f"{x:g}" for x in args.lambdas))
+    for task in args.tasks:
+        for mode in args.modes:
+            cells = [r for r in rows if r["task"] == task and r["mode"] == mode]
+            print(f"{task:24s} {mode:7s} " + " / ".join(f"{r['cost']:.0f} ({r['return']:.0f})" for r in cells))
     print(f"wall time {time.time() - t0:.0f} s")
 
 
