@@ -113,6 +113,8 @@ def test_hoeffding_runs_and_reports_stop_reason(root):
         (["evaluate", "--task", "maze_nowhere"], "unknown task"),
         (["bisect", "--task", TASK, "--threshold", "0", "--model", "fb-nope"], "no model"),
         (["evaluate", "--task", TASK, "--method", "ours", "--lambda", "-1"], "lambda"),
+        (["evaluate", "--task", TASK, "--episodes", "0"], "episodes"),
+        (["embed", "--task", TASK, "--init-states", "0"], "init-states"),
         (["evaluate", "--task", TASK, "--method", "ours", "--lambda", "nan"], "lambda"),
         (["evaluate", "--task", TASK, "--method", "fb", "--lambda", "1"], "lambda"),
         (["bisect", "--task", TASK, "--threshold", "0", "--cost-shift", "mean"], "cost_shift"),

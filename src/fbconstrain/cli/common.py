@@ -68,6 +68,8 @@ def handle_errors(fn: Callable[..., Any]) -> Callable[..., Any]:
             return fn(*args, **kwargs)
         except typer.Exit:
             raise
+        except typer.BadParameter as exc:  # raised by a command's own checks: bad input like any other
+            fail(exc.format_message().splitlines()[0], 2)
         except FbcError as exc:
             fail(str(exc).splitlines()[0] if str(exc) else type(exc).__name__, 2)
         except KeyboardInterrupt:
