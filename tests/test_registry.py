@@ -133,3 +133,29 @@ def test_copy_under_new_id_keeps_provenance(tmp_path):
     again = CliRunner().invoke(app, ["registry", "cp", rid, "res-shipped-v1", "--to", str(tmp_path / "b"),
                                      "--registry", str(tmp_path / "a")])
     assert again.exit_code == 2 and "already exists" in again.output
+
+
+def test_registry_root_that_is_a_file_is_refused(tmp_path):
+    afile = tmp_path / "not-a-folder"
+    afile.write_text("x")
+    runner = CliRunner()
+    for args, env in ((["registry", "list", "--registry", str(afile)], {}),
+                      (["registry", "list"], {"FBC_HOME": str(afile)})):
+        out = runner.invoke(app, args, env=env)
+        assert out.exit_code == 2 and "is a file" in out.output and len(out.output.strip().splitlines()) == 1
+
+
+def test_ids_and_task_names_never_wrap_at_80_columns(tmp_path):
+    """What users copy (task names, object ids) stays on one line in a narrow terminal or a pipe."""
+    from fbconstrain.envs import all_tasks
+
+    reg = Registry(tmp_path)
+    rid = _write(reg)
+    runner = CliRunner()
+    env = {"COLUMNS": "80"}
+    out = runner.invoke(app, ["tasks"], env=env)
+    assert out.exit_code == 0
+    for t in all_tasks():
+        assert t.name in out.output
+    out = runner.invoke(app, ["registry", "list", "--registry", str(tmp_path)], env=env)
+    assert out.exit_code == 0 and rid in out.output

@@ -156,6 +156,9 @@ class Registry:
 
     def __init__(self, root: str | os.PathLike[str] | None = None):
         self.root = Path(root) if root is not None else default_root()
+        if self.root.exists() and not self.root.is_dir():
+            raise RegistryError(f"registry root {self.root} is a file, not a folder "
+                                "(check --registry / $FBC_HOME)")
 
     # ------------------------------------------------------------------ paths and ids
     def folder(self, kind: str) -> Path:

@@ -46,7 +46,8 @@ def list_cmd(
                    "refused": [{"path": str(p), "reason": r} for p, r in problems]})
         return
     table = Table(title=f"registry {reg.root}")
-    for col in ("id", "kind", "domain", "created", "size", "inputs"):
+    table.add_column("id", no_wrap=True, min_width=max([len(e.id) for e in entries] or [2]))  # ids are copied
+    for col in ("kind", "domain", "created", "size", "inputs"):
         table.add_column(col, overflow="fold")
     for e in entries:
         table.add_row(e.id, e.kind, e.domain, e.created, _human(e.size_bytes), ", ".join(e.inputs))

@@ -40,7 +40,8 @@ def register(app: typer.Typer) -> None:
             emit_json({"tasks": rows})
             return
         table = Table(title="fbconstrain tasks")
-        for col in ("task", "obs", "act", "reward", "cost per step"):
+        table.add_column("task", no_wrap=True, min_width=max(len(r["task"]) for r in rows))  # names are copied
+        for col in ("obs", "act", "reward", "cost per step"):
             table.add_column(col, overflow="fold")
         for r in rows:
             table.add_row(r["task"], str(r["obs_dim"]), str(r["act_dim"]), r["reward"],
