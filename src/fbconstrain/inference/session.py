@@ -126,7 +126,8 @@ def find_embedding(registry: Registry, model_entry: Entry, task_name: str, speed
                 and (seed is None or int(e.spec.get("seed", seed)) == seed))
 
     return registry.latest("embedding", where=lambda e: e.meta.get("model") == model_entry.id
-                           and e.meta.get("z_one", False) and e.meta.get("task") == task and float(e.meta.get("speed_limit", -1)) == speed_limit
+                           and e.meta.get("z_one", False)  # stored with E_ρ[B] (the cost shift needs it)
+                           and e.meta.get("task") == task and float(e.meta.get("speed_limit", -1)) == speed_limit
                            and int(e.meta.get("model_step", state["model_step"])) == state["model_step"]
                            and e.meta.get("weights", "online") == weights and same_draw(e))
 
@@ -203,7 +204,7 @@ class Session:
         if len(self.init_obs) != init_states:
             self.init_obs = initial_observations(self.task.name, init_states, seed)
         self.pool = RolloutPool(self.task.name, self.speed_limit, batch=batch)
-        self.gamma = float(self.model_entry.spec.get("gamma", 0.98))
+        self.gamma = float(self.model_entry.spec["gamma"])  # the model's discount: C_max/(1 − γ) below
         self.set_cost_shift(cost_shift)
 
     # ------------------------------------------------------------------ the cost embedding ours uses
@@ -275,9 +276,9 @@ class Session:
     def problem(self, search: SearchSpec) -> LatentProblem:
         """Algorithm 1's latent problem on this session's ρ0 batch."""
         return LatentProblem(self.model, self.embedding.z_r, self.z_cost, self.init_obs,
-                             cost_offset=self.cost_offset, lambda_max=search.lambda_max, tol=search.tol, margin=search.margin,
-                             probe_points=search.probe_points, points_per_round=search.points_per_round,
-                             search=search.search)
+                             cost_offset=self.cost_offset, lambda_max=search.lambda_max, tol=search.tol,
+                             margin=search.margin, probe_points=search.probe_points,
+                             points_per_round=search.points_per_round, search=search.search)
 
     def describe(self) -> dict:
         """Model, task, embedding and policy mode, for outputs and stored results."""
