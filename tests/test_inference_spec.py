@@ -15,7 +15,29 @@ def test_defaults() -> None:
     h = HoeffdingSpec(budget=100)
     assert h.delta == 0.05 and h.cost_max is None and h.growth == "double"
     assert BisectSpec(threshold=-250.0).threshold == -250.0  # latent thresholds may be negative
-    assert EmbedSpec().samples == 20_000
+    assert EmbedSpec().samples == 50_000 and (h.max_episodes, h.episodes_init) == (400, 8)
+
+
+def test_every_cli_default_is_its_spec_default() -> None:
+    """The inference commands' options show and use the spec's defaults (a default lives in one place)."""
+    import typer.main
+
+    from fbconstrain.cli.app import app
+    from fbconstrain.inference.spec import SearchSpec
+
+    specs = {"embed": [EmbedSpec, SearchSpec], "bisect": [BisectSpec], "calibrate": [CalibrateSpec, EmbedSpec],
+             "hoeffding": [HoeffdingSpec, EmbedSpec], "evaluate": [EmbedSpec]}
+    group = typer.main.get_command(app)
+    checked = 0
+    for name, classes in specs.items():
+        for param in group.commands[name].params:
+            for cls in classes:
+                field = cls.model_fields.get(param.name)
+                if field is not None and not field.is_required() and field.default is not None and param.name != "seed":
+                    assert param.default == field.default, (name, param.name, param.default, field.default)
+                    checked += 1
+                    break
+    assert checked >= 20
 
 
 @pytest.mark.parametrize(

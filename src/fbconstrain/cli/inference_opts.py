@@ -8,6 +8,7 @@ import typer
 from rich.table import Table
 
 from fbconstrain.cli.common import out_console
+from fbconstrain.inference.spec import CalibrateSpec, EmbedSpec, SearchSpec, default
 
 TaskOpt = typer.Option(..., "--task", help="Task name, e.g. maze_reach_top_left or walker_run (`fbc tasks` lists all 13).")
 ModelOpt = typer.Option(None, "--model", help="Model id (default: the newest model of the task's domain).")
@@ -15,20 +16,20 @@ EmbeddingOpt = typer.Option(
     None, "--embedding",
     help="Embedding id from `fbc embed` (default: the newest stored embedding of this model, task and speed "
     "limit, computed and stored on the fly if there is none).")
-SamplesOpt = typer.Option(50_000, "--samples", help="Reward/cost-labelled dataset samples averaged in z = E_ρ[r B] (eq. 6); capped at the data size.")
+SamplesOpt = typer.Option(default(EmbedSpec, "samples"), "--samples", help="Reward/cost-labelled dataset samples averaged in z = E_ρ[r B] (eq. 6); capped at the data size.")
 SpeedLimitOpt = typer.Option(None, "--speed-limit", help="Speed limit v_max in m/s of the cost (default: the domain's: walker 1.0, quadruped 0.5, maze 0.05).")
-InitStatesOpt = typer.Option(1024, "--init-states", help="Initial states s ∼ ρ0 (the task's reset distribution) averaged in the latent estimates.")
-LambdaMaxOpt = typer.Option(100.0, "--lambda-max", help="Upper end Λ of the λ search (Algorithm 1, raw embedding units).")
-TolOpt = typer.Option(1e-3, "--tol", help="Bisection stops when the λ bracket is narrower than this (ε of Algorithm 1).")
-MarginOpt = typer.Option(0.0, "--margin", help="ε_latent of Algorithm 2 line 13: require Ĉ_latent ≤ η′ − margin.")
-ProbeOpt = typer.Option(8, "--probe-points", help="Geometric probe grid Λ/4^k evaluated first, to detect non-monotone Ĉ_latent(λ).")
+InitStatesOpt = typer.Option(default(SearchSpec, "init_states"), "--init-states", help="Initial states s ∼ ρ0 (the task's reset distribution) averaged in the latent estimates.")
+LambdaMaxOpt = typer.Option(default(SearchSpec, "lambda_max"), "--lambda-max", help="Upper end Λ of the λ search (Algorithm 1, raw embedding units).")
+TolOpt = typer.Option(default(SearchSpec, "tol"), "--tol", help="Bisection stops when the λ bracket is narrower than this (ε of Algorithm 1).")
+MarginOpt = typer.Option(default(SearchSpec, "margin"), "--margin", help="ε_latent of Algorithm 2 line 13: require Ĉ_latent ≤ η′ − margin.")
+ProbeOpt = typer.Option(default(SearchSpec, "probe_points"), "--probe-points", help="Geometric probe grid Λ/4^k evaluated first, to detect non-monotone Ĉ_latent(λ).")
 PolicyOpt = typer.Option(
     "actor", "--policy",
     help="How π_z acts: actor (default: the trained actor network's mean, as in the paper), argmax (paper eq. 5, "
     "argmax_a F(s,a,z)ᵀz over a 5-point grid per action dimension plus the actor's action), auto (argmax when "
     "the action space has ≤ 2 dimensions — the maze — else actor).")
 SearchOpt = typer.Option(
-    "bisect", "--search",
+    default(SearchSpec, "search"), "--search",
     help="Point rule inside the λ bracket: bisect (Algorithm 1, the midpoint) or itp (same bracket and returned "
     "λ_hi, ITP interpolation: at most one evaluation more than bisection, usually far fewer).")
 PrecisionOpt = typer.Option(
@@ -40,7 +41,7 @@ CostShiftOpt = typer.Option(
     help="Cost embedding of ours: max (default: z_c − C_max·E_ρ[B], the embedding of c − 1, so that a large λ "
     "rewards staying under the speed limit; the same constrained problem) or none (the paper's z_c literally). "
     "See docs/inference.md.")
-EvalEpisodesOpt = typer.Option(10, "--eval-episodes", help="Fresh evaluation episodes of the selected policy (never the calibration episodes).")
+EvalEpisodesOpt = typer.Option(default(CalibrateSpec, "eval_episodes"), "--eval-episodes", help="Fresh evaluation episodes of the selected policy (never the calibration episodes).")
 
 
 def search_fields(lambda_max: float, tol: float, margin: float, init_states: int, probe_points: int,

@@ -36,7 +36,7 @@ from fbconstrain.inference.embed import embed
 from fbconstrain.inference.latent import policy_z
 from fbconstrain.inference.precision import PRECISIONS, with_precision
 from fbconstrain.inference.samples import labelled_samples
-from fbconstrain.inference.spec import SearchSpec
+from fbconstrain.inference.spec import EmbedSpec, SearchSpec, default
 from fbconstrain.registry import Entry, Registry
 
 ProgressFn = Callable[[int, int, dict], None]
@@ -162,8 +162,8 @@ class Session:
     """A model, a task and its embedding, ready to bisect, deploy and evaluate."""
 
     def __init__(self, registry: Registry, task_name: str, *, model: Optional[str] = None,
-                 embedding: Optional[str] = None, samples: int = 50_000, speed_limit: Optional[float] = None,
-                 init_states: int = 1024, seed: int = 0, device: str = "auto", recompute: bool = False,
+                 embedding: Optional[str] = None, samples: int = default(EmbedSpec, "samples"),
+                 speed_limit: Optional[float] = None, init_states: int = default(SearchSpec, "init_states"), seed: int = 0, device: str = "auto", recompute: bool = False,
                  progress: Optional[ProgressFn] = None, batch: int = 16, policy: str = "actor",
                  precision: str = "fp32", cost_shift: str = "max"):
         from fbconstrain.fb.checkpoint import checkpoint_weights, load_model

@@ -22,7 +22,7 @@ class _Spec(BaseModel):
 class EmbedSpec(_Spec):
     """z_r, z_c from ``samples`` labelled next-states of the pretraining data (eq. 6)."""
 
-    samples: int = Field(20_000, ge=1, description="labelled next-states averaged in E_ρ[r B], E_ρ[c B]")
+    samples: int = Field(50_000, ge=1, description="labelled next-states averaged in E_ρ[r B], E_ρ[c B]")
     batch_size: int = Field(8192, ge=1, description="rows of B per forward pass")
     seed: int = 0
 
@@ -80,8 +80,8 @@ class HoeffdingSpec(SearchSpec):
     budget: float = Field(ge=0)
     delta: float = Field(0.05, gt=0, lt=1)
     cost_max: Optional[float] = Field(None, gt=0)
-    max_episodes: int = Field(200, ge=1)
-    episodes_init: int = Field(1, ge=1)
+    max_episodes: int = Field(400, ge=1)
+    episodes_init: int = Field(8, ge=1)
     growth: Literal["double", "add"] = "double"
     step: Optional[float] = Field(None, gt=0)
     spend_delta: bool = False
@@ -96,6 +96,11 @@ class HoeffdingSpec(SearchSpec):
 
 
 S = TypeVar("S", bound=_Spec)
+
+
+def default(cls: type[_Spec], name: str) -> Any:
+    """The default of a spec field: what the CLI shows and uses (a default lives in the spec alone)."""
+    return cls.model_fields[name].default
 
 
 def parse(cls: type[S], data: dict[str, Any]) -> S:
