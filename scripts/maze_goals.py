@@ -1,6 +1,6 @@
 """How precisely a maze model reaches goals: many random goals instead of the four tasks (docs/results.md).
 
-    python scripts/maze_goals.py --registry checkpoints --model fb-maze-cpu-v4 [--goals 32] [--seed 123]
+    python scripts/maze_goals.py --registry checkpoints --model fb-maze-cpu-v5 [--goals 32] [--seed 123]
 
 One task's return decides little: a model's policy comes to rest a few centimetres from most goals, and
 which goals it happens to hit changes from checkpoint to checkpoint. This script draws ``--goals`` goals

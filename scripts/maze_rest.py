@@ -1,6 +1,6 @@
 """Where a maze model's inferred reward and value peak, and where its policy comes to rest (docs/results.md).
 
-    python scripts/maze_rest.py --registry checkpoints --model fb-maze-cpu-v4 [--task maze_reach_top_left]
+    python scripts/maze_rest.py --registry checkpoints --model fb-maze-cpu-v5 [--task maze_reach_top_left]
 
 On a grid of zero-velocity states it finds the peak of B(s)ᵀz_r (the inferred reward, eq. 6) and of
 F(s, π(s), z_r)ᵀz_r (the value of the policy), then runs ``--episodes`` episodes of π_{z_r} and reports their
