@@ -192,3 +192,12 @@ def test_resumed_or_averaged_model_gets_a_fresh_embedding(tmp_path):
     assert after["embedding"] != first["embedding"] and after["weights"] == "ema"
     meta = Registry(tmp_path).resolve(after["embedding"], "embedding").meta
     assert meta["model_step"] == 30 and meta["weights"] == "ema"
+
+
+def test_demo_runs_the_method_end_to_end_on_the_newest_model(root):
+    """The README's main job on a tiny model: calibration trace, then FB / FB(z_r − z_c) / ours side by side."""
+    out = _json(_cli(["demo", "--episodes", "2", "--eval-episodes", "1", "--init-states", "16", "--json"], root))
+    assert out["budget"] == 25.0 and out["cost_shift"] == "max" and len(out["trace"]) == 2
+    assert [m["method"] for m in out["methods"]] == ["fb", "fb-minus", "ours", "ours-mix"]
+    text = _cli(["demo", "--episodes", "2", "--eval-episodes", "1", "--init-states", "16", "--budget", "50"], root)
+    assert text.exit_code == 0 and "FB vs FB(z_r − z_c) vs ours" in text.output and "η = 50" in text.output
