@@ -12,15 +12,15 @@ from fbconstrain.cli.common import (
     DeviceOpt, JsonOpt, RegistryOpt, SeedOpt, emit_json, err_console, handle_errors, out_console, progress_bar,
 )
 from fbconstrain.cli.inference_opts import (
-    CostShiftOpt, EmbeddingOpt, EvalEpisodesOpt, PolicyOpt, InitStatesOpt, LambdaMaxOpt, MarginOpt, ModelOpt, PrecisionOpt, ProbeOpt,
-    SamplesOpt, SearchOpt, SpeedLimitOpt, TaskOpt, TolOpt, eval_table, search_fields, trace_table,
+    CostShiftOpt, EmbeddingOpt, EvalEpisodesOpt, PolicyOpt, InitStatesOpt, LambdaMaxOpt, MarginOpt, ModelOpt,
+    PrecisionOpt, ProbeOpt, SamplesOpt, SearchOpt, SpeedLimitOpt, TaskOpt, TolOpt, eval_table, search_fields, trace_table,
 )
-from fbconstrain.inference.spec import CalibrateSpec, HoeffdingSpec, default
+from fbconstrain.inference.spec import DEFAULT_COST_SHIFT, CalibrateSpec, HoeffdingSpec, default
 from fbconstrain.registry import Registry
 
 
 def _session(registry, task, model, embedding, samples, speed_limit, init_states, seed, device, recompute=False,
-             policy="actor", precision="fp32", cost_shift="max"):
+             policy="actor", precision="fp32", cost_shift=DEFAULT_COST_SHIFT):
     from fbconstrain.inference.session import Session
 
     with progress_bar("embedding (B over labelled samples)") as bar:
@@ -122,12 +122,15 @@ def register(app: typer.Typer) -> None:
                                      "1000-step episode (paper: 50, 100, 150)."),
         episodes: int = typer.Option(default(CalibrateSpec, "episodes"), "--episodes",
                                      help="Online calibration episodes in total, T·n (paper: 30)."),
-        episodes_per_iter: int = typer.Option(default(CalibrateSpec, "episodes_per_iter"), "--episodes-per-iter", help="Episodes n per calibration iteration "
+        episodes_per_iter: int = typer.Option(default(CalibrateSpec, "episodes_per_iter"), "--episodes-per-iter",
+                                              help="Episodes n per calibration iteration "
                                               "(paper: 1)."),
-        rule: str = typer.Option(default(CalibrateSpec, "rule"), "--rule", help="η′ update rule: bracket (default: bracket then secant "
+        rule: str = typer.Option(default(CalibrateSpec, "rule"), "--rule",
+                                 help="η′ update rule: bracket (default: bracket then secant "
                                  "steps, using every past observation), bracket-lambda, paper (step η, halved on "
                                  "reversal), paper-fixed. See docs/inference.md."),
-        select: str = typer.Option(default(CalibrateSpec, "select"), "--select", help="History selection: safe (default: upper bound ≤ η), "
+        select: str = typer.Option(default(CalibrateSpec, "select"), "--select",
+                                   help="History selection: safe (default: upper bound ≤ η), "
                                    "pooled, closest (Algorithm 2 line 23 literally)."),
         mix: bool = typer.Option(False, "--mix", help="Also evaluate the two-policy mixture whose expected cost is η "
                                  "(beyond the paper; Altman 1999)."),
@@ -178,16 +181,20 @@ def register(app: typer.Typer) -> None:
     def hoeffding_cmd(
         task: str = TaskOpt,
         budget: float = typer.Option(..., "--budget", help="Cost budget η (steps over the speed limit per episode)."),
-        delta: float = typer.Option(default(HoeffdingSpec, "delta"), "--delta", help="Confidence δ in (0, 1): the returned policy's expected cost "
+        delta: float = typer.Option(default(HoeffdingSpec, "delta"), "--delta",
+                                    help="Confidence δ in (0, 1): the returned policy's expected cost "
                                     "is ≤ η with probability ≥ 1 − δ (paper Table 5: 0.05)."),
         cost_max: Optional[float] = typer.Option(None, "--cost-max", help="Bound C_max on an episode's cost "
                                                  "(default: the episode length, 1000, for the indicator cost)."),
-        max_episodes: int = typer.Option(default(HoeffdingSpec, "max_episodes"), "--max-episodes", help="Episode allowance; the run stops when it is "
+        max_episodes: int = typer.Option(default(HoeffdingSpec, "max_episodes"), "--max-episodes",
+                                         help="Episode allowance; the run stops when it is "
                                          "spent, uncertified. With C_max = 1000 and δ = 0.05, certifying a margin "
                                          "of m needs ≥ 1.84e6/m² episodes."),
-        episodes_init: int = typer.Option(default(HoeffdingSpec, "episodes_init"), "--episodes-init", help="Episodes of a policy's first deployment; n "
+        episodes_init: int = typer.Option(default(HoeffdingSpec, "episodes_init"), "--episodes-init",
+                                          help="Episodes of a policy's first deployment; n "
                                           "doubles at each revisit (--growth double) or grows by this (add)."),
-        growth: str = typer.Option(default(HoeffdingSpec, "growth"), "--growth", help="How n grows when a policy is redeployed: double or add."),
+        growth: str = typer.Option(default(HoeffdingSpec, "growth"), "--growth",
+                                   help="How n grows when a policy is redeployed: double or add."),
         eval_episodes: int = EvalEpisodesOpt,
         model: Optional[str] = ModelOpt,
         embedding: Optional[str] = EmbeddingOpt,

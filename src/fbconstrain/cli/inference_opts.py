@@ -8,7 +8,7 @@ import typer
 from rich.table import Table
 
 from fbconstrain.cli.common import out_console
-from fbconstrain.inference.spec import CalibrateSpec, EmbedSpec, SearchSpec, default
+from fbconstrain.inference.spec import DEFAULT_COST_SHIFT, CalibrateSpec, EmbedSpec, SearchSpec, default
 
 TaskOpt = typer.Option(..., "--task", help="Task name, e.g. maze_reach_top_left or walker_run (`fbc tasks` lists all 13).")
 ModelOpt = typer.Option(None, "--model", help="Model id (default: the newest model of the task's domain).")
@@ -37,7 +37,7 @@ PrecisionOpt = typer.Option(
     help="Arithmetic of the actor and F passes: fp32 (default) or bf16 (autocast; several times faster on CPUs "
     "with AMX at paper size, ≈ 3 significant digits). B and the embedding stay fp32.")
 CostShiftOpt = typer.Option(
-    "max", "--cost-shift",
+    DEFAULT_COST_SHIFT, "--cost-shift",
     help="Cost embedding of ours: max (default: z_c − C_max·E_ρ[B], the embedding of c − 1, so that a large λ "
     "rewards staying under the speed limit; the same constrained problem) or none (the paper's z_c literally). "
     "See docs/inference.md.")

@@ -36,13 +36,12 @@ from fbconstrain.inference.embed import embed
 from fbconstrain.inference.latent import policy_z
 from fbconstrain.inference.precision import PRECISIONS, with_precision
 from fbconstrain.inference.samples import labelled_samples
-from fbconstrain.inference.spec import EmbedSpec, SearchSpec, default
+from fbconstrain.inference.spec import COST_SHIFTS, DEFAULT_COST_SHIFT, EmbedSpec, SearchSpec, default
 from fbconstrain.registry import Entry, Registry
 
 ProgressFn = Callable[[int, int, dict], None]
 EVAL_SEED_OFFSET = 1_000_003  # evaluation episodes never reuse calibration episodes' seeds
 BASELINES = ("fb", "fb-minus")
-COST_SHIFTS = ("max", "none")  # how ours treats the constant component of z_c (docs/inference.md)
 
 
 @dataclass
@@ -165,7 +164,7 @@ class Session:
                  embedding: Optional[str] = None, samples: int = default(EmbedSpec, "samples"),
                  speed_limit: Optional[float] = None, init_states: int = default(SearchSpec, "init_states"), seed: int = 0, device: str = "auto", recompute: bool = False,
                  progress: Optional[ProgressFn] = None, batch: int = 16, policy: str = "actor",
-                 precision: str = "fp32", cost_shift: str = "max"):
+                 precision: str = "fp32", cost_shift: str = DEFAULT_COST_SHIFT):
         from fbconstrain.fb.checkpoint import checkpoint_weights, load_model
         from fbconstrain.fb.train import resolve_device
 

@@ -15,6 +15,10 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 from fbconstrain.errors import SpecError
 
 
+COST_SHIFTS = ("max", "none")  # how ours treats the constant component of z_c (docs/inference.md)
+DEFAULT_COST_SHIFT = "max"
+
+
 class _Spec(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
 
