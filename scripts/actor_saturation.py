@@ -1,6 +1,6 @@
 """How saturated a model's actor is, on training-like batches: the share of actor outputs with |μ| > 0.99
 and the share of smoothed-action elements (μ + clipped noise) past ±1 — the elements a hard clamp would give
-no actor gradient (docs/pretraining.md, "Actor loss"; the training loss clamps straight-through).
+no actor gradient (docs/pretraining.md, "One update"; the training loss clamps straight-through).
 
     python scripts/actor_saturation.py --registry checkpoints --model fb-maze-cpu-v5 [--batches 20]
 

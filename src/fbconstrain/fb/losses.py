@@ -71,7 +71,7 @@ def straight_through_clamp(x: torch.Tensor, lo: float = -1.0, hi: float = 1.0) -
     """clamp(x, lo, hi) in the forward pass, identity in the backward pass (gradient passed as if unclamped).
 
     The three public FB implementations clamp the actor's smoothed action this way; a hard clamp would give
-    every element past ±1 no actor gradient (docs/pretraining.md, "Actor loss").
+    every element past ±1 no actor gradient (docs/pretraining.md, "One update").
     """
     return x + (x.clamp(lo, hi) - x).detach()
 
