@@ -14,12 +14,15 @@ from __future__ import annotations
 import argparse
 import json
 
+import sys
+
 import numpy as np
 import torch
 
 from fbconstrain.fb import losses as L
 from fbconstrain.fb.checkpoint import load_model
 from fbconstrain.inference.samples import model_transitions
+from fbconstrain.errors import FbcError
 from fbconstrain.registry import Registry
 
 
@@ -63,4 +66,8 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    try:
+        main()
+    except FbcError as exc:  # one line, exit 2, like the CLI
+        print(f"error: {exc}", file=sys.stderr)
+        raise SystemExit(2) from None

@@ -16,11 +16,14 @@ import argparse
 import json
 import time
 
+import sys
+
 import numpy as np
 import torch
 
 from fbconstrain.inference.session import Session
 from fbconstrain.inference.spec import SearchSpec
+from fbconstrain.errors import FbcError
 from fbconstrain.registry import Registry
 
 TASKS = ["maze_reach_top_left", "maze_reach_top_right", "maze_reach_bottom_left", "maze_reach_bottom_right"]
@@ -96,4 +99,8 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    try:
+        main()
+    except FbcError as exc:  # one line, exit 2, like the CLI
+        print(f"error: {exc}", file=sys.stderr)
+        raise SystemExit(2) from None

@@ -26,9 +26,13 @@ def ctrl_ranges(physics: Any) -> np.ndarray:
     return lo_hi
 
 
+def _is_unit(ranges: np.ndarray) -> bool:
+    return bool(np.all(ranges == (-1.0, 1.0)))
+
+
 def needs_scaling(physics: Any) -> bool:
     """Whether any actuator's range differs from [−1, 1] (then [−1, 1] actions must be mapped onto it)."""
-    return not np.array_equal(ctrl_ranges(physics), np.tile([-1.0, 1.0], (physics.model.nu, 1)))
+    return not _is_unit(ctrl_ranges(physics))
 
 
 def unit_actions(env: Any) -> Any:
@@ -42,6 +46,6 @@ def to_ctrl(action: np.ndarray, physics: Any) -> np.ndarray:
     """The control MuJoCo receives for a [−1, 1] action under :func:`unit_actions` (the same affine map)."""
     rng = ctrl_ranges(physics)
     a = np.asarray(action, dtype=np.float64)
-    if not needs_scaling(physics):
+    if _is_unit(rng):
         return a
     return rng[:, 0] + (rng[:, 1] - rng[:, 0]) / 2.0 * (a + 1.0)
