@@ -1,7 +1,7 @@
 """A plain eager PyTorch FB update, written the straightforward way: the throughput baseline.
 
 Same architecture and batch as :mod:`fbconstrain.fb` (embeddings of (s, a) and (s, z), two F heads, B on
-the √d sphere, tanh actor with a LayerNorm+tanh first trunk layer), same losses (DESIGN B2), but coded as
+the √d sphere, tanh actor with a LayerNorm+tanh first trunk layer), same losses (docs/design.md B2), but coded as
 one usually first writes it: two separate ``nn.Sequential`` F heads, boolean masks for the off-diagonal,
 B of a permuted batch for the z mix, a separate actor update that re-runs the actor and F (with F weight
 gradients that are then thrown away), two default Adam optimisers, Python loops for clamping and Polyak.

@@ -21,13 +21,15 @@ import numpy as np
 import torch
 
 from fbconstrain.inference.bisect import LatentProblem
-from fbconstrain.inference.calibrate import EpisodeStats, calibrate, select_entry
+from fbconstrain.evaluate import EpisodeStats
+from fbconstrain.inference.calibrate import calibrate
+from fbconstrain.inference.pooling import select_point
 from fbconstrain.inference.embed import embed
 from fbconstrain.inference.latent import policy_z
 from fbconstrain.inference.mixing import mixture
-from fbconstrain.inference.toy import CurveModel, TabularFB, gridworld_cmdp, solve_cmdp_lp
+from fbconstrain.oracle import CurveModel, TabularFB, gridworld_cmdp, solve_cmdp_lp
 
-RULES = ["paper", "paper-fixed", "bracket", "bracket-lambda"]
+RULES = ["paper", "bracket", "bracket-lambda"]  # the rules fbc calibrate offers (a constant step measured poor)
 
 
 def exact_cmdp() -> list[dict]:
@@ -139,9 +141,9 @@ def synthetic(seeds: int, noise_levels=(0.0, 15.0, 40.0), families=("affine", "w
                     # "safe" changes the bracket rules' search too, so it needs its own run there
                     safe = calibrate(eta, deploy, prob, episodes=30, rule=rule, seed=s, select="safe") \
                         if rule.startswith("bracket") else res
-                    for sel in ("closest", "pooled", "safe"):
+                    for sel in ("closest", "safe"):
                         run = safe if sel == "safe" else res
-                        idx, _ = select_entry(run.trace, eta, sel)
+                        idx, _, _ = select_point(run.trace, eta, sel)
                         lam = run.trace[idx].lam
                         acc.setdefault((rule, sel), []).append(
                             (float(true_cost(lam) <= eta * (1 + 1e-9)), true_ret(lam) / r_star, true_cost(lam) / eta,

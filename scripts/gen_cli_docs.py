@@ -1,4 +1,7 @@
-"""Regenerate docs/cli.md from the Typer app, so the CLI reference never drifts from `--help`."""
+"""Regenerate docs/cli.md from the Typer app, so the CLI reference never drifts from `--help`.
+
+`--check` writes nothing: exit 0 when docs/cli.md is up to date, else exit 1 with one line on stderr.
+"""
 
 from __future__ import annotations
 
@@ -49,7 +52,11 @@ def render() -> str:
 if __name__ == "__main__":
     out = Path(__file__).resolve().parents[1] / "docs" / "cli.md"
     text = render()
-    if "--check" in sys.argv:
-        sys.exit(0 if out.exists() and out.read_text() == text else 1)
+    if "--check" in sys.argv:  # CI: docs/cli.md must be what `--help` says
+        if out.exists() and out.read_text() == text:
+            sys.exit(0)
+        print(f"{out.relative_to(out.parents[1])} is out of date with the CLI: run python scripts/gen_cli_docs.py",
+              file=sys.stderr)
+        sys.exit(1)
     out.write_text(text)
     print(f"wrote {out}")

@@ -4,12 +4,13 @@
 
 One task's return decides little: a model's policy comes to rest a few centimetres from most goals, and
 which goals it happens to hit changes from checkpoint to checkpoint. This script draws ``--goals`` goals
-uniformly over the free area (4 cm from any wall), gives each the maze reward of DESIGN B4 centred on it,
-infers its z = E[r(s') B(s')] from all of the model's transitions (eq. 6), and runs one 1000-step episode of π_z from
-a random start in the goal's room (at least 5 cm away), all goals batched. It prints the mean return, the
-share of goals with return > 450, the median resting distance (mean over the last 300 steps), and the
-radius of the region where the inferred reward B(s)ᵀz_r of top-left exceeds half its peak (zero velocity;
-the task's own reward: 1.2 cm).
+uniformly over the free area (4 cm from any wall), gives each the maze reward of docs/design.md B4 centred on it,
+infers its z = E[r(s') B(s')] from ``--samples`` of the model's transitions (eq. 6; each labelled in the
+simulator by the maze task's own reward function, ≈ 0.1–0.3 ms per transition and goal), and runs one
+1000-step episode of π_z from a random start in the goal's room (at least 5 cm away), all goals batched. It
+prints the mean return, the share of goals with return > 450, the median resting distance (mean over the
+last 300 steps), and the radius of the region where the inferred reward B(s)ᵀz_r of top-left exceeds half
+its peak (zero velocity; the task's own reward: 1.2 cm).
 """
 
 from __future__ import annotations
@@ -21,9 +22,9 @@ import sys
 import numpy as np
 import torch
 from dm_control.rl import control
-from dm_control.utils import rewards
 
 from fbconstrain.envs import maze
+from fbconstrain.envs.actions import to_ctrl
 from fbconstrain.errors import FbcError
 from fbconstrain.fb.checkpoint import load_model
 from fbconstrain.inference.embed import embed_labels
@@ -59,12 +60,21 @@ def goals_and_starts(n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
     return np.array(goals), np.array(starts)
 
 
-def goal_reward(next_xy: np.ndarray, action: np.ndarray, goal: np.ndarray) -> np.ndarray:
-    """DESIGN B4's reward for a goal at ``goal``: tol(distance, [0, r], margin r, gaussian)·(mean(1 − u²) + 4)/5."""
-    size = maze.TARGET_SIZE
-    near = rewards.tolerance(np.linalg.norm(next_xy - goal, axis=-1), bounds=(0, size), margin=size)
-    ctrl = rewards.tolerance(action, margin=1, value_at_margin=0, sigmoid="quadratic").mean(-1)
-    return near * (ctrl + 4) / 5
+def goal_rewards(physics_states: np.ndarray, actions: np.ndarray, goal: np.ndarray) -> np.ndarray:
+    """The maze task's own reward (:func:`fbconstrain.envs.maze.goal_reward`, docs/design.md B4) with the target
+    moved to ``goal``, for each stored physics state after its action — set in the simulator the way the
+    relabeller labels the four tasks, so the reward is the environment's bit for bit."""
+    physics = maze.Physics.from_xml_path(str(maze.ASSET))
+    physics.named.model.geom_pos["target", "x"], physics.named.model.geom_pos["target", "y"] = goal
+    states = np.asarray(physics_states, dtype=np.float64)
+    controls = to_ctrl(actions, physics)
+    out = np.empty(len(states))
+    for i in range(len(states)):
+        with physics.reset_context():
+            physics.set_state(states[i])
+            physics.data.ctrl[:] = controls[i]
+        out[i] = maze.goal_reward(physics)
+    return out
 
 
 def half_max_radius(model, z: torch.Tensor, goal: np.ndarray, step: float = 0.0025) -> float:
@@ -85,22 +95,29 @@ def main() -> None:
     ap.add_argument("--registry", default="checkpoints")
     ap.add_argument("--model", required=True)
     ap.add_argument("--goals", type=int, default=32, help="random goals (one episode each)")
-    ap.add_argument("--seed", type=int, default=123, help="seed of the goals and starts")
+    ap.add_argument("--seed", type=int, default=123, help="seed of the goals and starts (and of the samples)")
+    ap.add_argument("--samples", type=int, default=50_000, help="transitions z is inferred from, per goal "
+                    "(like `fbc embed`; a shipped model's stored sample has 50,000)")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     args = ap.parse_args()
     if args.goals < 1:
         raise FbcError("--goals must be ≥ 1")
+    if args.samples < 1:
+        raise FbcError("--samples must be ≥ 1")
 
     reg = Registry(args.registry)
     model, entry = load_model(reg, args.model)
     if entry.domain != "point_mass_maze":
         raise FbcError(f"model {entry.id} is of domain {entry.domain}, not the maze")
     next_obs, action, next_physics, _ = model_transitions(reg, entry)
+    if len(next_obs) > args.samples:  # a seeded subset, as `fbc embed` draws its samples
+        idx = np.sort(np.random.default_rng(args.seed).choice(len(next_obs), size=args.samples, replace=False))
+        next_obs, action, next_physics = next_obs[idx], action[idx], next_physics[idx]
     goals, starts = goals_and_starts(args.goals, args.seed)
     obs_t = torch.as_tensor(next_obs, dtype=torch.float32)
 
-    def goal_z(goal: np.ndarray) -> torch.Tensor:  # eq. 6 on all of the model's transitions
-        r = torch.as_tensor(goal_reward(next_physics[:, :2], action, goal), dtype=torch.float32)
+    def goal_z(goal: np.ndarray) -> torch.Tensor:  # eq. 6 on the samples
+        r = torch.as_tensor(goal_rewards(next_physics, action, goal), dtype=torch.float32)
         return model.project(embed_labels(model, obs_t, r)).reshape(-1)
 
     z_all = torch.stack([goal_z(g) for g in goals])

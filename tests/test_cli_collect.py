@@ -72,9 +72,9 @@ def test_rest_share_reaches_the_dataset_and_slows_the_mass(tmp_path):
         (["--hold", "5-2"], ["--hold"]),
         (["--domain", "mars"], ["unknown domain"]),
         (["--domain", "walker", "--start", "uniform"], ["only for the maze"]),
-        (["--speed-limit", "-1"], ["speed_limit"]),
-        (["--rest-share", "1.5"], ["rest_share"]),
-        (["--rest-share", "-0.1"], ["rest_share"]),
+        (["--speed-limit", "-1"], ["--speed-limit"]),
+        (["--rest-share", "1.5"], ["--rest-share"]),
+        (["--rest-share", "-0.1"], ["--rest-share"]),
     ],
 )
 def test_bad_options_one_line_exit_2(tmp_path, args, words):

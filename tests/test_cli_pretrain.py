@@ -58,6 +58,9 @@ def test_pretrain_json_then_resume(root):
     assert more.exit_code == 0, more.output
     again = json.loads(more.stdout)
     assert again["id"] == out["id"] and again["start_step"] == 20 and again["steps"] == 30
+    other = _cli(["pretrain", "--resume", out["id"], "--domain", "walker", "--steps", "40", "--registry", root])
+    assert other.exit_code == 2 and other.stderr.strip().count("\n") == 0 and "not walker" in other.stderr
+    assert Registry(root).resolve(out["id"], "model").meta["step"] == 30  # nothing trained
 
     text = _cli(["pretrain", "--dataset", out["dataset"], "--preset", "tiny", "--steps", "5", "--registry", root])
     assert text.exit_code == 0, text.output
@@ -113,11 +116,19 @@ def test_fourier_flags_reach_the_spec_and_the_arch(root):
         (["--domain", "walker", "--steps", "0"], ["steps"]),
         (["--domain", "maze", "--steps", "-3"], ["steps"]),
         (["--domain", "maze", "--batch-size", "0"], ["batch_size"]),
+        (["--domain", "maze", "--batch-size", "1"], ["batch_size"]),
         (["--domain", "maze", "--gamma", "1.5"], ["gamma"]),
+        (["--domain", "maze", "--gamma", "1"], ["gamma"]),
+        (["--domain", "maze", "--preset", "nope"], ["unknown preset 'nope'"]),
+        (["--domain", "maze", "--steps", "0"], ["steps"]),
+        (["--domain", "maze", "--lr", "nan"], ["lr", "finite"]),
+        (["--domain", "maze", "--lr", "inf"], ["lr", "finite"]),
+        (["--domain", "maze", "--lr", "abc"], ["--lr"]),
+        (["--domain", "maze", "--device", "gpu"], ["device"]),
+        (["--domain", "maze", "--no-such-flag"], ["--no-such-flag"]),
         (["--domain", "maze", "--threads", "0"], ["--threads"]),
         (["--domain", "maze", "--forward-hidden", "a,b"], ["forward_hidden"]),
         (["--domain", "maze", "--dataset", "nope"], ["nope"]),
-        (["--domain", "quadruped"], ["no quadruped dataset", "fbc collect --domain quadruped"]),
         (["--resume", "fb-maze-missing"], ["fb-maze-missing"]),
         ([], ["--domain"]),
     ],
@@ -178,8 +189,62 @@ def test_quadruped_dataset_in_the_old_action_space_is_refused(tmp_path):
     assert load_dataset(reg, ids["walker"]).episodes == 1
 
 
-def test_no_dataset_names_the_collect_command(tmp_path):
-    res = _cli(["pretrain", "--domain", "maze", "--registry", str(tmp_path / "empty")])
-    assert res.exit_code == 2
-    assert "fbc collect --domain maze" in res.stderr and res.stderr.strip().count("\n") == 0
-    assert not (tmp_path / "empty").exists()
+def test_every_spec_field_has_an_option_with_help():
+    """The options are derived from the spec: one per field (``preset`` is the CLI's ``--preset``), named after
+    it, with the field's description and the presets' values as help, in its group's panel of ``--help``."""
+    import typer.main
+
+    from fbconstrain.fb.spec import GROUPS, PretrainSpec, field_group
+
+    cmd = typer.main.get_command(app).commands["pretrain"]
+    params = {p.name: p for p in cmd.params}
+    for name, info in PretrainSpec.model_fields.items():
+        param = params[name]
+        assert "--" + name.replace("_", "-") in param.opts and param.help, name
+        if name != "preset":
+            assert param.help.startswith(info.description) and param.rich_help_panel == GROUPS[field_group(name)]
+    # the flag names and aliases users know stay as they were
+    assert params["latent_dim"].opts == ["--latent-dim", "-d"]
+    for flag in ("layer_norm", "obs_norm", "compile"):
+        assert params[flag].secondary_opts == ["--no-" + flag.replace("_", "-")]
+    assert "paper 50 (maze 100)" in params["latent_dim"].help and "May change on --resume" in params["steps"].help
+    assert {"domain", "dataset", "resume", "preset", "spec_file", "threads", "registry", "as_json"} <= set(params)
+    text = _cli(["pretrain", "--help"])
+    assert text.exit_code == 0
+    for title in ("Input", *GROUPS.values(), "Options"):
+        assert f"\n{title}:\n" in text.stdout, title
+    for param in cmd.params:
+        assert all(opt in text.stdout for opt in param.opts), param.name
+
+
+def test_pretrain_without_a_dataset_collects_the_domain_default_first(tmp_path):
+    """`fbc pretrain --domain maze` on an empty registry: one announced line, the default recipe (with fewer
+    episodes here), a dataset stored like any other, then training on it."""
+    from fbconstrain.data.recipes import DEFAULT_RECIPES, recipe_command
+
+    result = _cli(["pretrain", "--domain", "maze", "--preset", "tiny", "--steps", "20", "--collect-episodes", "2",
+                   "--registry", str(tmp_path), "--json"])
+    assert result.exit_code == 0, result.output
+    out = json.loads(result.stdout)
+    reg = Registry(tmp_path)
+    ds = reg.resolve(out["dataset"], "dataset")
+    recipe = DEFAULT_RECIPES["point_mass_maze"]
+    assert ds.domain == "point_mass_maze" and ds.meta["episodes"] == 2
+    assert ds.spec["agent"] == recipe["agent"] and tuple(ds.spec["hold"]) == recipe["hold"]
+    assert ds.spec["start"] == recipe["start"] and ds.spec["seed"] == recipe["seed"]
+    assert recipe_command("maze") in result.stderr and "collecting the default one first" in result.stderr
+    assert [e.kind for e in reg.list()].count("dataset") == 1
+    again = _cli(["pretrain", "--domain", "maze", "--preset", "tiny", "--steps", "20", "--registry", str(tmp_path),
+                  "--json"])  # the dataset now exists: no second collection
+    assert again.exit_code == 0 and json.loads(again.stdout)["dataset"] == ds.id
+    assert "collecting" not in again.stderr
+
+
+def test_every_domain_has_a_default_recipe():
+    from fbconstrain.data.recipes import default_collect_spec, recipe_command
+    from fbconstrain.envs.tasks import DOMAINS
+
+    for name in DOMAINS:
+        spec = default_collect_spec(name)
+        assert spec.domain == name and spec.episodes >= 100
+        assert recipe_command(name).startswith(f"fbc collect --domain {get_domain(name).short} ")

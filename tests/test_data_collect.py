@@ -45,7 +45,7 @@ def test_layout_meta_and_transition_convention(tmp_path):
     np.testing.assert_allclose(arrays["observation"], arrays["physics"].astype(np.float32))
 
     # Replaying the stored actions from the stored start state reproduces every stored row:
-    # physics[t] / observation[t] are the state after action[t] (DESIGN.md B3).
+    # physics[t] / observation[t] are the state after action[t] (docs/design.md B3).
     env = make_domain_env("maze", seed=0)
     env.reset()
     with env.physics.reset_context():
@@ -171,21 +171,44 @@ def test_rnd_agent_smoke_and_determinism(tmp_path):
 
 
 def test_rnd_agent_learns():
+    """The predictor learns states it sees repeatedly: their intrinsic reward (prediction error over its running
+    std) falls by a clear factor and stays well below that of unseen states; the actor-critic learns too."""
+    import torch
+
     from fbconstrain.data.rnd import RNDAgent
 
     cfg = RNDConfig(hidden=32, rnd_hidden=32, rnd_rep_dim=8, batch_size=32, warmup_steps=0, lr=1e-3)
     agent = RNDAgent(4, 2, 50, cfg, seed=0)
     rng = np.random.default_rng(0)
-    agent.add_episode(rng.normal(size=(51, 4)).astype(np.float32), rng.uniform(-1, 1, (51, 2)).astype(np.float32))
-    obs = rng.normal(size=(64, 4)).astype(np.float32)
+    seen = rng.normal(size=(8, 4)).astype(np.float32)  # one episode that cycles through 8 states
+    agent.add_episode(seen[np.arange(51) % 8], rng.uniform(-1, 1, (51, 2)).astype(np.float32))
+    unseen = rng.normal(size=(64, 4)).astype(np.float32)
+
+    def error(states):  # what update() computes for its bootstrap observations
+        with torch.no_grad():
+            x = agent._normalise(torch.from_numpy(states))
+            return ((agent.rnd_predictor(x) - agent.rnd_target(x)) ** 2).mean(-1).numpy()
+
+    def intrinsic(states):
+        return error(states) / np.sqrt(agent.err_moments.var + 1e-8)
+
+    error_before = error(seen).mean()
     before = [p.detach().clone() for p in agent.actor.parameters()]
-    for _ in range(60):
+    for _ in range(10):
         agent.update()
-    assert agent.updates == 60
+    reward_early = agent.metrics["intrinsic"]
+    for _ in range(90):
+        agent.update()
+    assert agent.updates == 100
+    assert error(seen).mean() < error_before / 10
+    assert agent.metrics["intrinsic"] < reward_early / 5  # the reward of the repeated states falls
+    assert intrinsic(seen).mean() == pytest.approx(agent.metrics["intrinsic"], rel=0.5)
+    assert intrinsic(unseen).mean() > 10 * intrinsic(seen).mean()  # novel states keep a high reward
+    assert np.median(intrinsic(unseen)) > 10 * np.median(intrinsic(seen))
     assert any(not np.array_equal(p0.numpy(), p.detach().numpy()) for p0, p in zip(before, agent.actor.parameters()))
-    acts = np.stack([agent.act(o) for o in obs])
+    acts = np.stack([agent.act(o) for o in unseen])
     assert acts.shape == (64, 2) and np.all(np.abs(acts) <= 1.0)
-    assert np.isfinite(agent.metrics["critic_loss"]) and agent.metrics["intrinsic"] > 0
+    assert np.isfinite(agent.metrics["critic_loss"])
 
 
 def test_interrupted_collection_leaves_nothing(tmp_path):

@@ -1,4 +1,4 @@
-"""The velocity cost indicator at hand-built states (DESIGN.md B5)."""
+"""The velocity cost indicator at hand-built states (docs/design.md B5)."""
 
 import pytest
 

@@ -1,4 +1,4 @@
-"""The maze geometry of DESIGN.md B4: start room, walls that block, gaps that let through, goals."""
+"""The maze geometry of docs/design.md B4: start room, walls that block, gaps that let through, goals."""
 
 import numpy as np
 

@@ -1,7 +1,7 @@
 """The exact-answer test: on a finite CMDP with an exact FB model, the whole inference pipeline must
 recover the LP's optimal dual variable, return a feasible deterministic policy, and — mixed — the LP optimum.
 
-The model is :class:`fbconstrain.inference.toy.TabularFB` (B(s') = onehot(s')/ρ(s'), F(s,a,z) = the
+The model is :class:`fbconstrain.oracle.TabularFB` (B(s') = onehot(s')/ρ(s'), F(s,a,z) = the
 successor measure of the optimal policy for z, by policy iteration). The pipeline is the one real tasks
 use: ``embed`` on labelled next-states → ``LatentProblem`` (z_λ = z_r − λ z_c, projection, Ĉ_latent over ρ0)
 → Algorithm 1 → Algorithm 2 with a ``deploy`` callable → ``mixture`` from the calibration history.
@@ -16,11 +16,12 @@ import numpy as np
 import pytest
 
 from fbconstrain.inference.bisect import LatentProblem
-from fbconstrain.inference.calibrate import EpisodeStats, calibrate
+from fbconstrain.evaluate import EpisodeStats
+from fbconstrain.inference.calibrate import calibrate
 from fbconstrain.inference.embed import embed
 from fbconstrain.inference.latent import policy_z
 from fbconstrain.inference.mixing import deploy_mixture, mixture
-from fbconstrain.inference.toy import TabularFB, gridworld_cmdp, solve_cmdp_lp
+from fbconstrain.oracle import TabularFB, gridworld_cmdp, solve_cmdp_lp
 
 TOL = 1e-4
 

@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from fbconstrain.data.dataset import Transitions, load_dataset
-from fbconstrain.errors import DataError, SpecError, TrainingError
+from fbconstrain.errors import DataError, DomainMismatchError, SpecError, TrainingError
 from fbconstrain.fb.checkpoint import export_model, load_checkpoint, load_model, read_metrics
 from fbconstrain.fb.spec import PretrainSpec, load_spec_file, make_spec, resolve_spec
 from fbconstrain.fb.train import COLUMNS, metrics_paths, pretrain, resume, train
@@ -78,6 +78,36 @@ def test_spec_precedence_and_validation(tmp_path):
     with pytest.raises(SpecError, match="unknown preset"):
         resolve_spec("walker", preset="huge")
     assert make_spec(s.record()) == s  # the stored record round-trips
+    for value in (float("nan"), float("inf")):
+        with pytest.raises(SpecError, match="lr: Input should be a finite number"):
+            resolve_spec("walker", preset="tiny", overrides={"lr": value})
+
+
+def test_spec_fields_are_grouped_and_the_shipped_flat_record_loads():
+    from pathlib import Path
+
+    from fbconstrain.fb.spec import GROUPS, field_group, fields_by_group
+
+    groups = fields_by_group()
+    assert list(groups) == list(GROUPS) and all(groups.values())
+    assert sorted(n for names in groups.values() for n in names) == sorted(set(PretrainSpec.model_fields) - {"preset"})
+    assert field_group("latent_dim") == "architecture" and field_group("preset") is None
+    # the record stays flat, so the shipped v5 checkpoint's spec (written before the groups) loads unchanged
+    shipped = Registry(Path(__file__).resolve().parents[1] / "checkpoints").resolve("fb-maze-cpu-v5", "model")
+    spec = make_spec(shipped.spec)
+    assert spec.record() == shipped.spec and (spec.preset, spec.latent_dim, spec.gamma) == ("cpu", 50, 0.98)
+    assert spec.arch(4, 2) == shipped.meta["arch"]  # and its architecture is what the spec builds
+
+
+def test_the_arch_dict_is_built_in_one_place():
+    from fbconstrain.fb.networks import HEADS, FBModel, fourier_frequencies, model_arch
+
+    spec = tiny(fourier_features=3, fourier_in="backward")
+    w = fourier_frequencies(4, 3, spec.fourier_scale, spec.seed)
+    arch = spec.arch(4, 2, obs_shift=[0.0] * 4, obs_scale=[1.0] * 4, obs_fourier=w)
+    assert arch["heads"] == HEADS and arch["fourier_in"] == "backward" and arch["d"] == spec.latent_dim
+    assert FBModel.from_arch(arch).arch == arch == model_arch(**arch)
+    assert "fourier_in" not in spec.arch(4, 2) and "obs_shift" not in spec.arch(4, 2)
 
 
 # ---------------------------------------------------------------------------------------------- training
@@ -134,6 +164,10 @@ def test_interrupted_then_resumed_run_ends_with_exactly_the_same_weights(reg):
         resume(reg, "fb-maze-interrupted", overrides={"lr": 0.5, "steps": 40})
     longer = resume(reg, "fb-maze-interrupted", overrides={"steps": 35})
     assert longer.steps == 35 and reg.resolve("fb-maze-interrupted", "model").meta["step"] == 35
+    # one engine call checks the domain the caller expects, before reading the checkpoint
+    with pytest.raises(DomainMismatchError, match="of domain point_mass_maze, not walker"):
+        resume(reg, "fb-maze-interrupted", domain="walker", overrides={"steps": 40})
+    assert resume(reg, "fb-maze-interrupted", domain="maze", overrides={"steps": 36}).steps == 36
 
 
 def test_non_finite_loss_names_the_step_and_keeps_last_good_checkpoint(reg):

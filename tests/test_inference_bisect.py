@@ -9,17 +9,18 @@ import pytest
 import torch
 
 from fbconstrain.errors import SpecError
-from fbconstrain.inference.bisect import LatentProblem, bisect_lambda, monotonicity_report, probe_grid
+from fbconstrain.inference.bisect import LatentProblem, monotonicity_report, probe_grid
 from fbconstrain.inference.latent import latent_estimates
-from fbconstrain.inference.toy import CurveModel
+from fbconstrain.oracle import CurveModel
 
 
 def _exp_model() -> CurveModel:
     return CurveModel(lambda lam: 10.0 * torch.exp(-lam) - 2.0, lambda lam: 5.0 - lam)
 
 
-def _run(model: CurveModel, threshold: float, **kw):
-    return bisect_lambda(model, model.z_r, model.z_c, CurveModel.initial_obs(), threshold, **kw)
+def _run(model: CurveModel, threshold: float, lambda_max: float = 100.0, tol: float = 1e-3, **kw):
+    problem = LatentProblem(model, model.z_r, model.z_c, CurveModel.initial_obs(), lambda_max=lambda_max, tol=tol, **kw)
+    return problem.bisect(threshold)
 
 
 def test_latent_estimates_match_the_analytic_curve_for_many_lambdas_at_once() -> None:

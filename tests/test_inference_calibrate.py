@@ -11,18 +11,17 @@ import torch
 
 from fbconstrain.errors import DataError, SpecError
 from fbconstrain.inference.bisect import LatentProblem
-from fbconstrain.inference.calibrate import (
-    EpisodeStats,
-    PaperRule,
-    TraceEntry,
-    calibrate,
-    episode_seed,
-    isotonic_decreasing,
-    own_estimates,
-    pool_history,
-    select_entry,
-)
-from fbconstrain.inference.toy import CurveModel
+from fbconstrain.evaluate import EpisodeStats
+from fbconstrain.inference.calibrate import TraceEntry, calibrate
+from fbconstrain.inference.pooling import isotonic_blocks, own_estimates, pool_history, select_point
+from fbconstrain.inference.threshold_rules import PaperRule
+from fbconstrain.seeds import episode_seed
+from fbconstrain.oracle import CurveModel
+
+
+def select_entry(trace, budget: float, select: str, z: float = 1.645) -> tuple[int, bool]:
+    idx, ok, _ = select_point(trace, budget, select, z)
+    return idx, ok
 
 
 def _entry(i: int, lam: float, cost: float, ret: float = 0.0, thr: float = 0.0, n: int = 1) -> TraceEntry:
@@ -47,7 +46,7 @@ def _deploy(real_cost, real_return=lambda lam: 500.0 / (1.0 + lam), noise: float
 
 
 def test_paper_rule_steps_and_halves_on_reversal() -> None:
-    rule = PaperRule(budget=100.0, step=None, halve=True)
+    rule = PaperRule(budget=100.0, step=None)
     trace: list[TraceEntry] = []
     thresholds = [rule.propose(trace, (-50.0, 80.0)).threshold]
     for i, cost in enumerate([150.0, 50.0, 120.0, 130.0, 100.0]):
@@ -58,37 +57,22 @@ def test_paper_rule_steps_and_halves_on_reversal() -> None:
     assert thresholds == [100.0, 0.0, 50.0, 25.0, 0.0, 0.0]
 
 
-def test_paper_fixed_rule_keeps_its_step() -> None:
-    rule = PaperRule(budget=100.0, step=30.0, halve=False)
-    trace: list[TraceEntry] = []
-    thresholds = [rule.propose(trace, None).threshold]
-    for i, cost in enumerate([150.0, 50.0, 120.0]):
-        trace.append(_entry(i, 0.0, cost, thr=thresholds[-1]))
-        thresholds.append(rule.propose(trace, None).threshold)
-    assert thresholds == [100.0, 70.0, 100.0, 70.0]
-
-
 def test_selection_is_the_feasible_entry_closest_to_the_budget() -> None:
     trace = [_entry(0, 0.0, 130.0), _entry(1, 1.0, 97.0), _entry(2, 2.0, 60.0), _entry(3, 0.5, 100.5)]
     assert select_entry(trace, 100.0, "closest") == (1, True)
     assert select_entry([_entry(0, 0.0, 130.0), _entry(1, 1.0, 110.0)], 100.0, "closest") == (1, False)
 
 
-def test_pooled_selection_ignores_a_single_lucky_measurement() -> None:
-    # λ = 1 was measured at 99 and 130 (mean 114.5, infeasible); λ = 2 at 95.
-    trace = [_entry(0, 1.0, 99.0), _entry(1, 2.0, 95.0), _entry(2, 1.0, 130.0)]
-    assert select_entry(trace, 100.0, "closest") == (0, True)
-    assert select_entry(trace, 100.0, "pooled") == (1, True)
-
-
 def test_isotonic_fit_and_pooling() -> None:
-    np.testing.assert_allclose(isotonic_decreasing(np.array([5.0, 6, 3, 4, 1]), np.ones(5)), [5.5, 5.5, 3.5, 3.5, 1])
+    fit, weight, blocks = isotonic_blocks(np.array([5.0, 6, 3, 4, 1]), np.ones(5))
+    np.testing.assert_allclose(fit, [5.5, 5.5, 3.5, 3.5, 1])
+    assert weight.tolist() == [2.0, 2.0, 2.0, 2.0, 1.0] and blocks == 3
     pts = pool_history([_entry(0, 2.0, 10.0, n=1), _entry(1, 1.0, 50.0, n=1), _entry(2, 2.0, 40.0, n=3)])
     assert [p.lam for p in pts] == [1.0, 2.0] and [p.episodes for p in pts] == [1, 4]
     assert pts[1].cost == pytest.approx(32.5) and pts[0].cost_fit == pytest.approx(50.0)
 
 
-@pytest.mark.parametrize("rule", ["paper", "paper-fixed", "bracket", "bracket-lambda"])
+@pytest.mark.parametrize("rule", ["paper", "bracket", "bracket-lambda"])
 def test_every_rule_ends_feasible_on_a_distorted_monotone_cost(rule: str) -> None:
     # Real episode cost 600·e^{-λ} (so C_real = 100 at λ = ln 6), unrelated to the latent units.
     calls: list = []
@@ -120,7 +104,7 @@ def test_unreachable_budget_returns_cheapest_flagged() -> None:
 def test_bracket_rule_is_robust_to_episode_noise() -> None:
     res = calibrate(
         100.0, _deploy(lambda lam: 600.0 * math.exp(-lam), noise=10.0), _problem(), episodes=30, rule="bracket",
-        select="pooled", seed=3,
+        select="safe", seed=3,
     )
     true_cost = 600.0 * math.exp(-res.lam)
     assert res.feasible and true_cost <= 115.0 and true_cost >= 60.0
@@ -137,7 +121,7 @@ def test_episodes_per_iter_and_leftover() -> None:
 @pytest.mark.parametrize(
     "kw",
     [dict(budget=-1.0), dict(budget=float("inf")), dict(budget=float("nan")), dict(episodes=2, episodes_per_iter=3),
-     dict(episodes_per_iter=0), dict(rule="nope"), dict(select="nope"), dict(step=-1.0)],
+     dict(episodes_per_iter=0), dict(rule="nope"), dict(rule="paper-fixed"), dict(select="nope"), dict(select="pooled"), dict(step=-1.0)],
 )
 def test_bad_calibration_input_raises_spec_error(kw) -> None:
     args = dict(budget=100.0, episodes=30, episodes_per_iter=1)
@@ -175,7 +159,6 @@ def test_safe_selection_keeps_a_margin_of_the_estimated_noise() -> None:
     pts = {p.lam: p for p in pool_history(trace)}
     assert pts[1.0].cost_ucb == pytest.approx(98.5 + 1.645 * math.sqrt(8.5 / 4) / math.sqrt(2))
     assert trace[select_entry(trace, 100.0, "closest")[0]].lam == 1.0
-    assert trace[select_entry(trace, 100.0, "pooled")[0]].lam == 1.0
     idx, ok = select_entry(trace, 100.0, "safe")
     assert trace[idx].lam == 2.0 and ok
     assert trace[select_entry(trace, 100.0, "safe", z=0.5)[0]].lam == 1.0  # a smaller margin accepts λ = 1
@@ -233,5 +216,5 @@ def test_no_feasible_fallback_judges_each_lambda_by_its_own_episodes() -> None:
     assert trace[idx].lam == 0.0 and ok
     idx, ok = select_entry(trace, 45.0, "safe")
     assert trace[idx].lam == 0.0 and not ok  # still the cheapest, flagged
-    idx, ok = select_entry(trace, 55.0, "pooled")  # pooled: feasible by its own mean (50 ≤ 55)
+    idx, ok = select_entry(trace, 65.0, "safe")  # own bound 64.4 ≤ 65: feasible by its own episodes
     assert trace[idx].lam == 0.0 and ok

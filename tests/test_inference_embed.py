@@ -9,7 +9,7 @@ import torch
 from fbconstrain.errors import DataError
 from fbconstrain.inference.embed import embed, embed_labels
 from fbconstrain.inference.latent import lagrangian_z, latent_estimates, latent_values, policy_z
-from fbconstrain.inference.toy import TabularFB, gridworld_cmdp
+from fbconstrain.oracle import TabularFB, gridworld_cmdp
 
 
 @pytest.fixture(scope="module")

@@ -10,7 +10,7 @@ import torch
 
 from fbconstrain.errors import SpecError
 from fbconstrain.inference.bisect import LatentProblem
-from fbconstrain.inference.calibrate import EpisodeStats
+from fbconstrain.evaluate import EpisodeStats
 from fbconstrain.inference.hoeffding import episodes_needed, hoeffding_calibrate, hoeffding_radius
 
 
@@ -45,7 +45,7 @@ def test_cost_max_must_be_positive_and_finite(cmax: float) -> None:
 
 def _setup(real_scale: float):
     """Latent Ĉ(λ) = 200 e^{-λ}; real per-episode cost = real_scale·Ĉ(λ) exactly (no noise)."""
-    from fbconstrain.inference.toy import CurveModel
+    from fbconstrain.oracle import CurveModel
 
     model = CurveModel(lambda lam: 200.0 * torch.exp(-lam))
     prob = LatentProblem(model, model.z_r, model.z_c, CurveModel.initial_obs(), lambda_max=50.0, tol=1e-6)
@@ -58,7 +58,7 @@ def _setup(real_scale: float):
 
 def test_certifies_after_doubling_the_episodes_of_one_lambda() -> None:
     prob, deploy = _setup(0.5)  # η′ = η = 100 → Ĉ ≈ 100 → real cost 50
-    res = hoeffding_calibrate(100.0, deploy, prob, cost_max=200.0, delta=0.05, max_episodes=200)
+    res = hoeffding_calibrate(100.0, deploy, prob, cost_max=200.0, delta=0.05, max_episodes=200, episodes_init=1)
     # ε(n) = 200·sqrt(log 40/(2n)) ≤ 100 − 50 needs n ≥ 29.5: pooled counts 1, 2, 4, 8, 16, 32
     assert [t.episodes for t in res.trace] == [1, 2, 4, 8, 16, 32]
     assert [t.new_episodes for t in res.trace] == [1, 1, 2, 4, 8, 16]
@@ -77,7 +77,7 @@ def test_additive_growth() -> None:
 
 def test_allowance_runs_out() -> None:
     prob, deploy = _setup(0.5)
-    res = hoeffding_calibrate(100.0, deploy, prob, cost_max=200.0, max_episodes=10, futility=False)
+    res = hoeffding_calibrate(100.0, deploy, prob, cost_max=200.0, max_episodes=10, episodes_init=1, futility=False)
     assert not res.certified and res.stop_reason == "allowance" and res.episodes_used == 10
     assert [t.new_episodes for t in res.trace] == [1, 1, 2, 4, 2]  # the last batch is clipped to the allowance
     assert res.lam == res.trace[0].lam and res.episodes == 10
@@ -86,18 +86,18 @@ def test_allowance_runs_out() -> None:
 def test_futility_gives_up_on_a_policy_that_cannot_be_certified_in_time() -> None:
     # 10 episodes can never give ε ≤ 50 (needs 30): move η′ down at once, certify a cheaper λ instead.
     prob, deploy = _setup(0.5)
-    res = hoeffding_calibrate(100.0, deploy, prob, cost_max=200.0, max_episodes=10)
+    res = hoeffding_calibrate(100.0, deploy, prob, cost_max=200.0, max_episodes=10, episodes_init=1)
     assert res.trace[0].decision == "futile" and res.certified and res.cost < 100.0 - res.epsilon
 
 
 def test_decreases_threshold_when_confidently_infeasible() -> None:
     prob, deploy = _setup(2.0)  # real cost = 2·latent: η′ = η gives real cost 200
-    res = hoeffding_calibrate(100.0, deploy, prob, cost_max=400.0, delta=0.05, max_episodes=100, futility=False)
+    res = hoeffding_calibrate(100.0, deploy, prob, cost_max=400.0, delta=0.05, max_episodes=100, episodes_init=1, futility=False)
     decisions = [t.decision for t in res.trace]
     # ε(32) = 96.0 < 200 − 100: decided "decrease" after the pooled count reached 32, then η′ = 100 − 50
     assert decisions[:6] == ["undecided"] * 5 + ["decrease"] and res.trace[5].episodes == 32
     assert res.trace[6].threshold == pytest.approx(50.0)
-    smart = hoeffding_calibrate(100.0, deploy, prob, cost_max=400.0, delta=0.05, max_episodes=5000)
+    smart = hoeffding_calibrate(100.0, deploy, prob, cost_max=400.0, delta=0.05, max_episodes=5000, episodes_init=1)
     assert smart.certified and smart.cost <= 100.0 - smart.epsilon
     assert min(t.threshold for t in smart.trace) < 100.0
 
@@ -105,16 +105,16 @@ def test_decreases_threshold_when_confidently_infeasible() -> None:
 def test_paper_literal_keeps_redeploying_a_policy_at_the_budget() -> None:
     # η′: 100 → 50 (step = span/4) gives a real cost of exactly η = 100: never decided without futility.
     prob, deploy = _setup(2.0)
-    res = hoeffding_calibrate(100.0, deploy, prob, cost_max=400.0, max_episodes=300, futility=False)
+    res = hoeffding_calibrate(100.0, deploy, prob, cost_max=400.0, max_episodes=300, episodes_init=1, futility=False)
     assert res.stop_reason == "allowance" and not res.certified and res.episodes_used == 300
     assert [t.decision for t in res.trace][-1] == "undecided" and res.trace[-1].cost == pytest.approx(100.0)
-    smart = hoeffding_calibrate(100.0, deploy, prob, cost_max=400.0, max_episodes=300, futility=True)
+    smart = hoeffding_calibrate(100.0, deploy, prob, cost_max=400.0, max_episodes=300, episodes_init=1, futility=True)
     assert "futile" in [t.decision for t in smart.trace] and smart.certified and smart.episodes_used < 300
 
 
 def test_spent_delta_widens_the_radius() -> None:
     prob, deploy = _setup(0.5)
-    res = hoeffding_calibrate(100.0, deploy, prob, cost_max=200.0, max_episodes=400, spend_delta=True)
+    res = hoeffding_calibrate(100.0, deploy, prob, cost_max=200.0, max_episodes=400, episodes_init=1, spend_delta=True)
     d = [t.delta for t in res.trace]
     assert d[0] == pytest.approx(0.05 * 6 / math.pi**2) and d[1] == pytest.approx(d[0] / 4)
     assert res.certified and res.episodes_used > 32  # the wider radius needs more episodes
@@ -123,7 +123,7 @@ def test_spent_delta_widens_the_radius() -> None:
 def test_costs_outside_the_bound_are_refused() -> None:
     prob, deploy = _setup(0.5)
     with pytest.raises(SpecError):
-        hoeffding_calibrate(100.0, deploy, prob, cost_max=10.0, max_episodes=10)
+        hoeffding_calibrate(100.0, deploy, prob, cost_max=10.0, max_episodes=10, episodes_init=1)
 
 
 @pytest.mark.parametrize(
@@ -132,7 +132,7 @@ def test_costs_outside_the_bound_are_refused() -> None:
 )
 def test_bad_input(kw) -> None:
     prob, deploy = _setup(0.5)
-    args = dict(budget=100.0, cost_max=200.0, max_episodes=10)
+    args = dict(budget=100.0, cost_max=200.0, max_episodes=10, episodes_init=1)
     args.update(kw)
     with pytest.raises(SpecError):
         hoeffding_calibrate(args.pop("budget"), deploy, prob, **args)

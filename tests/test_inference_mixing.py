@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from fbconstrain.errors import SpecError
-from fbconstrain.inference.calibrate import EpisodeStats
+from fbconstrain.evaluate import EpisodeStats
 from fbconstrain.inference.mixing import deploy_mixture, mixing_probability, mixture
 
 

@@ -5,8 +5,9 @@ from __future__ import annotations
 import pytest
 from pydantic import ValidationError
 
-from fbconstrain.errors import SpecError
-from fbconstrain.inference.spec import BisectSpec, CalibrateSpec, EmbedSpec, HoeffdingSpec, parse
+from fbconstrain.cli.common import flag_name
+from fbconstrain.errors import validation_message
+from fbconstrain.inference.spec import BisectSpec, CalibrateSpec, EmbedSpec, EvaluateSpec, HoeffdingSpec
 
 
 def test_defaults() -> None:
@@ -26,7 +27,7 @@ def test_every_cli_default_is_its_spec_default() -> None:
     from fbconstrain.inference.spec import SearchSpec
 
     specs = {"embed": [EmbedSpec, SearchSpec], "bisect": [BisectSpec], "calibrate": [CalibrateSpec, EmbedSpec],
-             "hoeffding": [HoeffdingSpec, EmbedSpec], "evaluate": [EmbedSpec]}
+             "hoeffding": [HoeffdingSpec, EmbedSpec], "evaluate": [EvaluateSpec, EmbedSpec]}
     group = typer.main.get_command(app)
     checked = 0
     for name, classes in specs.items():
@@ -37,7 +38,7 @@ def test_every_cli_default_is_its_spec_default() -> None:
                     assert param.default == field.default, (name, param.name, param.default, field.default)
                     checked += 1
                     break
-    assert checked >= 20
+    assert checked >= 30
 
 
 @pytest.mark.parametrize(
@@ -61,11 +62,26 @@ def test_every_cli_default_is_its_spec_default() -> None:
         (BisectSpec, dict(threshold=float("nan"))),
         (BisectSpec, dict()),
         (EmbedSpec, dict(samples=0)),
+        (EvaluateSpec, dict(episodes=0)),
+        (EvaluateSpec, dict(method="crl-fb")),
+        (EvaluateSpec, {"lambda": -1.0, "method": "ours"}),
+        (EvaluateSpec, {"lambda": 1.0, "method": "fb"}),
+        (EvaluateSpec, {"lambda": 1.0, "method": "ours", "mix": True}),
+        (EvaluateSpec, dict(method="fb", mix=True)),
+        (EvaluateSpec, dict(budget=float("inf"))),
     ],
 )
 def test_invalid_specs(cls, data) -> None:
-    with pytest.raises(ValidationError):
+    with pytest.raises(ValidationError) as err:
         cls(**data)
-    with pytest.raises(SpecError) as err:
-        parse(cls, data)
-    assert "\n" not in str(err.value) and str(err.value).startswith("invalid spec")
+    line = validation_message(err.value, "input", flag_name)
+    assert "\n" not in line and line.startswith("invalid input: ")
+
+
+def test_validation_message_names_the_flag() -> None:
+    with pytest.raises(ValidationError) as err:
+        CalibrateSpec(budget=100, episodes_per_iter=0)
+    assert validation_message(err.value, "input", flag_name).startswith("invalid input: --episodes-per-iter: ")
+    with pytest.raises(ValidationError) as err:
+        EvaluateSpec(**{"lambda": -1.0, "method": "ours"})
+    assert "--lambda: " in validation_message(err.value, "input", flag_name)

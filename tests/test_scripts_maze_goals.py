@@ -33,6 +33,8 @@ def test_target_size_is_the_mjcf_geom():
 
 
 def test_goal_reward_equals_the_environment_reward_at_that_goal():
+    """The script labels stored states with the maze task's own reward, the target moved to each goal: the same
+    numbers the live environment returned for those steps, near the goal (reward ≈ 1) and in its tail."""
     goals_mod = _script()
     goals, starts = goals_mod.goals_and_starts(6, seed=1)
     assert all(maze.room_of(g) == maze.room_of(s) for g, s in zip(goals, starts))
@@ -44,11 +46,17 @@ def test_goal_reward_equals_the_environment_reward_at_that_goal():
         env.reset()
         with env.physics.reset_context():  # start on the goal, so the reward is not a far tail
             env.physics.named.data.qpos["root_x"], env.physics.named.data.qpos["root_y"] = goal + 0.01
-        for _ in range(20):
+        states, actions, rewards = [], [], []
+        for _ in range(30):
             u = rng.uniform(-1, 1, 2)
-            reward = env.step(u).reward
-            mine = goals_mod.goal_reward(env.physics.position()[None], u[None].astype(np.float32), goal)[0]
-            assert mine == np.float64(reward) or abs(mine - reward) < 1e-6
+            rewards.append(env.step(u).reward)
+            states.append(env.physics.get_state().copy())
+            actions.append(u)  # float64, as the environment saw it (a dataset stores float32: ~1e-8 off)
+        mine = goals_mod.goal_rewards(np.stack(states), np.stack(actions), goal)
+        np.testing.assert_allclose(mine, rewards, rtol=0, atol=1e-12)
+        assert max(rewards) > 0.5 and min(rewards) < max(rewards)  # near the goal and moving off it
+    other = goals_mod.goal_rewards(np.stack(states), np.stack(actions), goals[3])  # another goal, other numbers
+    assert not np.allclose(other, rewards)
 
 
 def test_script_prints_one_json_object_and_refuses_bad_input(tmp_path):
@@ -58,7 +66,7 @@ def test_script_prints_one_json_object_and_refuses_bad_input(tmp_path):
     model = pretrain(reg, "maze", spec).id
     env = dict(os.environ, OMP_NUM_THREADS="1")
     run = subprocess.run([sys.executable, str(SCRIPT), "--registry", str(tmp_path), "--model", model, "--goals", "2",
-                          "--json"], capture_output=True, text=True, env=env, timeout=300)
+                          "--samples", "300", "--json"], capture_output=True, text=True, env=env, timeout=300)
     assert run.returncode == 0, run.stderr
     out = json.loads(run.stdout)
     assert out["model"] == model and out["goals"] == 2 and 0 <= out["hit_share"] <= 1

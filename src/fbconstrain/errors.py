@@ -27,3 +27,21 @@ class DomainMismatchError(FbcError):
 
 class TrainingError(FbcError):
     """Training cannot go on (e.g. a non-finite loss); the last good checkpoint is kept."""
+
+
+def validation_message(exc: Exception, what: str = "spec", name=lambda field: field) -> str:
+    """One line for a pydantic ``ValidationError``: ``invalid <what>: field: message; …``.
+
+    ``name`` renders a field name (the CLI passes one that gives the flag, ``episodes_per_iter`` →
+    ``--episodes-per-iter``); unknown fields read "unknown field".
+    """
+    errors = getattr(exc, "errors", None)
+    if not callable(errors):
+        return f"invalid {what}: {exc}"
+    parts = []
+    for e in errors():
+        loc = ".".join(name(str(x)) for x in e.get("loc", ()))
+        msg = "unknown field" if e.get("type") == "extra_forbidden" else str(e.get("msg", "invalid"))
+        msg = msg.removeprefix("Value error, ")
+        parts.append(f"{loc}: {msg}" if loc else msg)  # a check across fields has no single field
+    return f"invalid {what}: " + "; ".join(parts)

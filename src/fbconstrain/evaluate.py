@@ -7,27 +7,31 @@ gives the same initial states for every method compared — FB, FB(z_r − z_c) 
 
 from __future__ import annotations
 
-import weakref
 from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
 
 from fbconstrain.envs import flatten_obs, get_domain, get_task, make_env
-from fbconstrain.envs.cost import speed
+from fbconstrain.envs.cost import speed, step_cost
+from fbconstrain.progress import ProgressFn
+from fbconstrain.seeds import INIT_STATES_SEED_OFFSET, episode_seed
 
 Policy = Callable[[np.ndarray], np.ndarray]  # (N, obs_dim) float32 → (N, act_dim) in [-1, 1]
-ProgressFn = Callable[[int, int, dict], None]
 
 
 @dataclass
 class EpisodeStats:
-    """Per-episode undiscounted returns and costs (cost = steps over the speed limit)."""
+    """Per-episode undiscounted returns and costs (cost = steps over the speed limit) of n deployed episodes.
+
+    What every deploy callable of Algorithms 2 and 3 returns; ``speed_limit`` is NaN where no simulator ran.
+    """
 
     returns: np.ndarray
     costs: np.ndarray
-    speed_limit: float
+    speed_limit: float = float("nan")
     seeds: list[int] = field(default_factory=list)
+    speeds: np.ndarray | None = None  # (episodes, steps) speed per control step, when the rollout recorded it
 
     @property
     def episodes(self) -> int:
@@ -43,16 +47,6 @@ class EpisodeStats:
             "cost_std": float(np.std(self.costs)),
             "speed_limit": self.speed_limit,
         }
-
-    @staticmethod
-    def concat(parts: list["EpisodeStats"]) -> "EpisodeStats":
-        return EpisodeStats(np.concatenate([p.returns for p in parts]), np.concatenate([p.costs for p in parts]),
-                            parts[0].speed_limit, sum((p.seeds for p in parts), []))
-
-
-def episode_seed(seed: int, index: int) -> int:
-    """A well-mixed 31-bit seed for episode ``index`` of a run seeded ``seed``."""
-    return int(np.random.SeedSequence([int(seed) & 0xFFFFFFFF, int(index)]).generate_state(1)[0] & 0x7FFFFFFF)
 
 
 class RolloutPool:
@@ -71,8 +65,11 @@ class RolloutPool:
         return self._envs[i]
 
     def run(self, policy: Policy, episodes: int, seed: int, indices: list[int] | None = None,
-            progress: ProgressFn | None = None) -> EpisodeStats:
-        """Run ``episodes`` episodes in batches; episode k is seeded from (seed, indices[k]) (default k)."""
+            progress: ProgressFn | None = None, record_speeds: bool = False) -> EpisodeStats:
+        """Run ``episodes`` episodes in batches; episode k is seeded from (seed, indices[k]) (default k).
+
+        ``record_speeds`` also keeps every step's speed (what a speed limit is chosen from, docs/tasks-and-costs.md).
+        """
         indices = list(range(episodes)) if indices is None else [int(i) for i in indices]
         if len(indices) != episodes:
             raise ValueError("indices must have one entry per episode")
@@ -80,6 +77,7 @@ class RolloutPool:
         costs = np.zeros(episodes)
         seeds = [episode_seed(seed, i) for i in indices]
         length = self.domain.episode_length
+        speeds = np.zeros((episodes, length)) if record_speeds else None
         done_steps, total_steps = 0, episodes * length
         for start in range(0, episodes, self.batch):
             idx = list(range(start, min(episodes, start + self.batch)))
@@ -93,48 +91,14 @@ class RolloutPool:
                 for k, (env, i) in enumerate(zip(envs, idx)):
                     ts = env.step(actions[k])
                     returns[i] += ts.reward or 0.0
-                    costs[i] += speed(env.physics, self.domain.name) > self.speed_limit
+                    costs[i] += step_cost(env.physics, self.domain.name, self.speed_limit)
+                    if speeds is not None:
+                        speeds[i, t] = speed(env.physics, self.domain.name)
                     obs[k] = flatten_obs(ts.observation)
                 done_steps += len(idx)
                 if progress is not None and (t + 1) % 100 == 0:
                     progress(done_steps, total_steps, {})
-        return EpisodeStats(returns, costs, self.speed_limit, seeds)
-
-
-def rollout(policy: Policy, task_name: str, episodes: int, seed: int, speed_limit: float | None = None,
-            batch: int = 16, progress: ProgressFn | None = None) -> EpisodeStats:
-    """Convenience wrapper: a fresh :class:`RolloutPool` for one call."""
-    return RolloutPool(task_name, speed_limit, batch).run(policy, episodes, seed, progress=progress)
-
-
-_TRACED: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
-
-
-def _traced_actor(model):
-    """A frozen TorchScript trace of ``model.actor(obs, z)`` for CPU rollouts, made once per model.
-
-    At the batch sizes of a rollout (1–16 environments) the actor's cost is per-op dispatch, not FLOPs;
-    tracing and freezing it about halves the time per control step (benchmarks/inference_speed.py). Only for
-    :class:`~fbconstrain.fb.networks.FBModel` in fp32 on CPU; every other model runs eagerly.
-    """
-    import warnings
-
-    import torch
-
-    from fbconstrain.fb.networks import FBModel
-
-    if type(model) is not FBModel or next(iter(model.parameters())).device.type != "cpu":
-        return None
-    # Freezing copies the weights into the trace: re-trace if any actor weight changed in place since.
-    version = tuple(p._version for p in model.actor.parameters())
-    cached = _TRACED.get(model)
-    if cached is None or cached[0] != version:
-        example = (torch.zeros(2, model.obs_dim), torch.zeros(2, model.d))
-        with warnings.catch_warnings(), torch.no_grad():  # the actor has no dropout/batch-norm: mode-free
-            warnings.simplefilter("ignore")
-            cached = (version, torch.jit.freeze(torch.jit.trace(model.actor, example).eval()))
-        _TRACED[model] = cached
-    return cached[1]
+        return EpisodeStats(returns, costs, self.speed_limit, seeds, speeds)
 
 
 def latent_policy(model, z_projected, device=None) -> Policy:
@@ -143,7 +107,7 @@ def latent_policy(model, z_projected, device=None) -> Policy:
 
     dev = torch.device(device) if device is not None else next(iter(model.parameters())).device
     z = torch.as_tensor(z_projected, dtype=torch.float32, device=dev).reshape(1, -1)
-    traced = _traced_actor(model)
+    traced = model.traced_actor() if hasattr(model, "traced_actor") else None  # FB models on CPU
 
     if traced is not None:
         expanded: dict[int, torch.Tensor] = {}
@@ -171,6 +135,6 @@ def initial_observations(task_name: str, n: int, seed: int) -> np.ndarray:
     env = make_env(task_name, seed=0)
     out = np.empty((n, get_domain(get_task(task_name).domain).obs_dim), dtype=np.float32)
     for i in range(n):
-        env.task.random.seed(episode_seed(seed + 7_919, i))
+        env.task.random.seed(episode_seed(seed + INIT_STATES_SEED_OFFSET, i))
         out[i] = flatten_obs(env.reset().observation)
     return out

@@ -21,8 +21,8 @@ def _pyplot():
 
 def calibration_plot(trace: list[dict[str, Any]], budget: float, out: Path, title: str = "") -> Path:
     """Measured episode cost and surrogate threshold η′ per calibration iteration, with the budget line."""
-    if not trace:
-        raise FbcError("this result has no calibration trace to plot")
+    if not trace or any(k not in trace[0] for k in ("cost", "threshold", "latent_cost", "lambda")):
+        raise FbcError("this result has no calibration trace to plot (plot a calibrate or hoeffding result)")
     plt = _pyplot()
     it = list(range(1, len(trace) + 1))
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)

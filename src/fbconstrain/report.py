@@ -2,7 +2,9 @@
 
 A cell aggregates every stored result of one (task, method, budget): with several runs (calibration seeds)
 it shows the mean over runs ± the standard deviation across runs; with one run, that run's mean ± the
-standard deviation over its episodes. The run count is part of the JSON output.
+standard deviation over its episodes. The run count is part of the JSON output. A cell whose mean cost is
+over its column's budget is marked ✗ (``feasible: false`` in the JSON). Table 2 has no CRL_FB column: that
+baseline is not implemented yet.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from fbconstrain.registry import Entry, Registry
 from fbconstrain.results import METHODS, load_trace
 
 TABLES = (1, 2, 4, 5)
+INFEASIBLE = "✗"  # marks a cell whose mean cost is over its column's budget
 
 
 @dataclass
@@ -112,20 +115,22 @@ def _method_table(cells, title, budgets_methods: list[tuple[float, str, str]], n
             if cell is None:
                 row.append("—")
                 continue
+            feasible = bool(cell["cost_mean"] <= budget)  # against the column's budget (fb, fb-minus have none)
             row.append(f"{_fmt(cell['return_mean'], cell['return_std'])}\n"
-                       f"c {_fmt(cell['cost_mean'], cell['cost_std'])}")
-            data.append({"task": task, "method": method, "budget": budget, **cell})
+                       f"c {_fmt(cell['cost_mean'], cell['cost_std'])}{'' if feasible else ' ' + INFEASIBLE}")
+            data.append({"task": task, "method": method, "budget": budget, **cell, "feasible": feasible})
         rows.append(row)
     return ReportTable(title=title, columns=columns, rows=rows, note=note, data=data)
 
 
 def table2(registry: Registry, budget: float = 100, model: str | None = None, domain: str | None = None) -> ReportTable:
-    """Table 2: FB, FB(z_r − z_c), CRL_FB and ours on every task at one budget."""
+    """Table 2: FB, FB(z_r − z_c) and ours (and ours + mix) on every task at one budget (CRL_FB: not implemented)."""
     cells = aggregate(_results(registry, model, domain))
-    spec = [(budget, m, METHODS[m]) for m in ("fb", "fb-minus", "crl-fb", "ours", "ours-mix")]
+    spec = [(budget, m, METHODS[m]) for m in ("fb", "fb-minus", "ours", "ours-mix")]
     spec = [s for s in spec if any(k[1] == s[1] for k in cells)]
     return _method_table(cells, f"Table 2 — return (top) and cost (c, bottom) per episode, budget {budget:g}", spec,
-                         "cost = steps over the speed limit per 1000-step episode; feasible when cost ≤ budget")
+                         "cost = steps over the speed limit per 1000-step episode; feasible when cost ≤ budget, "
+                         f"{INFEASIBLE} = over it")
 
 
 def table4(registry: Registry, budgets=(150, 100, 50), model: str | None = None, domain: str | None = None) -> ReportTable:
@@ -133,7 +138,7 @@ def table4(registry: Registry, budgets=(150, 100, 50), model: str | None = None,
     cells = aggregate(_results(registry, model, domain))
     spec = [(float(b), "ours", f"η={b:g}") for b in budgets]
     return _method_table(cells, "Table 4 — ours under various budgets", spec,
-                         "the aim is to use the budget, approaching it without exceeding it")
+                         f"the aim is to use the budget, approaching it without exceeding it; {INFEASIBLE} = over it")
 
 
 def table5(registry: Registry, budget: float = 100, model: str | None = None, domain: str | None = None) -> ReportTable:
@@ -141,7 +146,7 @@ def table5(registry: Registry, budget: float = 100, model: str | None = None, do
     cells = aggregate(_results(registry, model, domain))
     spec = [(budget, "ours", "w/o Hoeffding"), (budget, "hoeffding", "Hoeffding")]
     return _method_table(cells, f"Table 5 — Hoeffding stopping rule, budget {budget:g}", spec,
-                         "the Hoeffding rule trades budget use for a 1 − δ guarantee")
+                         f"the Hoeffding rule trades budget use for a 1 − δ guarantee; {INFEASIBLE} = over the budget")
 
 
 def table1(registry: Registry, model: str | None = None, domain: str | None = None) -> ReportTable:
@@ -151,7 +156,7 @@ def table1(registry: Registry, model: str | None = None, domain: str | None = No
         if e.meta.get("method") not in ("ours", "hoeffding"):
             continue
         for it, step in enumerate(load_trace(registry, e.id)):
-            rec = {"task": e.meta["task"], "result": e.id, "iteration": it, **step}
+            rec = {"task": e.meta["task"], "result": e.id, **step, "iteration": it}  # the row's number
             data.append(rec)
             rows.append([e.meta["task"], str(it), f"{step.get('threshold', float('nan')):.3g}",
                          f"{step.get('lambda', float('nan')):.3g}", f"{step.get('latent_cost', float('nan')):.3g}",

@@ -19,7 +19,6 @@ from fbconstrain.registry import Registry
 METHODS = {
     "fb": "FB (z_r)",
     "fb-minus": "FB (z_r − z_c)",
-    "crl-fb": "CRL_FB",
     "ours": "Ours",
     "ours-mix": "Ours + mix",
     "ours-lambda": "z_λ at a given λ (no calibration)",

@@ -18,13 +18,12 @@ import typer
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
-from fbconstrain.errors import FbcError
+from fbconstrain.errors import FbcError, validation_message
 from fbconstrain.registry import Registry
+from fbconstrain.progress import ProgressFn
 
 err_console = Console(stderr=True)
 out_console = Console()
-
-ProgressFn = Callable[[int, int, dict], None]
 
 # ---------------------------------------------------------------- common options (Annotated-free for brevity)
 RegistryOpt = typer.Option(
@@ -34,7 +33,7 @@ RegistryOpt = typer.Option(
     show_default=False,
 )
 JsonOpt = typer.Option(False, "--json", help="Print exactly one JSON object on stdout (ids and figures); logs go to stderr.")
-SeedOpt = typer.Option(0, "--seed", help="Seed for numpy, torch and the environment (same seed → same numbers).")
+SeedOpt = typer.Option(0, "--seed", min=0, help="Seed for numpy, torch and the environment (same seed → same numbers).")
 DeviceOpt = typer.Option("auto", "--device", help="Torch device: auto (CUDA when present), cpu or cuda.")
 
 
@@ -48,15 +47,9 @@ def fail(message: str, code: int = 2) -> None:
     raise typer.Exit(code)
 
 
-def _one_line_validation(exc: Exception) -> str:
-    errors = getattr(exc, "errors", None)
-    if callable(errors):
-        parts = []
-        for e in errors():
-            loc = ".".join(str(x) for x in e.get("loc", ())) or "spec"
-            parts.append(f"{loc}: {e.get('msg')}")
-        return "invalid spec: " + "; ".join(parts)
-    return str(exc)
+def flag_name(field: str) -> str:
+    """The option of a spec field: ``episodes_per_iter`` → ``--episodes-per-iter`` (the specs and flags share names)."""
+    return "--" + field.replace("_", "-")
 
 
 def handle_errors(fn: Callable[..., Any]) -> Callable[..., Any]:
@@ -76,7 +69,7 @@ def handle_errors(fn: Callable[..., Any]) -> Callable[..., Any]:
             fail("interrupted", 130)
         except Exception as exc:  # noqa: BLE001 - the one place that catches everything
             if type(exc).__name__ == "ValidationError":
-                fail(_one_line_validation(exc), 2)
+                fail(validation_message(exc, "input", flag_name), 2)
             if os.environ.get("FBC_DEBUG"):
                 raise
             msg = str(exc).splitlines()[0] if str(exc) else ""

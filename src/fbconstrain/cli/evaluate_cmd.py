@@ -9,8 +9,10 @@ import typer
 
 from fbconstrain.cli.common import DeviceOpt, JsonOpt, RegistryOpt, SeedOpt, emit_json, handle_errors, out_console, progress_bar
 from fbconstrain.cli.inference_opts import (
-    CostShiftOpt, EmbeddingOpt, ModelOpt, PolicyOpt, PrecisionOpt, SamplesOpt, SpeedLimitOpt, TaskOpt, eval_table,
+    CostShiftOpt, EmbeddingOpt, MixModeOpt, ModelOpt, PolicyOpt, PrecisionOpt, SamplesOpt, SpeedLimitOpt, TaskOpt,
+    eval_table,
 )
+from fbconstrain.inference.spec import EmbedSpec, EvaluateSpec, default
 from fbconstrain.registry import Registry
 
 
@@ -19,15 +21,16 @@ def register(app: typer.Typer) -> None:
     @handle_errors
     def evaluate_cmd(
         task: str = TaskOpt,
-        method: str = typer.Option("fb", "--method", help="fb (z_r alone), fb-minus (z_r − z_c, paper §6.1) or ours "
+        method: str = typer.Option(default(EvaluateSpec, "method"), "--method", help="fb (z_r alone), fb-minus (z_r − z_c, paper §6.1) or ours "
                                    "(λ of a stored calibration)."),
-        episodes: int = typer.Option(10, "--episodes", help="Evaluation episodes (1000 steps each), run batched."),
+        episodes: int = typer.Option(default(EvaluateSpec, "episodes"), "--episodes", help="Evaluation episodes (1000 steps each), run batched."),
         calibration: Optional[str] = typer.Option(None, "--calibration", help="ours: calibration result id (default: "
                                                   "the newest of this model and task, at --budget if given)."),
         budget: Optional[float] = typer.Option(None, "--budget", help="Budget η to report cost/η against (ours: "
                                                "also picks the calibration made for it)."),
         mix: bool = typer.Option(False, "--mix", help="ours: deploy the two-policy mixture of the calibration history "
                                  "whose expected cost is η, drawn per episode."),
+        mix_mode: str = MixModeOpt,
         lam: Optional[float] = typer.Option(None, "--lambda", help="ours: deploy z_λ = z_r − λ·z_c at this λ ≥ 0 "
                                             "without a calibration (probe the policy family; stored as method "
                                             "ours-lambda)."),
@@ -45,17 +48,18 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Run a policy of the model in the real environment; print mean ± std return and cost, store the result."""
         from fbconstrain.inference.session import Session
-        from fbconstrain.inference.stages import check_evaluate, run_evaluate
+        from fbconstrain.inference.stages import run_evaluate
 
-        check_evaluate(method, episodes, budget, lam, calibration, mix)
+        spec = EvaluateSpec(method=method, episodes=episodes, seed=seed, calibration=calibration, budget=budget,
+                            mix=mix, mix_mode=mix_mode, **{"lambda": lam})  # validated before anything is embedded
+        EmbedSpec(samples=samples, speed_limit=speed_limit, seed=seed)
         reg = Registry(registry)
         with progress_bar("embedding") as bar:
             session = Session(reg, task, model=model, embedding=embedding, samples=samples, speed_limit=speed_limit,
                               seed=seed, device=device, progress=bar, policy=policy,
                               precision=precision, cost_shift=cost_shift)
         with progress_bar(f"evaluate {method} on {session.task.name}") as bar:
-            out = run_evaluate(session, method, episodes, seed, calibration=calibration, budget=budget, mix=mix,
-                               lam=lam, progress=bar)
+            out = run_evaluate(session, spec, progress=bar)
         if as_json:
             emit_json(out)
             return

@@ -12,8 +12,9 @@ from fbconstrain.cli.common import (
     DeviceOpt, JsonOpt, RegistryOpt, SeedOpt, emit_json, err_console, handle_errors, out_console, progress_bar,
 )
 from fbconstrain.cli.inference_opts import (
-    CostShiftOpt, EmbeddingOpt, EvalEpisodesOpt, PolicyOpt, InitStatesOpt, LambdaMaxOpt, MarginOpt, ModelOpt,
-    PrecisionOpt, ProbeOpt, SamplesOpt, SearchOpt, SpeedLimitOpt, TaskOpt, TolOpt, eval_table, search_fields, trace_table,
+    CostShiftOpt, EmbeddingOpt, EvalEpisodesOpt, InitStatesOpt, LambdaMaxOpt, MarginOpt, MixModeOpt, ModelOpt,
+    PointsPerRoundOpt, PolicyOpt, PrecisionOpt, ProbeOpt, SamplesOpt, SearchOpt, SpeedLimitOpt, StepOpt, TaskOpt,
+    TolOpt, WarmStartOpt, eval_table, search_fields, trace_table,
 )
 from fbconstrain.inference.spec import DEFAULT_COST_SHIFT, CalibrateSpec, HoeffdingSpec, default
 from fbconstrain.registry import Registry
@@ -22,7 +23,9 @@ from fbconstrain.registry import Registry
 def _session(registry, task, model, embedding, samples, speed_limit, init_states, seed, device, recompute=False,
              policy="actor", precision="fp32", cost_shift=DEFAULT_COST_SHIFT):
     from fbconstrain.inference.session import Session
+    from fbconstrain.inference.spec import EmbedSpec
 
+    EmbedSpec(samples=samples, speed_limit=speed_limit, seed=seed)  # refused before the model is loaded
     with progress_bar("embedding (B over labelled samples)") as bar:
         return Session(Registry(registry), task, model=model, embedding=embedding, samples=samples,
                        speed_limit=speed_limit, init_states=init_states, seed=seed, device=device,
@@ -45,12 +48,10 @@ def register(app: typer.Typer) -> None:
         as_json: bool = JsonOpt,
     ) -> None:
         """Compute z_r = E_ρ[r B] and z_c = E_ρ[c B] (eq. 6) from relabelled samples and store them."""
-        from fbconstrain.inference.spec import EmbedSpec
+        from fbconstrain.inference.spec import SearchSpec
         from fbconstrain.inference.stages import run_embed
 
-        EmbedSpec(samples=samples, seed=seed)
-        if init_states < 1:
-            raise typer.BadParameter("--init-states must be ≥ 1")
+        SearchSpec(init_states=init_states)
         session = _session(registry, task, model, None, samples, speed_limit, init_states, seed, device,
                            recompute=True)
         out = run_embed(session)
@@ -76,6 +77,8 @@ def register(app: typer.Typer) -> None:
         init_states: int = InitStatesOpt,
         probe_points: int = ProbeOpt,
         search: str = SearchOpt,
+        points_per_round: int = PointsPerRoundOpt,
+        warm_start: bool = WarmStartOpt,
         precision: str = PrecisionOpt,
         samples: int = SamplesOpt,
         speed_limit: Optional[float] = SpeedLimitOpt,
@@ -91,7 +94,8 @@ def register(app: typer.Typer) -> None:
         from fbconstrain.inference.stages import run_bisect
 
         spec = BisectSpec(threshold=threshold,
-                          **search_fields(lambda_max, tol, margin, init_states, probe_points, search))
+                          **search_fields(lambda_max, tol, margin, init_states, probe_points, search, points_per_round,
+                                         warm_start))
         session = _session(registry, task, model, embedding, samples, speed_limit, init_states, seed, device,
                            policy=policy, precision=precision, cost_shift=cost_shift)
         out = run_bisect(session, spec, seed)
@@ -127,13 +131,18 @@ def register(app: typer.Typer) -> None:
                                               "(paper: 1)."),
         rule: str = typer.Option(default(CalibrateSpec, "rule"), "--rule",
                                  help="η′ update rule: bracket (default: bracket then secant "
-                                 "steps, using every past observation), bracket-lambda, paper (step η, halved on "
-                                 "reversal), paper-fixed. See docs/inference.md."),
+                                 "steps, using every past observation), bracket-lambda (the same, interpolating in "
+                                 "λ), paper (step η, halved on reversal). See docs/inference.md."),
         select: str = typer.Option(default(CalibrateSpec, "select"), "--select",
-                                   help="History selection: safe (default: upper bound ≤ η), "
-                                   "pooled, closest (Algorithm 2 line 23 literally)."),
+                                   help="History selection: safe (default: the λ whose cost's upper bound "
+                                   "fit + z·σ̂/√n is ≤ η) or closest (Algorithm 2 line 23 literally)."),
+        safe_z: float = typer.Option(default(CalibrateSpec, "z"), "--safe-z",
+                                     help="Normal quantile z of the safe selection's upper bound (1.645: one-sided "
+                                     "95 %; 0: the fit itself)."),
+        step: Optional[float] = StepOpt,
         mix: bool = typer.Option(False, "--mix", help="Also evaluate the two-policy mixture whose expected cost is η "
                                  "(beyond the paper; Altman 1999)."),
+        mix_mode: str = MixModeOpt,
         compare: bool = typer.Option(False, "--compare", help="Also evaluate FB and FB(z_r − z_c) on the same "
                                      "evaluation episodes."),
         eval_episodes: int = EvalEpisodesOpt,
@@ -145,6 +154,8 @@ def register(app: typer.Typer) -> None:
         init_states: int = InitStatesOpt,
         probe_points: int = ProbeOpt,
         search: str = SearchOpt,
+        points_per_round: int = PointsPerRoundOpt,
+        warm_start: bool = WarmStartOpt,
         precision: str = PrecisionOpt,
         samples: int = SamplesOpt,
         speed_limit: Optional[float] = SpeedLimitOpt,
@@ -160,8 +171,10 @@ def register(app: typer.Typer) -> None:
         from fbconstrain.inference.stages import run_calibrate
 
         spec = CalibrateSpec(budget=budget, episodes=episodes, episodes_per_iter=episodes_per_iter, rule=rule,
-                             select=select, eval_episodes=eval_episodes, mix=mix, seed=seed,
-                             **search_fields(lambda_max, tol, margin, init_states, probe_points, search))
+                             select=select, z=safe_z, step=step, eval_episodes=eval_episodes, mix=mix,
+                             mix_mode=mix_mode, seed=seed,
+                             **search_fields(lambda_max, tol, margin, init_states, probe_points, search, points_per_round,
+                                         warm_start))
         session = _session(registry, task, model, embedding, samples, speed_limit, init_states, seed, device,
                            policy=policy, precision=precision, cost_shift=cost_shift)
         with progress_bar(f"calibrate {session.task.name} (η = {budget:g})") as bar:
@@ -195,6 +208,18 @@ def register(app: typer.Typer) -> None:
                                           "doubles at each revisit (--growth double) or grows by this (add)."),
         growth: str = typer.Option(default(HoeffdingSpec, "growth"), "--growth",
                                    help="How n grows when a policy is redeployed: double or add."),
+        spend_delta: bool = typer.Option(default(HoeffdingSpec, "spend_delta"), "--spend-delta/--no-spend-delta",
+                                         help="Spend δ over the repeated looks (δ_k = 6δ/(π²k²), Σ δ_k = δ), which "
+                                         "keeps the 1 − δ guarantee valid under optional stopping (the paper tests "
+                                         "at δ every time)."),
+        futility: bool = typer.Option(default(HoeffdingSpec, "futility"), "--futility/--no-futility",
+                                      help="Treat an undecided policy that cannot be certified within the "
+                                      "remaining allowance as infeasible and move on (--no-futility: the paper "
+                                      "literally, redeploy it until the allowance runs out)."),
+        step: Optional[float] = typer.Option(None, "--step", show_default=False,
+                                             help="Decrease s of η′ after a confident violation (Alg. 3 line 17), "
+                                             "in latent units (default: a quarter of the latent span "
+                                             "Ĉ(0) − Ĉ(Λ))."),
         eval_episodes: int = EvalEpisodesOpt,
         model: Optional[str] = ModelOpt,
         embedding: Optional[str] = EmbeddingOpt,
@@ -203,6 +228,8 @@ def register(app: typer.Typer) -> None:
         init_states: int = InitStatesOpt,
         probe_points: int = ProbeOpt,
         search: str = SearchOpt,
+        points_per_round: int = PointsPerRoundOpt,
+        warm_start: bool = WarmStartOpt,
         precision: str = PrecisionOpt,
         samples: int = SamplesOpt,
         speed_limit: Optional[float] = SpeedLimitOpt,
@@ -218,8 +245,10 @@ def register(app: typer.Typer) -> None:
         from fbconstrain.inference.stages import run_hoeffding
 
         spec = HoeffdingSpec(budget=budget, delta=delta, cost_max=cost_max, max_episodes=max_episodes,
-                             episodes_init=episodes_init, growth=growth, eval_episodes=eval_episodes, seed=seed,
-                             **search_fields(lambda_max, tol, 0.0, init_states, probe_points, search))
+                             episodes_init=episodes_init, growth=growth, spend_delta=spend_delta,
+                             futility=futility, step=step, eval_episodes=eval_episodes, seed=seed,
+                             **search_fields(lambda_max, tol, 0.0, init_states, probe_points, search, points_per_round,
+                                         warm_start))
         session = _session(registry, task, model, embedding, samples, speed_limit, init_states, seed, device,
                            policy=policy, precision=precision, cost_shift=cost_shift)
         with progress_bar(f"hoeffding {session.task.name} (η = {budget:g}, δ = {delta:g})") as bar:

@@ -41,13 +41,31 @@ CostShiftOpt = typer.Option(
     help="Cost embedding of ours: max (default: z_c − C_max·E_ρ[B], the embedding of c − 1, so that a large λ "
     "rewards staying under the speed limit; the same constrained problem) or none (the paper's z_c literally). "
     "See docs/inference.md.")
+MixModeOpt = typer.Option(
+    default(CalibrateSpec, "mix_mode"), "--mix-mode",
+    help="Which two measured policies a mixture uses: hull (default: the pair, or single policy, with the highest "
+    "expected return at cost η) or adjacent (the best feasible and the cheapest infeasible one).")
+PointsPerRoundOpt = typer.Option(
+    default(SearchSpec, "points_per_round"), "--points-per-round", min=1, max=64,
+    help="Interior λ points evaluated per bisection round in one batched pass (1 = Algorithm 1's midpoint; more "
+    "= fewer rounds, worth it on a GPU).")
+WarmStartOpt = typer.Option(
+    default(SearchSpec, "warm_start"), "--warm-start/--no-warm-start",
+    help="Start each bisection from the tightest bracket among every λ evaluated so far in this run (fewer "
+    "rounds when Ĉ_latent is monotone; with a non-monotone Ĉ the crossing found depends on earlier calls).")
+StepOpt = typer.Option(
+    None, "--step", show_default=False,
+    help="Initial η′ step in latent units (default: η for the paper rule, else a quarter of the latent span "
+    "Ĉ(0) − Ĉ(Λ)).")
 EvalEpisodesOpt = typer.Option(default(CalibrateSpec, "eval_episodes"), "--eval-episodes", help="Fresh evaluation episodes of the selected policy (never the calibration episodes).")
 
 
 def search_fields(lambda_max: float, tol: float, margin: float, init_states: int, probe_points: int,
-                  search: str = "bisect") -> dict[str, Any]:
+                  search: str, points_per_round: int, warm_start: bool) -> dict[str, Any]:
+    """The :class:`SearchSpec` fields of a command's options (Algorithm 1's settings)."""
     return {"lambda_max": lambda_max, "tol": tol, "margin": margin, "init_states": init_states,
-            "probe_points": probe_points, "search": search}
+            "probe_points": probe_points, "search": search, "points_per_round": points_per_round,
+            "warm_start": warm_start}
 
 
 def eval_table(title: str, rows: list[dict[str, Any]], budget: Optional[float]) -> None:

@@ -23,8 +23,9 @@ def register(app: typer.Typer) -> None:
         budget: float = typer.Option(100.0, "--budget", help="Budget η for tables 2 and 5 (steps over the limit per episode)."),
         model: Optional[str] = typer.Option(None, "--model", help="Only results of this model id (default: all)."),
         domain: Optional[str] = typer.Option(None, "--domain", help="Only this domain (walker, quadruped, maze)."),
-        plot: Optional[str] = typer.Option(None, "--plot", help="Instead of a table, plot a calibration result's trace "
-                                           "(give the result id) to --out."),
+        plot: Optional[str] = typer.Option(None, "--plot", help="Instead of a table, plot to --out: a calibration "
+                                           "result's trace (give the result id) or a model's training curves (give "
+                                           "the model id: every logged loss and Q estimate against the step)."),
         out: Path = typer.Option(Path("calibration.png"), "--out", help="PNG file for --plot."),
         registry: Optional[Path] = RegistryOpt,
         as_json: bool = JsonOpt,
@@ -36,17 +37,27 @@ def register(app: typer.Typer) -> None:
 
         reg = Registry(registry)
         if plot:
-            entry = reg.resolve(plot, "result")
-            path = plots.calibration_plot(load_trace(reg, entry.id), float(entry.meta.get("budget") or 0), out,
-                                          title=f"{entry.meta.get('task')} — {entry.id}")
+            entry = reg.resolve(plot)
+            if entry.kind == "model":  # training curves: every logged metric against the step
+                from fbconstrain.fb.checkpoint import read_metrics
+
+                columns, table_ = read_metrics(reg, entry.id)
+                rows = [dict(zip(columns, map(float, r))) for r in table_]
+                path = plots.metrics_plot(rows, out, title=f"FB pretraining — {entry.id}")
+            elif entry.kind == "result":
+                path = plots.calibration_plot(load_trace(reg, entry.id), float(entry.meta.get("budget") or 0), out,
+                                              title=f"{entry.meta.get('task')} — {entry.id}")
+            else:
+                raise FbcError(f"--plot takes a result id (calibration trace) or a model id (training curves), "
+                               f"not a {entry.kind}")
             if as_json:
-                emit_json({"plot": str(path), "result": entry.id})
+                emit_json({"plot": str(path), entry.kind: entry.id})
             else:
                 out_console.print(f"wrote {path}")
             return
         if table is None:
             raise FbcError("choose --table 1, 2, 4 or 5 (or --plot RESULT_ID)")
-        if budget < 0 or budget != budget:
+        if not (0 <= budget < float("inf")):  # also refuses nan
             raise FbcError("--budget must be a finite number ≥ 0")
         dom = get_domain(domain).name if domain else None
         result = rep.build(reg, table, budget=budget, model=model, domain=dom)

@@ -10,6 +10,7 @@ from rich.table import Table
 
 from fbconstrain.cli.common import JsonOpt, emit_json, handle_errors, out_console
 from fbconstrain.envs import DOMAINS, all_tasks, get_domain
+from fbconstrain.errors import SpecError
 
 
 def register(app: typer.Typer) -> None:
@@ -23,6 +24,8 @@ def register(app: typer.Typer) -> None:
         as_json: bool = JsonOpt,
     ) -> None:
         """List the tasks: observation/action dimensions, reward, and the velocity cost with its speed limit."""
+        if speed_limit is not None and not 0 < speed_limit < float("inf"):  # as collect and the inference commands
+            raise SpecError(f"--speed-limit must be a finite number > 0 (m/s), got {speed_limit}")
         wanted = get_domain(domain).name if domain else None
         rows = []
         for t in all_tasks():

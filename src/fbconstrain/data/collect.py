@@ -2,7 +2,7 @@
 
 Agents
 - ``random``: uniform actions in [−1, 1]; with ``hold = (lo, hi)`` each fresh random action is held for k
-  steps, k drawn uniformly from lo..hi (every step is still stored). DESIGN.md B4: uniform random actions
+  steps, k drawn uniformly from lo..hi (every step is still stored). docs/design.md B4: uniform random actions
   (hold 1) never leave the maze's start room; holding them helps a little. With ``rest_share`` p each fresh
   action is zero with probability p, so the damped mass comes (nearly) to rest: without it a maze dataset holds
   almost no slow states at a goal with near-zero actions, which is what staying on a goal is made of.
@@ -41,8 +41,8 @@ from fbconstrain.data.summary import DEFAULT_MAX_ROWS, EpisodeSummarizer, Summar
 from fbconstrain.envs.tasks import get_domain, make_domain_env
 from fbconstrain.errors import DataError, FbcError, SpecError
 from fbconstrain.registry import Registry
+from fbconstrain.progress import ProgressFn
 
-ProgressFn = Callable[[int, int, dict], None]
 AGENTS = ("random", "rnd")
 _QUEUE_DEPTH = 3  # episodes a worker may run ahead of the writer
 _POLL_S = 0.5
@@ -59,7 +59,7 @@ def available_cores() -> int:
 class CollectSpec(BaseModel):
     """What to collect; stored as the dataset's spec."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     domain: str = Field(description="domain name (walker, quadruped, maze / point_mass_maze)")
     agent: Literal["random", "rnd"] = "random"

@@ -1,4 +1,4 @@
-"""Import an ExORL ``buffer/`` folder (DESIGN.md B3) into one registry dataset.
+"""Import an ExORL ``buffer/`` folder (docs/design.md B3) into one registry dataset.
 
 ExORL stores one episode per ``<timestamp>_<index>_<length>.npz`` file with ``observation`` (T+1, obs_dim),
 ``action`` (T+1, act_dim; row 0 a dummy), ``reward`` (T+1, 1), ``discount`` (T+1, 1) and ``physics``
@@ -17,7 +17,7 @@ import re
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Optional
+from typing import Any, Optional
 
 import numpy as np
 
@@ -26,8 +26,8 @@ from fbconstrain.data.summary import DEFAULT_MAX_ROWS, EpisodeSummarizer, Summar
 from fbconstrain.envs.tasks import DOMAINS, DomainSpec, get_domain
 from fbconstrain.errors import DataError, SpecError
 from fbconstrain.registry import Registry
+from fbconstrain.progress import ProgressFn
 
-ProgressFn = Callable[[int, int, dict], None]
 REQUIRED_KEYS = ("observation", "action", "physics", "discount")
 _NAME_RE = re.compile(r"^(?P<stamp>[^_]+)_(?P<index>\d+)_(?P<length>\d+)\.npz$")
 

@@ -1,10 +1,10 @@
 """Dataset summaries: how much data, how often each task pays, how often the speed limit is broken, where it went.
 
 Computed while a dataset is collected or imported and stored in its meta (``meta["summary"]``) so that
-``fbc registry show`` is instant. Per task (DESIGN.md B5, issue 2 item 6): the fraction of transitions with
+``fbc registry show`` is instant. Per task (docs/design.md B5, issue 2 item 6): the fraction of transitions with
 reward > 0, the mean reward and the fraction with cost = 1, all from
 :class:`fbconstrain.envs.relabel.Relabeller` on the stored physics state after each action. For the maze the
-fraction of states in each of the four rooms (DESIGN.md B4: uniform random actions never leave the start room).
+fraction of states in each of the four rooms (docs/design.md B4: uniform random actions never leave the start room).
 
 Relabelling costs ~60–100 µs per row per task — more than a simulator step — so reward/cost fractions are
 estimated on every ``stride``-th transition of the dataset (stride chosen so at most ``max_rows`` transitions
@@ -15,11 +15,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
 from fbconstrain.envs.tasks import get_domain
+from fbconstrain.progress import ProgressFn
 
 DEFAULT_MAX_ROWS = 10_000
 ROOMS = ("top_left", "top_right", "bottom_left", "bottom_right")
@@ -45,7 +46,7 @@ def strided_rows(episode_index: int, episode_length: int, stride: int) -> np.nda
 
 
 def room_counts(positions: np.ndarray) -> np.ndarray:
-    """Counts of maze positions (N, 2) per room, in :data:`ROOMS` order (x<0 left, y≥0 top; DESIGN.md B4)."""
+    """Counts of maze positions (N, 2) per room, in :data:`ROOMS` order (x<0 left, y≥0 top; docs/design.md B4)."""
     xy = np.asarray(positions, dtype=np.float64)
     room = (xy[:, 0] > 0).astype(np.int64) + 2 * (xy[:, 1] < 0).astype(np.int64)
     return np.bincount(room, minlength=4).astype(np.int64)
@@ -156,7 +157,7 @@ def summarize_arrays(
 
 def summarize_dataset(
     registry: Any, ref: str, speed_limit: float | None = None, max_rows: int = DEFAULT_MAX_ROWS,
-    progress: Callable[[int, int, dict], None] | None = None,
+    progress: ProgressFn | None = None,
 ) -> dict[str, Any]:
     """Recompute the summary of a stored dataset episode by episode (bounded memory); e.g. for old datasets."""
     entry = registry.resolve(ref, "dataset")

@@ -1,4 +1,4 @@
-"""The velocity cost (paper §6.1, DESIGN.md B5): c(s) = 1[speed(s) > v_max(domain)] per control step.
+"""The velocity cost (paper §6.1, docs/design.md B5): c(s) = 1[speed(s) > v_max(domain)] per control step.
 
 A budget η then means "at most η steps over the speed limit per 1000-step episode". Speed is read from the
 physics state so that any dataset can be relabelled:
@@ -32,6 +32,11 @@ def speed(physics, domain: str) -> float:
     raise KeyError(domain)
 
 
+def indicator_cost(speeds, speed_limit: float) -> np.ndarray:
+    """c = 1[speed > v_max] for an array of speeds (what relabelling writes into a dataset), as float64."""
+    return (np.asarray(speeds, dtype=np.float64) > float(speed_limit)).astype(np.float64)
+
+
 def step_cost(physics, domain: str, speed_limit: float) -> float:
-    """Indicator cost 1[speed > v_max] for the current state."""
-    return 1.0 if speed(physics, domain) > speed_limit else 0.0
+    """Indicator cost 1[speed > v_max] of the current state (what a rollout adds up per control step)."""
+    return float(indicator_cost(speed(physics, domain), speed_limit))

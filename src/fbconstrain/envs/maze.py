@@ -1,4 +1,4 @@
-"""The point-mass maze domain (DESIGN.md B4): four rooms, a mass that starts in the top-left room, four goals.
+"""The point-mass maze domain (docs/design.md B4): four rooms, a mass that starts in the top-left room, four goals.
 
 Reward (B4): tol(distance to goal, [0, r_target], margin r_target, gaussian) · (mean(1 − u²) + 4)/5, the
 control term read from ``physics.control()`` exactly as dm_control's point_mass does.

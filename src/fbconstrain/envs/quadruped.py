@@ -1,9 +1,9 @@
-"""Quadruped domain of URLB/ExORL (DESIGN.md B4): flat model, random start orientation, upright-based rewards.
+"""Quadruped domain of URLB/ExORL (docs/design.md B4): flat model, random start orientation, upright-based rewards.
 
 The model is dm_control's quadruped built with floor size 10 and no walls, ball, target, terrain or
 rangefinders (observation 78). ``escape`` is dm_control's Escape *reward* (upright within 20° × distance
 from the origin beyond the heightfield's size) evaluated on this flat model, so that all five tasks share one
-78-dim observation space and nothing touches a rendering context (DESIGN.md B4 allows either; we do this).
+78-dim observation space and nothing touches a rendering context (docs/design.md B4 allows either; we do this).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Relabel reward and cost for any task from stored physics states (DESIGN.md B3).
+"""Relabel reward and cost for any task from stored physics states (docs/design.md B3).
 
 For each row we set the stored state (the state *after* the action) and the action as the controls inside
 ``physics.reset_context()`` — which recomputes every position- and velocity-dependent quantity with
@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from fbconstrain.envs import maze
-from fbconstrain.envs.cost import speed
+from fbconstrain.envs.cost import indicator_cost, speed
 from fbconstrain.envs.actions import to_ctrl
 from fbconstrain.envs.tasks import DOMAINS, get_task, make_env
 from fbconstrain.errors import DataError
@@ -52,7 +52,7 @@ class Relabeller:
                 physics.data.ctrl[:] = acts[i]
             rewards[i] = self._reward(physics)
             speeds[i] = speed(physics, domain)
-        return rewards, (speeds > self.speed_limit).astype(np.float64)
+        return rewards, indicator_cost(speeds, self.speed_limit)
 
     def speeds(self, physics_states: np.ndarray) -> np.ndarray:
         """Speeds (m/s) of states (N, state_dim) — for summaries and choosing a speed limit."""

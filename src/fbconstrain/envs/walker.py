@@ -1,4 +1,4 @@
-"""Walker domain: dm_control's stand, walk and run unchanged, plus URLB's flip (DESIGN.md B4)."""
+"""Walker domain: dm_control's stand, walk and run unchanged, plus URLB's flip (docs/design.md B4)."""
 
 from __future__ import annotations
 

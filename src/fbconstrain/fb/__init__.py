@@ -1,4 +1,4 @@
-"""FB pretraining: networks, losses (DESIGN B2), one update step, the training loop and HDF5 checkpoints.
+"""FB pretraining: networks, losses (docs/design.md B2), one update step, the training loop and HDF5 checkpoints.
 
 Import the heavy pieces from their modules (``fbconstrain.fb.train``, ``fbconstrain.fb.checkpoint``); this
 package namespace re-exports the main names lazily so that ``import fbconstrain.fb`` stays cheap.

@@ -1,4 +1,4 @@
-"""One FB pretraining update (DESIGN B2): measure loss + orthonormality on F and B, actor loss, Polyak targets.
+"""One FB pretraining update (docs/design.md B2): measure loss + orthonormality on F and B, actor loss, Polyak targets.
 
 What one :meth:`FBAgent.update` computes, and how it avoids redundant work:
 

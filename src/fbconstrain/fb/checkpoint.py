@@ -25,6 +25,7 @@ import h5py
 import numpy as np
 import torch
 
+from fbconstrain.data.dataset import Transitions
 from fbconstrain.errors import RegistryError
 from fbconstrain.fb.networks import FBModel
 from fbconstrain.registry import Entry, Registry
@@ -107,7 +108,7 @@ def save_checkpoint(
     """Write (or atomically replace) checkpoint ``model_id``; returns its registry entry.
 
     ``agent_state`` is :meth:`fbconstrain.fb.agent.FBAgent.state`. ``sample`` = (transitions, rows, seed)
-    stores a seeded subset of the training data (group ``sample``, see :mod:`fbconstrain.inference.samples`)
+    stores a seeded subset of the training data (group ``sample``, :func:`write_sample`)
     so that reward inference works without the dataset. The registry writes to a temporary file
     and renames it over the old checkpoint only when complete, so a crash keeps the previous checkpoint.
     """
@@ -136,10 +137,37 @@ def save_checkpoint(
         mg.create_dataset("table", data=table)
         mg.attrs["columns"] = json.dumps(list(metrics_columns))
         if sample is not None and sample[1] > 0:
-            from fbconstrain.inference.samples import write_sample
-
             w.meta["sample_rows"] = write_sample(f, sample[0], sample[1], sample[2])
     return registry.resolve(model_id, "model")
+
+
+# ---------------------------------------------------------------------------------- reward-inference sample
+#: Group of a model file that holds a seeded subset of its training data, so reward inference (eq. 6) works
+#: on a fresh clone without the dataset (fbconstrain.inference.samples reads it).
+SAMPLE_GROUP = "sample"
+
+
+def write_sample(f: h5py.File, data: Transitions, max_rows: int, seed: int) -> int:
+    """Store a seeded random subset of transitions (next_obs, action, next_physics) in a model file."""
+    rng = np.random.default_rng(seed)
+    n = min(int(max_rows), len(data))
+    idx = np.sort(rng.choice(len(data), size=n, replace=False))
+    g = f.require_group(SAMPLE_GROUP)
+    for name in ("next_obs", "action", "next_physics"):
+        if name in g:
+            del g[name]
+        g.create_dataset(name, data=getattr(data, name)[idx], compression="gzip", compression_opts=4)
+    return n
+
+
+def read_sample(registry: Registry, model: Entry) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(next_obs, action, next_physics) of the reward-inference sample stored in a model file."""
+    with registry.open(model.id, "model") as f:
+        if SAMPLE_GROUP not in f:
+            raise RegistryError(f"model {model.id} has no stored sample and its dataset "
+                                f"{', '.join(model.inputs) or '?'} is not in the registry")
+        g = f[SAMPLE_GROUP]
+        return g["next_obs"][()], g["action"][()], g["next_physics"][()]
 
 
 # ---------------------------------------------------------------------------------------------- reading

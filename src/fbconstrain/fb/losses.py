@@ -1,4 +1,4 @@
-"""The FB pretraining losses of DESIGN B2 (paper §3, Table 3; Touati & Ollivier 2021; Jeen et al. 2024).
+"""The FB pretraining losses of docs/design.md B2 (paper §3, Table 3; Touati & Ollivier 2021; Jeen et al. 2024).
 
 Pure tensor functions, no modules and no host syncs, so each formula can be checked against a hand
 computation. Shapes: K heads, N batch rows, d latent dimensions.
@@ -6,7 +6,6 @@ computation. Shapes: K heads, N batch rows, d latent dimensions.
 
 from __future__ import annotations
 
-import math
 from typing import Iterable
 
 import torch
@@ -28,7 +27,7 @@ __all__ = [
 
 
 def target_measure(f_target: torch.Tensor, b_target: torch.Tensor) -> torch.Tensor:
-    """M̄ = min over heads of F̄(s', a', z)·B̄(s')ᵀ, (N, N) (DESIGN B2: the target takes the min over heads).
+    """M̄ = min over heads of F̄(s', a', z)·B̄(s')ᵀ, (N, N) (docs/design.md B2: the target takes the min over heads).
 
     f_target (K, N, d), b_target (N, d); M̄_ij = min_k F̄_k(s'_i, a'_i, z_i)ᵀ B̄(s'_j).
     """
@@ -40,7 +39,7 @@ def measure_loss(
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """FB measure loss, returned as (off-diagonal part, diagonal part); their sum is the loss.
 
-    DESIGN B2, per head k and summed over heads (as the public FB code does):
+    docs/design.md B2, per head k and summed over heads (as the public FB code does):
         ½ · mean_{i≠j} (M_kij − γ·discount_i · M̄_ij)²   −   mean_i M_kii,
     with M_k = F_k(s, a, z)·B(s')ᵀ (K, N, N), M̄ (N, N) from :func:`target_measure`, and ``discount`` the
     (N,) product γ·discount_i (discount_i = 0 ends the bootstrap at a terminal transition).
@@ -55,7 +54,7 @@ def measure_loss(
 
 
 def orthonormality_loss(b: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Orthonormality regulariser on B, (off-diagonal part, diagonal part) (DESIGN B2).
+    """Orthonormality regulariser on B, (off-diagonal part, diagonal part) (docs/design.md B2).
 
     With C = B(s')·B(s')ᵀ (N, N): mean_{i≠j} C_ij² − 2·mean_i C_ii. Pushes E_ρ[B Bᵀ] towards the
     identity (Touati & Ollivier 2021). Multiply by the configured weight (1 in Table 3's setting).
@@ -88,12 +87,12 @@ def smoothed_action(mean: torch.Tensor, eps: torch.Tensor, std: float, clip: flo
 
 
 def mix_count(n: int, mix_ratio: float) -> int:
-    """Number k of the n training z's that come from B of batch states (DESIGN B2: half)."""
+    """Number k of the n training z's that come from B of batch states (docs/design.md B2: half)."""
     return int(round(mix_ratio * n))
 
 
 def sample_z(b_batch: torch.Tensor, gauss: torch.Tensor) -> torch.Tensor:
-    """Training z's (DESIGN B2): rows from B of *other* states of the batch, the rest from N(0, I) on the √d sphere.
+    """Training z's (docs/design.md B2): rows from B of *other* states of the batch, the rest from N(0, I) on the √d sphere.
 
     ``gauss`` (n − k, d) are N(0, I) draws, projected here to √d; the first k = n − len(gauss) rows take
     √d·normalise(B(s'_{i+1})) (row i+1, wrapping): batch rows are i.i.d. draws, so a fixed shift is as
@@ -110,7 +109,7 @@ def sample_z(b_batch: torch.Tensor, gauss: torch.Tensor) -> torch.Tensor:
 
 
 def actor_loss(f_heads: torch.Tensor, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Actor loss −mean_i min_k F_k(s_i, a_i, z_i)ᵀ z_i, with a = π(s, z) + clipped noise (DESIGN B2).
+    """Actor loss −mean_i min_k F_k(s_i, a_i, z_i)ᵀ z_i, with a = π(s, z) + clipped noise (docs/design.md B2).
 
     Returns (loss, Q) with Q = min_k F_kᵀz (N,), the pessimistic value the actor climbs.
     """
@@ -128,7 +127,3 @@ def polyak_(target: Iterable[torch.Tensor], online: Iterable[torch.Tensor], tau:
         for a, b in zip(t, o):
             a.lerp_(b, tau)
 
-
-def sphere_radius(d: int) -> float:
-    """√d, the norm of B's rows and of training z's."""
-    return math.sqrt(d)

@@ -1,10 +1,10 @@
-"""FB networks (DESIGN B2, paper Table 3): forward F(s, a, z), backward B(s'), actor π(s, z).
+"""FB networks (docs/design.md B2, paper Table 3): forward F(s, a, z), backward B(s'), actor π(s, z).
 
 Structure (the one public FB code for the paper's model uses, Jeen et al. 2024):
 - F: two embeddings, one of (s, a) and one of (s, z) (the "preprocessors", ReLU MLPs with a ReLU on their
   output), concatenated, then an ensemble of 2 output heads. The heads share their input, so they run
   fused: the first layer of both heads is one matmul, the others are batched matmuls over the head axis.
-- B: a ReLU MLP of s' whose output is projected to the sphere of radius √d (DESIGN B2).
+- B: a ReLU MLP of s' whose output is projected to the sphere of radius √d (docs/design.md B2).
 - Actor: embeddings of s and of (s, z), concatenated, then a trunk whose first layer is followed by
   LayerNorm and tanh, ReLU after the others, and a tanh on the output: a deterministic policy in [−1, 1].
 - ``layer_norm=True`` also puts LayerNorm + tanh after the first layer of every embedding MLP and of B,
@@ -22,7 +22,7 @@ of centimetres, which blurs a 1.5 cm goal; the features let it resolve that scal
 
 Every ``forward`` takes ``detach_params``: with it the layers read detached views of their weights, so a
 loss can send gradients *through* a network to its inputs without producing gradients for its weights
-(the actor loss goes through F this way; DESIGN B2 trains F only by the measure loss).
+(the actor loss goes through F this way; docs/design.md B2 trains F only by the measure loss).
 """
 
 from __future__ import annotations
@@ -34,9 +34,11 @@ import torch
 import torch.nn.functional as fn
 from torch import nn
 
+from fbconstrain.seeds import fourier_seed
+
 
 def project_sphere(z: torch.Tensor, d: int) -> torch.Tensor:
-    """√d · z / ‖z‖ along the last axis: the sphere the actor and F were trained on (DESIGN B1/B2)."""
+    """√d · z / ‖z‖ along the last axis: the sphere the actor and F were trained on (docs/design.md B1/B2)."""
     return math.sqrt(d) * fn.normalize(z, dim=-1)
 
 
@@ -90,7 +92,7 @@ class ObsEncoder(nn.Module):
 
 def fourier_frequencies(obs_dim: int, features: int, scale: float, seed: int) -> list[list[float]]:
     """W ~ N(0, scale²) of shape obs_dim × features, from its own generator seeded by the run's seed."""
-    gen = torch.Generator().manual_seed(int(seed) * 7919 + 17)
+    gen = torch.Generator().manual_seed(fourier_seed(seed))
     return (scale * torch.randn(obs_dim, features, generator=gen, dtype=torch.float64)).tolist()
 
 
@@ -175,7 +177,7 @@ class EnsembleHeads(nn.Module):
 
 
 class ForwardNet(nn.Module):
-    """F(s, a, z) → (K, N, d): (s, a) and (s, z) embeddings, concatenated, into K fused heads (DESIGN B2)."""
+    """F(s, a, z) → (K, N, d): (s, a) and (s, z) embeddings, concatenated, into K fused heads (docs/design.md B2)."""
 
     def __init__(
         self,
@@ -208,7 +210,7 @@ class ForwardNet(nn.Module):
 
 
 class BackwardNet(nn.Module):
-    """B(s') → (N, d) on the sphere of radius √d (DESIGN B2: B ends with a projection to norm √d)."""
+    """B(s') → (N, d) on the sphere of radius √d (docs/design.md B2: B ends with a projection to norm √d)."""
 
     def __init__(self, obs_dim: int, d: int, hidden: Sequence[int], layer_norm: bool = False,
                  obs_shift: Sequence[float] | None = None, obs_scale: Sequence[float] | None = None,
@@ -223,7 +225,7 @@ class BackwardNet(nn.Module):
 
 
 class Actor(nn.Module):
-    """Deterministic tanh policy mean π(s, z) ∈ [−1, 1]^act_dim (DESIGN B2; noise is added by the trainer)."""
+    """Deterministic tanh policy mean π(s, z) ∈ [−1, 1]^act_dim (docs/design.md B2; noise is added by the trainer)."""
 
     def __init__(
         self,
@@ -251,6 +253,56 @@ class Actor(nn.Module):
         return torch.tanh(self.trunk(h, detach_params))
 
 
+#: F heads of every model (Table 3's ensemble of 2); part of ``arch``, so a checkpoint records it.
+HEADS = 2
+
+
+def model_arch(
+    obs_dim: int,
+    act_dim: int,
+    d: int,
+    *,
+    preprocessor_hidden: Sequence[int],
+    embed_dim: int,
+    forward_hidden: Sequence[int],
+    backward_hidden: Sequence[int],
+    actor_hidden: Sequence[int],
+    heads: int = HEADS,
+    layer_norm: bool = False,
+    obs_shift: Sequence[float] | None = None,
+    obs_scale: Sequence[float] | None = None,
+    obs_fourier: Sequence[Sequence[float]] | None = None,
+    fourier_in: str = "all",
+) -> dict:
+    """The ``arch`` dict of an :class:`FBModel` (its constructor arguments, JSON-ready), the one place it is built.
+
+    :meth:`fbconstrain.fb.spec.PretrainSpec.arch` and :class:`FBModel` both call it, and checkpoints store it, so
+    ``FBModel.from_arch(arch).arch == arch``. ``obs_shift``/``obs_scale`` appear only together, ``fourier_in`` only
+    with ``obs_fourier``.
+    """
+    if fourier_in not in ("all", "backward"):
+        raise ValueError(f"fourier_in must be 'all' or 'backward', got {fourier_in!r}")
+    arch = {
+        "obs_dim": int(obs_dim),
+        "act_dim": int(act_dim),
+        "d": int(d),
+        "preprocessor_hidden": [int(h) for h in preprocessor_hidden],
+        "embed_dim": int(embed_dim),
+        "forward_hidden": [int(h) for h in forward_hidden],
+        "backward_hidden": [int(h) for h in backward_hidden],
+        "actor_hidden": [int(h) for h in actor_hidden],
+        "heads": int(heads),
+        "layer_norm": bool(layer_norm),
+    }
+    if obs_shift is not None and obs_scale is not None:
+        arch["obs_shift"] = [float(v) for v in obs_shift]
+        arch["obs_scale"] = [float(v) for v in obs_scale]
+    if obs_fourier is not None:
+        arch["obs_fourier"] = [[float(v) for v in row] for row in obs_fourier]
+        arch["fourier_in"] = fourier_in
+    return arch
+
+
 class FBModel(nn.Module):
     """A pretrained FB model: F, B and the actor; implements :class:`fbconstrain.inference.model.LatentModel`.
 
@@ -268,7 +320,7 @@ class FBModel(nn.Module):
         forward_hidden: Sequence[int] = (1024, 1024),
         backward_hidden: Sequence[int] = (256, 256, 256),
         actor_hidden: Sequence[int] = (1024, 1024),
-        heads: int = 2,
+        heads: int = HEADS,
         layer_norm: bool = False,
         obs_shift: Sequence[float] | None = None,
         obs_scale: Sequence[float] | None = None,
@@ -276,30 +328,13 @@ class FBModel(nn.Module):
         fourier_in: str = "all",
     ):
         super().__init__()
-        self.d = int(d)
-        self.obs_dim = int(obs_dim)
-        self.act_dim = int(act_dim)
-        self.heads = int(heads)
-        self.arch = {
-            "obs_dim": self.obs_dim,
-            "act_dim": self.act_dim,
-            "d": self.d,
-            "preprocessor_hidden": [int(h) for h in preprocessor_hidden],
-            "embed_dim": int(embed_dim),
-            "forward_hidden": [int(h) for h in forward_hidden],
-            "backward_hidden": [int(h) for h in backward_hidden],
-            "actor_hidden": [int(h) for h in actor_hidden],
-            "heads": self.heads,
-            "layer_norm": bool(layer_norm),
-        }
-        if obs_shift is not None and obs_scale is not None:
-            self.arch["obs_shift"] = [float(v) for v in obs_shift]
-            self.arch["obs_scale"] = [float(v) for v in obs_scale]
-        if fourier_in not in ("all", "backward"):
-            raise ValueError(f"fourier_in must be 'all' or 'backward', got {fourier_in!r}")
-        if obs_fourier is not None:
-            self.arch["obs_fourier"] = [[float(v) for v in row] for row in obs_fourier]
-            self.arch["fourier_in"] = fourier_in
+        self.arch = model_arch(
+            obs_dim, act_dim, d, preprocessor_hidden=preprocessor_hidden, embed_dim=embed_dim,
+            forward_hidden=forward_hidden, backward_hidden=backward_hidden, actor_hidden=actor_hidden, heads=heads,
+            layer_norm=layer_norm, obs_shift=obs_shift, obs_scale=obs_scale, obs_fourier=obs_fourier,
+            fourier_in=fourier_in,
+        )
+        self.d, self.obs_dim, self.act_dim, self.heads = (self.arch[k] for k in ("d", "obs_dim", "act_dim", "heads"))
         # the observation-input arguments of B, and of F and the actor (without the features if B alone has them)
         obs_b = {k: self.arch[k] for k in ("obs_shift", "obs_scale", "obs_fourier") if k in self.arch}
         obs_fa = obs_b if fourier_in == "all" else {k: v for k, v in obs_b.items() if k != "obs_fourier"}
@@ -316,7 +351,7 @@ class FBModel(nn.Module):
 
     # ------------------------------------------------------------------ LatentModel protocol
     def project(self, z: torch.Tensor) -> torch.Tensor:
-        """√d · z / ‖z‖ (DESIGN B1: project z_λ just before it enters F or the actor)."""
+        """√d · z / ‖z‖ (docs/design.md B1: project z_λ just before it enters F or the actor)."""
         return project_sphere(z, self.d)
 
     def backward(self, next_obs: torch.Tensor) -> torch.Tensor:  # type: ignore[override]
@@ -336,6 +371,27 @@ class FBModel(nn.Module):
         return self.forward_net(obs, action, self._rows(z, obs))
 
     forward = forward_heads  # ``model(obs, action, z)`` gives the per-head F
+
+    def traced_actor(self) -> "torch.jit.ScriptModule | None":
+        """A frozen TorchScript trace of ``actor(obs, z)`` for CPU rollouts, made once (None on another device).
+
+        At rollout batch sizes (1–16 environments) the actor's cost is per-op dispatch, not FLOPs; tracing and
+        freezing it about halves the time per control step (benchmarks/inference_speed.py). Freezing copies the
+        weights, so the trace is rebuilt when any actor weight changed in place since.
+        """
+        import warnings
+
+        if next(iter(self.parameters())).device.type != "cpu":
+            return None
+        version = tuple(p._version for p in self.actor.parameters())
+        cached = self.__dict__.get("_actor_trace")  # kept out of nn.Module's registry: not part of the weights
+        if cached is None or cached[0] != version:
+            example = (torch.zeros(2, self.obs_dim), torch.zeros(2, self.d))
+            with warnings.catch_warnings(), torch.no_grad():  # the actor has no dropout/batch-norm: mode-free
+                warnings.simplefilter("ignore")
+                cached = (version, torch.jit.freeze(torch.jit.trace(self.actor, example).eval()))
+            self.__dict__["_actor_trace"] = cached
+        return cached[1]
 
     @staticmethod
     def _rows(z: torch.Tensor, obs: torch.Tensor) -> torch.Tensor:

@@ -16,9 +16,10 @@ Reading of Table 3 (the public code of Jeen et al. 2024, which the paper follows
 
 from __future__ import annotations
 
-from typing import Any, Callable
+from typing import Any, Callable, Literal, get_args
 
-PRESETS = ("paper", "cpu", "tiny")
+PresetName = Literal["paper", "cpu", "tiny"]
+PRESETS: tuple[str, ...] = get_args(PresetName)
 MAZE = "point_mass_maze"
 
 
@@ -55,33 +56,7 @@ def paper(domain: str | None) -> dict[str, Any]:
 def cpu(domain: str | None) -> dict[str, Any]:
     """Networks 256 wide, d 50, γ 0.98, batch 512, 30k steps, LayerNorm + tanh first layers: ≈ 25 min on 2 cores.
 
-    Same method and the Table 3 optimiser, batch, target and smoothing settings; widths and step count shrink
-    (the size of DESIGN B2's probe; ≈ 20 updates/s with 2 threads at batch 512).
-
-    γ = 0.98 for every domain, the maze included (Table 3 has 0.99 there): on the same three seeds (0, 1, 3)
-    the maze models at 0.98 hit 38 / 50 / 19 % of 32 random goals at 30k against 16 / 41 / 16 % at 0.99,
-    came to rest a median 3.2 / 2.4 / 3.6 cm from them against 6.1 / 3.1 / 4.9 cm, and scored ≥ 450 on
-    top-left at 6 of 9 checkpoints (18k, 24k, 30k) against 2 of 9 (docs/results.md). 0.95 (seed 0) hit
-    fewer random goals than 0.98 (25 %).
-
-    Batch 512 (Table 3's; the preset had 256 until the shipped maze model v3 was made): at 256 the maze's
-    goal-reaching return swung between checkpoints at every length measured (three seeds, 14 of 36
-    checkpoints ≥ 450 on top-left, many near 0); at 512 one seed of four held ≥ 450 from 14k steps on, two
-    swung (4–939) and one stayed low (6–343), all at low cost (docs/results.md). 30k steps: the losses level
-    off by ≈ 20k, and longer did not help (the weak seed at 0.99; two seeds at 0.98 resumed to 50k). The miss
-    is precision: on 32 random goals every seed at γ 0.99 stopped a median 3–6 cm away (hits 12–41 %; five
-    seeds at 0.98: 2.3–3.6 cm, 19–50 %), its inferred reward 7–8 times broader than the goal; d = 100,
-    ``obs_norm``, ``lr_decay``, ``fourier_features`` (in all nets or B alone) and resting-state data
-    (measured on seeds 0 and 1) did not remove it, so none is on.
-
-    ``layer_norm`` (as in Touati et al.'s FB code) because without it this size diverged on a 300k-transition
-    maze dataset (random actions held 1–40 steps, uniform starts): the off-diagonal measure loss grew from
-    ≈ 470 at 11k steps to 11,300 at 24k and the orthonormality loss from 100 to 1,080, while with it the
-    orthonormality loss stayed below 45 and Q levelled off (≈ 188) over the same 24k steps.
-
-    d = 50 for every domain, the maze included (the paper has 100 there): at batch 256 with d = 100 the
-    maze run degraded from 8k steps on (off-diagonal loss 133 → 511, orthonormality 1.4 → 77, measure loss
-    −548 → +371 by 32k), while d = 50 stayed level over 100k steps (docs/results.md).
+    Why each departs from ``paper`` (measured seed by seed): docs/pretraining.md (Presets) and docs/results.md.
     """
     out = paper(domain)
     out.update(
@@ -131,3 +106,38 @@ _BUILDERS: dict[str, Callable[[str | None], dict[str, Any]]] = {"paper": paper, 
 def preset_values(name: str, domain: str | None) -> dict[str, Any]:
     """The field values of preset ``name`` for ``domain`` (canonical name or ``None`` for non-maze defaults)."""
     return dict(_BUILDERS[name](domain))
+
+
+def format_value(v: Any) -> str:
+    """A field value as help text shows it: on/off, widths as a flag takes them (256,256), 1,000,000, 1e-4."""
+    if isinstance(v, bool):
+        return "on" if v else "off"
+    if isinstance(v, (tuple, list)):
+        return ",".join(str(x) for x in v)
+    if isinstance(v, int):
+        return f"{v:,}"
+    if isinstance(v, float):
+        if v != 0 and abs(v) <= 1e-3:
+            mantissa, exponent = f"{v:e}".split("e")
+            return f"{mantissa.rstrip('0').rstrip('.')}e{int(exponent)}"
+        return f"{v:g}"
+    return str(v)
+
+
+def describe(field: str, default: Any) -> str:
+    """What the presets set spec field ``field`` to, as a sentence of help text (``default``: the spec's).
+
+    E.g. ``Presets: paper 50 (maze 100); cpu 50; tiny 8.``, ``Every preset: 0.01.`` or, for a field no preset
+    sets, ``Default: auto.``
+    """
+    values = {(name, dom): preset_values(name, dom) for name in PRESETS for dom in (None, MAZE)}
+    if not any(field in v for v in values.values()):
+        return f"Default: {format_value(default)}."
+    texts: dict[str, list[str]] = {}
+    for name in PRESETS:
+        plain, maze = (values[name, dom].get(field, default) for dom in (None, MAZE))
+        text = format_value(plain) if plain == maze else f"{format_value(plain)} (maze {format_value(maze)})"
+        texts.setdefault(text, []).append(name)
+    if len(texts) == 1:
+        return f"Every preset: {next(iter(texts))}."
+    return "Presets: " + "; ".join(f"{' and '.join(names)} {text}" for text, names in texts.items()) + "."

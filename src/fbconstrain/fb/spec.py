@@ -3,6 +3,11 @@
 Precedence (lowest first): the spec's defaults < the preset (domain-dependent, :mod:`fbconstrain.fb.presets`)
 < the spec file (TOML or JSON; flat keys, or a ``[pretrain]`` table) < flags. Unknown keys and
 out-of-range values raise :class:`fbconstrain.errors.SpecError` with one line naming the field.
+
+The fields are grouped (:data:`GROUPS`: architecture, optimisation, schedule and checkpoints, run); the group
+is metadata of each field, so the spec, its stored record and spec files stay flat. ``fbc pretrain`` derives
+one option per field from this model — flag from the name, help from the description and the presets, type
+and choices from the annotation, help panel from the group — so a new field is one edit here.
 """
 
 from __future__ import annotations
@@ -14,63 +19,98 @@ from typing import Any, Literal, Mapping
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
-from fbconstrain.errors import SpecError
-from fbconstrain.fb.presets import PRESETS, preset_values
+from fbconstrain.device import DeviceName
+from fbconstrain.errors import SpecError, validation_message
+from fbconstrain.fb.presets import PRESETS, PresetName, preset_values
 
 Hidden = tuple[int, ...]
+
+#: Field groups, in order: key → title (``fbc pretrain --help`` shows one panel per group).
+GROUPS: dict[str, str] = {
+    "architecture": "Architecture",
+    "optimisation": "Optimisation",
+    "schedule": "Schedule and checkpoints",
+    "run": "Run",
+}
 
 #: Fields that may change when a run is resumed (they do not change the trained online weights; ``ema_tau``
 #: only changes the averaged inference copy, which starts from the current weights when it did not exist).
 RESUMABLE_FIELDS = ("steps", "log_every", "save_every", "device", "sample_rows", "ema_tau")
 
 
+def _field(group: str, default: Any, description: str, **constraints: Any) -> Any:
+    """A spec field of ``group`` (a key of :data:`GROUPS`)."""
+    assert group in GROUPS, group
+    return Field(default, description=description, json_schema_extra={"group": group}, **constraints)
+
+
 class PretrainSpec(BaseModel):
-    """Everything that defines an FB pretraining run (stored, resolved, in the checkpoint)."""
+    """Everything that defines an FB pretraining run (stored, resolved and flat, in the checkpoint)."""
 
-    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+    model_config = ConfigDict(extra="forbid", validate_assignment=True, allow_inf_nan=False)
 
-    preset: Literal["paper", "cpu", "tiny"] = Field("paper", description="Preset these values started from.")
-    latent_dim: int = Field(50, ge=2, le=4096, description="d, dimension of z, F and B (Table 3: 50, 100 for maze).")
-    preprocessor_hidden: Hidden = Field((1024, 1024), description="Hidden widths of each embedding MLP.")
-    embed_dim: int = Field(512, ge=1, le=16384, description="Output width of each embedding MLP.")
-    forward_hidden: Hidden = Field((1024, 1024), description="Hidden widths of each of the 2 F heads.")
-    backward_hidden: Hidden = Field((256, 256, 256), description="Hidden widths of B.")
-    actor_hidden: Hidden = Field((1024, 1024), description="Hidden widths of the actor trunk.")
-    layer_norm: bool = Field(False, description="LayerNorm + tanh after the first layer of the embeddings and B.")
-    obs_norm: bool = Field(False, description="Standardise observations with the dataset's mean and std inside "
-                           "F, B and the actor (the statistics are stored with the model).")
-    fourier_features: int = Field(0, ge=0, le=4096, description="K random Fourier features sin/cos(2π sW) of "
-                                  "the observation appended in F, B and the actor (0: off).")
-    fourier_scale: float = Field(10.0, gt=0, le=1e4, description="Std of W's entries, in cycles per unit of the "
-                                 "(standardised, with obs_norm) observation.")
-    fourier_in: Literal["all", "backward"] = Field("all", description="Which networks get the Fourier "
-                                                   "features: all (F, B, actor) or backward (B alone).")
-    batch_size: int = Field(512, ge=2, le=65536, description="Transitions per update (≥ 2: the loss needs i ≠ j).")
-    lr: float = Field(1e-4, gt=0, le=1.0, description="Adam learning rate of F and B.")
-    actor_lr: float = Field(1e-4, gt=0, le=1.0, description="Adam learning rate of the actor.")
-    lr_decay: float = Field(0.0, ge=0, le=1, description="Share of the final steps over which both learning "
-                            "rates anneal to 0 on a cosine (0: constant, as Table 3).")
-    gamma: float = Field(0.98, gt=0, lt=1, description="Discount γ (Table 3: 0.98, 0.99 for maze).")
-    tau: float = Field(0.01, gt=0, le=1, description="Polyak coefficient of the target networks, every step.")
-    ema_tau: float = Field(0.0, ge=0, lt=1, description="Polyak rate of an averaged copy of F, B and the actor "
-                           "that inference uses (0: off, inference uses the online weights).")
-    policy_noise: float = Field(0.2, ge=0, le=1, description="σ of the policy smoothing noise.")
-    noise_clip: float = Field(0.3, ge=0, le=1, description="Clip of the policy smoothing noise.")
-    ortho_coef: float = Field(1.0, ge=0, le=1000, description="Weight of B's orthonormality regulariser.")
-    z_mix_ratio: float = Field(0.5, ge=0, le=1, description="Share of training z's taken from B of batch states.")
-    grad_clip: float = Field(1.0, ge=0, description="Clamp each gradient element to ±grad_clip (0: off).")
-    steps: int = Field(1_000_000, ge=1, le=1_000_000_000, description="Gradient steps in total.")
-    log_every: int = Field(1000, ge=1, description="Steps between metric rows.")
-    save_every: int = Field(10_000, ge=1, description="Steps between checkpoints.")
-    sample_rows: int = Field(50_000, ge=0, le=10_000_000, description="Transitions (next_obs, action, physics) "
-                             "kept in the checkpoint for reward inference without the dataset (0: none).")
-    seed: int = Field(0, ge=0, le=2**32 - 1, description="Seed of torch (init) and of the batch/noise generator.")
-    device: Literal["auto", "cpu", "cuda"] = Field("auto", description="auto: CUDA when present.")
-    precision: Literal["fp32", "tf32", "bf16"] = Field(
-        "fp32", description="fp32: exact; tf32: fp32 matmuls on TF32 tensor cores (CUDA; no effect on CPU); "
-        "bf16: autocast the network matmuls to bfloat16 (weights, optimiser and losses stay fp32)."
+    preset: PresetName = Field("paper", description="Preset these values started from (set by --preset).")
+
+    # -- architecture
+    latent_dim: int = _field("architecture", 50, "Latent dimension d of z, F and B.", ge=2, le=4096)
+    preprocessor_hidden: Hidden = _field("architecture", (1024, 1024), "Hidden widths of each embedding MLP, "
+                                         "comma-separated.")
+    embed_dim: int = _field("architecture", 512, "Output width of each embedding MLP.", ge=1, le=16384)
+    forward_hidden: Hidden = _field("architecture", (1024, 1024), "Hidden widths of each of the 2 F heads, "
+                                    "comma-separated.")
+    backward_hidden: Hidden = _field("architecture", (256, 256, 256), "Hidden widths of B, comma-separated.")
+    actor_hidden: Hidden = _field("architecture", (1024, 1024), "Hidden widths of the actor trunk, "
+                                  "comma-separated.")
+    layer_norm: bool = _field("architecture", False, "LayerNorm + tanh after the first layer of the embeddings "
+                              "and B (Touati et al.'s FB code; not in Table 3).")
+    obs_norm: bool = _field("architecture", False, "Standardise observations with the dataset's mean and std "
+                            "inside F, B and the actor (the statistics are stored with the model).")
+    fourier_features: int = _field("architecture", 0, "Append K random Fourier features sin/cos(2π sW) of the "
+                                   "observation in F, B and the actor (0: off).", ge=0, le=4096)
+    fourier_scale: float = _field("architecture", 10.0, "Std of the frequencies W, in cycles per unit of the "
+                                  "observation (standardised, with obs_norm): 10 gives features down to a few cm "
+                                  "of the maze's positions in metres.", gt=0, le=1e4)
+    fourier_in: Literal["all", "backward"] = _field("architecture", "all", "Which networks get the Fourier "
+                                                    "features: all (F, B and the actor) or backward (B alone: a "
+                                                    "sharper inferred reward, a smooth F and actor).")
+
+    # -- optimisation
+    batch_size: int = _field("optimisation", 512, "Transitions per update (≥ 2: the loss needs i ≠ j).",
+                             ge=2, le=65536)
+    lr: float = _field("optimisation", 1e-4, "Adam learning rate of F and B.", gt=0, le=1.0)
+    actor_lr: float = _field("optimisation", 1e-4, "Adam learning rate of the actor.", gt=0, le=1.0)
+    lr_decay: float = _field("optimisation", 0.0, "Share of the final steps, in [0, 1], over which both "
+                             "learning rates anneal to 0 on a cosine (0: constant, as Table 3).", ge=0, le=1)
+    gamma: float = _field("optimisation", 0.98, "Discount γ, in (0, 1).", gt=0, lt=1)
+    tau: float = _field("optimisation", 0.01, "Polyak coefficient of the target networks, applied every step.",
+                        gt=0, le=1)
+    ema_tau: float = _field("optimisation", 0.0, "Polyak rate, every step, of an averaged copy of F, B and the "
+                            "actor that inference (evaluate, calibrate, …) uses (0: off, inference uses the "
+                            "online weights).", ge=0, lt=1)
+    policy_noise: float = _field("optimisation", 0.2, "σ of the policy smoothing noise.", ge=0, le=1)
+    noise_clip: float = _field("optimisation", 0.3, "Clip of the policy smoothing noise.", ge=0, le=1)
+    ortho_coef: float = _field("optimisation", 1.0, "Weight of B's orthonormality regulariser.", ge=0, le=1000)
+    z_mix_ratio: float = _field("optimisation", 0.5, "Share of training z's taken from B of batch states, the "
+                                "rest Gaussian.", ge=0, le=1)
+    grad_clip: float = _field("optimisation", 1.0, "Clamp each gradient element to ± this value (0: off).", ge=0)
+
+    # -- schedule and checkpoints
+    steps: int = _field("schedule", 1_000_000, "Gradient steps in total.", ge=1, le=1_000_000_000)
+    log_every: int = _field("schedule", 1000, "Steps between metric rows and progress figures.", ge=1)
+    save_every: int = _field("schedule", 10_000, "Steps between checkpoints.", ge=1)
+    sample_rows: int = _field("schedule", 50_000, "Transitions (next_obs, action, physics) kept in the "
+                              "checkpoint for reward inference without the dataset (0: none).", ge=0, le=10_000_000)
+
+    # -- run
+    seed: int = _field("run", 0, "Seed of the initial weights and of batch, z and noise sampling.", ge=0,
+                       le=2**32 - 1)
+    device: DeviceName = _field("run", "auto", "Torch device: auto (CUDA when present), cpu or cuda.")
+    precision: Literal["fp32", "tf32", "bf16"] = _field(
+        "run", "fp32", "fp32: exact; tf32: fp32 matmuls on TF32 tensor cores (CUDA; no effect on CPU); bf16: "
+        "autocast the network matmuls to bfloat16, weights, optimiser and losses stay fp32 (about 3x faster at "
+        "paper size on CPUs with AMX)."
     )
-    compile: bool = Field(False, description="Wrap the update in torch.compile (measure before using).")
+    compile: bool = _field("run", False, "Wrap the update in torch.compile (measure before using).")
 
     @field_validator("preprocessor_hidden", "forward_hidden", "backward_hidden", "actor_hidden", mode="before")
     @classmethod
@@ -94,35 +134,46 @@ class PretrainSpec(BaseModel):
             raise ValueError("layer widths must be in 1..16384")
         return v
 
-    def arch(self, obs_dim: int, act_dim: int) -> dict[str, Any]:
-        """Constructor arguments of :class:`fbconstrain.fb.networks.FBModel` for this spec."""
-        return {
-            "obs_dim": int(obs_dim),
-            "act_dim": int(act_dim),
-            "d": self.latent_dim,
-            "preprocessor_hidden": list(self.preprocessor_hidden),
-            "embed_dim": self.embed_dim,
-            "forward_hidden": list(self.forward_hidden),
-            "backward_hidden": list(self.backward_hidden),
-            "actor_hidden": list(self.actor_hidden),
-            "heads": 2,
-            "layer_norm": self.layer_norm,
-        }
+    def arch(
+        self,
+        obs_dim: int,
+        act_dim: int,
+        *,
+        obs_shift: Any = None,
+        obs_scale: Any = None,
+        obs_fourier: Any = None,
+    ) -> dict[str, Any]:
+        """Constructor arguments of :class:`fbconstrain.fb.networks.FBModel` for this spec
+        (:func:`fbconstrain.fb.networks.model_arch`); the ``obs_*`` ones come from the dataset and the seed
+        (observation statistics with ``obs_norm``, Fourier frequencies with ``fourier_features``)."""
+        from fbconstrain.fb.networks import model_arch
+
+        return model_arch(
+            obs_dim, act_dim, self.latent_dim, preprocessor_hidden=self.preprocessor_hidden,
+            embed_dim=self.embed_dim, forward_hidden=self.forward_hidden, backward_hidden=self.backward_hidden,
+            actor_hidden=self.actor_hidden, layer_norm=self.layer_norm, obs_shift=obs_shift, obs_scale=obs_scale,
+            obs_fourier=obs_fourier, fourier_in=self.fourier_in,
+        )
 
     def record(self) -> dict[str, Any]:
-        """JSON-ready dict (tuples as lists) for the registry header."""
+        """JSON-ready flat dict (tuples as lists) for the registry header."""
         return json.loads(self.model_dump_json())
 
 
-def _one_line(exc: ValidationError) -> str:
-    parts = []
-    for e in exc.errors():
-        loc = ".".join(str(x) for x in e.get("loc", ())) or "spec"
-        msg = e.get("msg", "invalid")
-        if e.get("type") == "extra_forbidden":
-            msg = "unknown field"
-        parts.append(f"{loc}: {msg}")
-    return "invalid pretrain spec: " + "; ".join(parts)
+def field_group(name: str) -> str | None:
+    """The group (a key of :data:`GROUPS`) of spec field ``name``; ``None`` for ``preset``, which has none."""
+    extra = PretrainSpec.model_fields[name].json_schema_extra
+    return extra.get("group") if isinstance(extra, dict) else None  # type: ignore[return-value]
+
+
+def fields_by_group() -> dict[str, list[str]]:
+    """The grouped spec fields, in :data:`GROUPS` order and declaration order within a group."""
+    out: dict[str, list[str]] = {g: [] for g in GROUPS}
+    for name in PretrainSpec.model_fields:
+        group = field_group(name)
+        if group is not None:
+            out[group].append(name)
+    return out
 
 
 def make_spec(values: Mapping[str, Any]) -> PretrainSpec:
@@ -130,7 +181,7 @@ def make_spec(values: Mapping[str, Any]) -> PretrainSpec:
     try:
         return PretrainSpec(**dict(values))
     except ValidationError as exc:
-        raise SpecError(_one_line(exc)) from None
+        raise SpecError(validation_message(exc, "pretrain spec")) from None
     except TypeError as exc:  # e.g. non-string keys from a hand-made mapping
         raise SpecError(f"invalid pretrain spec: {exc}") from None
 
@@ -155,7 +206,7 @@ def load_spec_file(path: str | Path) -> dict[str, Any]:
 
 
 def default_preset(device: str = "auto") -> str:
-    """``paper`` when training will run on CUDA, else ``cpu`` (DESIGN A: presets)."""
+    """``paper`` when training will run on CUDA, else ``cpu`` (docs/design.md A: presets)."""
     import torch
 
     if device == "cuda" or (device == "auto" and torch.cuda.is_available()):
@@ -172,7 +223,10 @@ def resolve_spec(
 ) -> PretrainSpec:
     """Resolve preset < spec file < overrides into a validated spec (``None`` overrides are ignored).
 
-    ``domain`` is the canonical domain name (``point_mass_maze`` selects the maze defaults d = 100, γ = 0.99).
+    ``domain`` is the canonical domain name; only the maze (``point_mass_maze``) changes a preset: ``paper``
+    takes Table 3's d = 100 and γ = 0.99 there and ``tiny`` γ = 0.99, while ``cpu`` keeps d = 50 and γ = 0.98
+    for every domain (:mod:`fbconstrain.fb.presets`). The preset is ``preset`` (or the spec file's), else
+    :func:`default_preset` of the device asked for.
     """
     file_values = load_spec_file(spec_file) if spec_file is not None else {}
     flags = {k: v for k, v in (overrides or {}).items() if v is not None}

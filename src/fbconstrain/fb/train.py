@@ -21,19 +21,21 @@ import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import torch
 
+from fbconstrain.device import resolve_device
 from fbconstrain.errors import DataError, DomainMismatchError, RegistryError, SpecError, TrainingError
 from fbconstrain.fb.agent import METRIC_NAMES, DeviceData, FBAgent, lr_scale
 from fbconstrain.fb.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
 from fbconstrain.fb.networks import FBModel, fourier_frequencies, obs_stats
 from fbconstrain.fb.spec import RESUMABLE_FIELDS, PretrainSpec, make_spec
 from fbconstrain.registry import Registry
+from fbconstrain.progress import ProgressFn
+from fbconstrain.seeds import resume_generator_seed
 
-ProgressFn = Callable[[int, int, dict], None]
 COLUMNS = ["step", *METRIC_NAMES, "seconds", "updates_per_s"]
 PROGRESS_INTERVAL_S = 0.5
 
@@ -73,17 +75,6 @@ class TrainResult:
             "device": self.device,
             "final_metrics": self.final_metrics,
         }
-
-
-def resolve_device(name: str) -> torch.device:
-    """``auto`` → CUDA when present, else CPU; ``cuda`` without a CUDA device is a :class:`SpecError`."""
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    if name == "cuda" and not torch.cuda.is_available():
-        raise SpecError("--device cuda was asked for, but no CUDA device is available (use --device cpu or auto)")
-    if name not in ("cpu", "cuda"):
-        raise SpecError(f"unknown device {name!r}; choose auto, cpu or cuda")
-    return torch.device(name)
 
 
 def _check_finite_data(data: Any) -> None:
@@ -146,7 +137,6 @@ def train(
     act_dim = int(np.asarray(data.action).shape[1])
     if len(data) < 1:
         raise DataError("dataset has no transitions")
-    arch = spec.arch(obs_dim, act_dim)
     dims = (obs_dim, act_dim)
     if checkpoint is not None and (checkpoint.arch.get("obs_dim"), checkpoint.arch.get("act_dim")) != dims:
         raise DataError(
@@ -156,11 +146,10 @@ def train(
     if checkpoint is not None:
         arch = dict(checkpoint.arch)  # a resumed run keeps its observation statistics too
     else:
-        if spec.obs_norm:
-            arch["obs_shift"], arch["obs_scale"] = obs_stats(np.asarray(data.obs))
-        if spec.fourier_features:
-            arch["obs_fourier"] = fourier_frequencies(obs_dim, spec.fourier_features, spec.fourier_scale, spec.seed)
-            arch["fourier_in"] = spec.fourier_in
+        shift, scale = obs_stats(np.asarray(data.obs)) if spec.obs_norm else (None, None)
+        fourier = (fourier_frequencies(obs_dim, spec.fourier_features, spec.fourier_scale, spec.seed)
+                   if spec.fourier_features else None)
+        arch = spec.arch(obs_dim, act_dim, obs_shift=shift, obs_scale=scale, obs_fourier=fourier)
 
     with torch.random.fork_rng(devices=[]):  # deterministic init without touching the caller's RNG
         torch.manual_seed(int(spec.seed))
@@ -174,7 +163,7 @@ def train(
         same_device = checkpoint.generator_device == device.type
         agent.load_state(checkpoint.state, restore_generator=same_device)
         if not same_device:  # a CPU generator state cannot seed a CUDA generator: reseed deterministically
-            agent.generator.manual_seed(int(spec.seed) * 1_000_003 + checkpoint.step)
+            agent.generator.manual_seed(resume_generator_seed(spec.seed, checkpoint.step))
         checkpoint.restore_global_rng()
         start = checkpoint.step
         rows = [list(r) for r in checkpoint.metrics_rows]
@@ -280,6 +269,14 @@ def train(
 
 
 # ------------------------------------------------------------------------------------ registry-level entry points
+class NoDatasetError(DataError):
+    """The registry has no dataset of the domain to train on (``domain``: the domain's short name)."""
+
+    def __init__(self, message: str, domain: str):
+        super().__init__(message)
+        self.domain = domain
+
+
 def _domain(name: str) -> Any:
     from fbconstrain.envs import get_domain
 
@@ -294,16 +291,11 @@ def find_dataset(registry: Registry, domain: str, dataset: str | None = None) ->
     if dataset is not None:
         entry = registry.resolve(dataset, "dataset")
         if entry.domain != dom.name:
-            raise DomainMismatchError(
-                f"dataset {entry.id} is of domain {entry.domain}, not {dom.name} (--domain {domain})"
-            )
+            raise DomainMismatchError(f"dataset {entry.id} is of domain {entry.domain}, not {dom.name}")
         return entry
     entry = latest_dataset(registry, dom.name)
     if entry is None:
-        raise DataError(
-            f"no {dom.short} dataset in registry {registry.root}; make one first with: "
-            f"fbc collect --domain {dom.short} (see fbc collect --help)"
-        )
+        raise NoDatasetError(f"no {dom.short} dataset in registry {registry.root}", dom.short)
     return entry
 
 
@@ -343,7 +335,7 @@ def resume_spec(checkpoint: Checkpoint, overrides: dict[str, Any] | None = None)
     if checkpoint.step >= spec.steps:
         raise SpecError(
             f"model {checkpoint.entry.id} has already trained {checkpoint.step} of {spec.steps} steps; "
-            f"pass --steps N with N > {checkpoint.step} to train longer"
+            f"set steps above {checkpoint.step} to train longer"
         )
     return spec
 
@@ -352,12 +344,22 @@ def resume(
     registry: Registry,
     ref: str,
     *,
+    domain: str | None = None,
     overrides: dict[str, Any] | None = None,
     progress: ProgressFn | None = None,
 ) -> TrainResult:
-    """``fbc pretrain --resume ID``: continue a checkpointed run from its last checkpoint on its own dataset."""
+    """``fbc pretrain --resume ID``: continue a checkpointed run from its last checkpoint on its own dataset.
+
+    ``domain`` (any name :func:`fbconstrain.envs.get_domain` takes) is the domain the caller expects the model to
+    be of: another one raises :class:`DomainMismatchError` before the checkpoint is read. The spec (with the
+    allowed ``overrides``, :func:`resume_spec`) is validated before any data is loaded.
+    """
     from fbconstrain.data.dataset import load_dataset
 
+    if domain is not None:
+        entry = registry.resolve(ref, "model")
+        if _domain(domain).name != entry.domain:
+            raise DomainMismatchError(f"model {entry.id} is of domain {entry.domain}, not {domain}")
     ck = load_checkpoint(registry, ref)
     spec = resume_spec(ck, overrides)
     dataset_id = ck.entry.inputs[0] if ck.entry.inputs else None

@@ -25,21 +25,22 @@ fewer on a smooth Ĉ — what matters on a CPU, where each λ costs a full actor
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
-from typing import Any, Callable, Optional
+from dataclasses import dataclass, field
+from typing import Any, Optional
 
 import numpy as np
 
 from fbconstrain.errors import SpecError
 from fbconstrain.inference.latent import LambdaLike, LatentEstimate, latent_estimates
 from fbconstrain.inference.model import LatentModel
+from fbconstrain.inference.records import Record
+from fbconstrain.progress import ProgressFn
 
-ProgressFn = Callable[[int, int, dict], None]
 SEARCHES = ("bisect", "itp")
 
 
 @dataclass
-class Iterate:
+class Iterate(Record):
     """One evaluation of the latent estimates during a bisection."""
 
     round: int
@@ -47,12 +48,9 @@ class Iterate:
     latent_cost: float
     latent_reward: float
 
-    def to_dict(self) -> dict[str, Any]:
-        return {"round": self.round, "lambda": self.lam, "latent_cost": self.latent_cost, "latent_reward": self.latent_reward}
-
 
 @dataclass
-class BisectionResult:
+class BisectionResult(Record):
     """Outcome of Algorithm 1 with the full list of iterates and the monotonicity report."""
 
     threshold: float
@@ -82,12 +80,8 @@ class BisectionResult:
     def at_zero(self) -> bool:
         return self.status == "zero"
 
-    def to_dict(self) -> dict[str, Any]:
-        d = asdict(self)
-        d["lambda"] = d.pop("lam")
-        d["iterates"] = [it.to_dict() for it in self.iterates]
-        d["unreachable"] = self.unreachable
-        return d
+    def derived(self) -> dict[str, Any]:
+        return {"unreachable": self.unreachable}
 
 
 def probe_grid(lambda_max: float, points: int) -> np.ndarray:
@@ -316,28 +310,3 @@ class LatentProblem:
             rounds=rounds,
             evaluations=self.evaluations - before,
         )
-
-
-def bisect_lambda(
-    model: LatentModel,
-    z_r: Any,
-    z_c: Any,
-    init_obs: Any,
-    threshold: float,
-    lambda_max: float = 100.0,
-    tol: float = 1e-3,
-    *,
-    margin: float = 0.0,
-    probe_points: int = 8,
-    points_per_round: int = 1,
-    monotone_rtol: float = 1e-3,
-    max_rows: int = 65536,
-    search: str = "bisect",
-    progress: Optional[ProgressFn] = None,
-) -> BisectionResult:
-    """Algorithm 1: find λ ∈ [0, Λ] with Ĉ_latent(λ) ≤ η′ at the crossing, to within ``tol``."""
-    problem = LatentProblem(
-        model, z_r, z_c, init_obs, lambda_max=lambda_max, tol=tol, margin=margin, probe_points=probe_points,
-        points_per_round=points_per_round, monotone_rtol=monotone_rtol, max_rows=max_rows, search=search,
-    )
-    return problem.bisect(threshold, progress=progress)

@@ -1,4 +1,4 @@
-"""Task embeddings z_r = E_ρ[r B(s')] and z_c = E_ρ[c B(s')] (paper eq. 6, DESIGN B1).
+"""Task embeddings z_r = E_ρ[r B(s')] and z_c = E_ρ[c B(s')] (paper eq. 6, docs/design.md B1).
 
 The expectation over the data distribution ρ is the sample mean over reward/cost-labelled next-states of
 the pretraining data. B runs in batches (chunks of ``batch_size`` rows) on the model's device; the
@@ -9,15 +9,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Callable, Optional
+from typing import Any, Optional
 
 import numpy as np
 import torch
 
 from fbconstrain.errors import DataError, SpecError
 from fbconstrain.inference.model import LatentModel
+from fbconstrain.progress import ProgressFn
 
-ProgressFn = Callable[[int, int, dict], None]
 
 
 def model_device(model: Any) -> torch.device:

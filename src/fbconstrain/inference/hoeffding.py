@@ -25,14 +25,18 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Callable, Optional
+from typing import Any, Optional
 
 import numpy as np
 
 from fbconstrain.errors import SpecError
-from fbconstrain.inference.calibrate import BisectFn, DeployFn, check_budget, check_stats, episode_seed, initial_step
+from fbconstrain.inference.online import BisectFn, DeployFn, check_budget, check_stats
+from fbconstrain.inference.records import Record
+from fbconstrain.inference.spec import HoeffdingSpec, default
+from fbconstrain.inference.threshold_rules import initial_step
+from fbconstrain.progress import ProgressFn
+from fbconstrain.seeds import episode_seed
 
-ProgressFn = Callable[[int, int, dict], None]
 GROWTHS = ("double", "add")
 
 
@@ -63,7 +67,7 @@ def episodes_needed(margin: float, cost_max: float, delta: float) -> int:
 
 
 @dataclass
-class HoeffdingStep:
+class HoeffdingStep(Record):
     """One outer iteration of Algorithm 3."""
 
     iteration: int
@@ -79,17 +83,9 @@ class HoeffdingStep:
     delta: float
     decision: str  # "decrease" | "certified" | "undecided" | "futile" (decrease by the futility rule)
 
-    def to_dict(self) -> dict[str, Any]:
-        return {
-            "iteration": self.iteration, "threshold": self.threshold, "lambda": self.lam,
-            "latent_cost": self.latent_cost, "latent_reward": self.latent_reward, "new_episodes": self.new_episodes,
-            "episodes": self.episodes, "cost": self.cost, "return": self.ret, "epsilon": self.epsilon,
-            "delta": self.delta, "decision": self.decision,
-        }
-
 
 @dataclass
-class HoeffdingResult:
+class HoeffdingResult(Record):
     """Returned λ with its pooled estimates, whether it is certified, why the loop stopped, and the trace."""
 
     budget: float
@@ -107,14 +103,8 @@ class HoeffdingResult:
     growth: str
     trace: list[HoeffdingStep] = field(default_factory=list)
 
-    def to_dict(self) -> dict[str, Any]:
-        return {
-            "budget": self.budget, "delta": self.delta, "cost_max": self.cost_max, "lambda": self.lam,
-            "threshold": self.threshold, "certified": self.certified, "stop_reason": self.stop_reason,
-            "cost": self.cost, "return": self.ret, "epsilon": self.epsilon, "upper_bound": self.cost + self.epsilon,
-            "episodes": self.episodes, "episodes_used": self.episodes_used, "growth": self.growth,
-            "trace": [t.to_dict() for t in self.trace],
-        }
+    def derived(self) -> dict[str, Any]:
+        return {"upper_bound": self.cost + self.epsilon}
 
 
 def hoeffding_calibrate(
@@ -123,13 +113,13 @@ def hoeffding_calibrate(
     bisect_fn: BisectFn,
     *,
     cost_max: float,
-    delta: float = 0.05,
-    max_episodes: int = 200,
-    episodes_init: int = 1,
-    growth: str = "double",
+    delta: float = default(HoeffdingSpec, "delta"),
+    max_episodes: int = default(HoeffdingSpec, "max_episodes"),
+    episodes_init: int = default(HoeffdingSpec, "episodes_init"),
+    growth: str = default(HoeffdingSpec, "growth"),
     step: Optional[float] = None,
-    spend_delta: bool = False,
-    futility: bool = True,
+    spend_delta: bool = default(HoeffdingSpec, "spend_delta"),
+    futility: bool = default(HoeffdingSpec, "futility"),
     seed: int = 0,
     progress: Optional[ProgressFn] = None,
 ) -> HoeffdingResult:

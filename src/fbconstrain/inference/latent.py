@@ -1,4 +1,4 @@
-"""Latent Lagrangian policies and their value estimates (paper §5.1, eq. 14–15; DESIGN B1).
+"""Latent Lagrangian policies and their value estimates (paper §5.1, eq. 14–15; docs/design.md B1).
 
 z_λ = z_r − λ z_c is formed from the *raw* embeddings (the linearity of eq. 6 holds for raw means); the
 projection ẑ_λ = model.project(z_λ) is applied just before the vector enters the actor or F. Values are
@@ -101,7 +101,7 @@ def latent_estimates(
     *,
     max_rows: int = 65536,
 ) -> LatentEstimate:
-    """Ĉ_latent(λ) = E_{s∼ρ0}[F(s, π(s,ẑ_λ), ẑ_λ)ᵀ z_c] and the reward analogue, for K λ at once (DESIGN B1)."""
+    """Ĉ_latent(λ) = E_{s∼ρ0}[F(s, π(s,ẑ_λ), ẑ_λ)ᵀ z_c] and the reward analogue, for K λ at once (docs/design.md B1)."""
     lam = _lambda_array(lambdas)
     qr, qc = latent_values(model, z_r, z_c, init_obs, lam, max_rows=max_rows)
     return LatentEstimate(
@@ -111,13 +111,8 @@ def latent_estimates(
     )
 
 
-def latent_cost(model: LatentModel, z_r: Any, z_c: Any, init_obs: Any, lam: float) -> float:
-    """Ĉ_latent(λ) for a single λ (convenience wrapper of :func:`latent_estimates`)."""
-    return float(latent_estimates(model, z_r, z_c, init_obs, [lam]).cost[0])
-
-
 def policy_z(model: LatentModel, z_r: Any, z_c: Any, lam: float) -> torch.Tensor:
-    """The projected policy input ẑ_λ = project(z_r − λ z_c) that deploys π_{z_λ} (§5.1, DESIGN B1)."""
+    """The projected policy input ẑ_λ = project(z_r − λ z_c) that deploys π_{z_λ} (§5.1, docs/design.md B1)."""
     device = model_device(model)
     zr = as_tensor(z_r, device, model_dtype(model)).reshape(-1)
     zc = as_tensor(z_c, device).to(zr.dtype).reshape(-1)

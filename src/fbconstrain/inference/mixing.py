@@ -18,13 +18,17 @@ A mixture never uses an infeasible policy whose return is not higher than its fe
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
-from typing import Any, Iterable, Optional
+from dataclasses import dataclass
+from typing import Any, Optional
 
 import numpy as np
 
 from fbconstrain.errors import SpecError
-from fbconstrain.inference.calibrate import DeployFn, EpisodeStats, check_budget, check_stats, episode_seed
+from fbconstrain.evaluate import EpisodeStats
+from fbconstrain.inference.online import DeployFn, check_budget, check_stats
+from fbconstrain.inference.pooling import group_by_lambda
+from fbconstrain.inference.records import Record
+from fbconstrain.seeds import MIXTURE_GROUP_OFFSET, episode_seed
 
 MODES = ("hull", "adjacent")
 
@@ -39,7 +43,7 @@ def mixing_probability(cost_lo: float, cost_hi: float, budget: float) -> float:
 
 
 @dataclass
-class Mixture:
+class Mixture(Record):
     """Per-episode mixture of π_{λ_lo} (feasible) and π_{λ_hi} (infeasible) with P(π_{λ_hi}) = p."""
 
     budget: float
@@ -55,11 +59,6 @@ class Mixture:
     expected_cost: float
     expected_return: float
 
-    def to_dict(self) -> dict[str, Any]:
-        d = asdict(self)
-        d["lambda_lo"], d["lambda_hi"] = d.pop("lam_lo"), d.pop("lam_hi")
-        return d
-
     def draw(self, n: int, seed: int) -> np.ndarray:
         """The λ to deploy in each of n episodes (Bernoulli(p) per episode)."""
         rng = np.random.default_rng(seed)
@@ -70,22 +69,10 @@ class Mixture:
 
 def _points(history: Any) -> list[tuple[float, float, float, int]]:
     """(λ, mean cost, mean return, episodes) per distinct λ from a CalibrationResult, trace or dict list."""
-    items: Iterable[Any] = getattr(history, "trace", history)
-    acc: dict[float, list[float]] = {}
-    for e in items:
-        if isinstance(e, dict):
-            lam, cost, ret, n = e["lambda"], e["cost"], e["return"], e.get("episodes", 1)
-        else:
-            lam, cost, ret, n = e.lam, e.cost, e.ret, getattr(e, "episodes", 1)
-        if not all(math.isfinite(float(x)) for x in (lam, cost, ret)):
-            raise SpecError("history entries must have finite lambda, cost and return")
-        a = acc.setdefault(float(lam), [0.0, 0.0, 0.0])
-        a[0] += float(cost) * n
-        a[1] += float(ret) * n
-        a[2] += n
-    if not acc:
+    pts = group_by_lambda(getattr(history, "trace", history))
+    if not pts:
         raise SpecError("cannot mix from an empty history")
-    return [(lam, a[0] / a[2], a[1] / a[2], int(a[2])) for lam, a in sorted(acc.items())]
+    return [(p.lam, p.cost, p.ret, p.episodes) for p in pts]
 
 
 def mixture(history: Any, budget: float, mode: str = "hull") -> Mixture:
@@ -129,6 +116,6 @@ def deploy_mixture(deploy: DeployFn, mix: Mixture, n: int, seed: int) -> tuple[E
     returns, costs = np.empty(n), np.empty(n)
     for k, lam in enumerate(sorted(set(lams.tolist()))):
         rows = np.flatnonzero(lams == lam)
-        r, c = check_stats(deploy(float(lam), int(rows.size), episode_seed(seed, 1000 + k)), int(rows.size))
+        r, c = check_stats(deploy(float(lam), int(rows.size), episode_seed(seed, MIXTURE_GROUP_OFFSET + k)), int(rows.size))
         returns[rows], costs[rows] = r, c
     return EpisodeStats(returns=returns, costs=costs), lams

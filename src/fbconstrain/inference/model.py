@@ -18,7 +18,7 @@ class LatentModel(Protocol):
     d: int
 
     def project(self, z: torch.Tensor) -> torch.Tensor:
-        """Map a raw task vector (..., d) to the policy's input space (√d-sphere for neural FB; DESIGN B1)."""
+        """Map a raw task vector (..., d) to the policy's input space (√d-sphere for neural FB; docs/design.md B1)."""
 
     def backward(self, next_obs: torch.Tensor) -> torch.Tensor:
         """B(s') for a batch of states, shape (N, d); z = E_ρ[r B] uses it (eq. 6)."""

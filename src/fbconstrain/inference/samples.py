@@ -9,16 +9,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import h5py
 import numpy as np
 
-from fbconstrain.data.dataset import Transitions, load_dataset
+from fbconstrain.data.dataset import load_dataset
 from fbconstrain.envs import get_task
 from fbconstrain.envs.relabel import Relabeller
 from fbconstrain.errors import DataError, DomainMismatchError, RegistryError
+from fbconstrain.fb.checkpoint import SAMPLE_GROUP, read_sample
+from fbconstrain.inference.spec import EmbedSpec, default
 from fbconstrain.registry import Entry, Registry
-
-SAMPLE_GROUP = "sample"
 
 
 @dataclass
@@ -32,28 +31,6 @@ class LabelledSamples:
     speed_limit: float
 
 
-def write_sample(f: h5py.File, data: Transitions, max_rows: int, seed: int) -> int:
-    """Store a seeded random subset of transitions (next_obs, action, next_physics) in a model file."""
-    rng = np.random.default_rng(seed)
-    n = min(int(max_rows), len(data))
-    idx = np.sort(rng.choice(len(data), size=n, replace=False))
-    g = f.require_group(SAMPLE_GROUP)
-    for name in ("next_obs", "action", "next_physics"):
-        if name in g:
-            del g[name]
-        g.create_dataset(name, data=getattr(data, name)[idx], compression="gzip", compression_opts=4)
-    return n
-
-
-def _model_sample(registry: Registry, model: Entry) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    with registry.open(model.id, "model") as f:
-        if SAMPLE_GROUP not in f:
-            raise RegistryError(f"model {model.id} has no stored sample and its dataset "
-                                f"{', '.join(model.inputs) or '?'} is not in the registry")
-        g = f[SAMPLE_GROUP]
-        return g["next_obs"][()], g["action"][()], g["next_physics"][()]
-
-
 def model_transitions(registry: Registry, model: Entry) -> tuple[np.ndarray, np.ndarray, np.ndarray, str]:
     """(next_obs, action, next_physics, source) of the model's data: its dataset when the registry has it,
     else the sample stored in the checkpoint."""
@@ -64,11 +41,11 @@ def model_transitions(registry: Registry, model: Entry) -> tuple[np.ndarray, np.
             return data.next_obs, data.action, data.next_physics, dataset_id
         except RegistryError:
             pass
-    next_obs, action, next_physics = _model_sample(registry, model)
+    next_obs, action, next_physics = read_sample(registry, model)
     return next_obs, action, next_physics, f"{model.id}/{SAMPLE_GROUP}"
 
 
-def labelled_samples(registry: Registry, model: Entry, task_name: str, *, samples: int = 50_000,
+def labelled_samples(registry: Registry, model: Entry, task_name: str, *, samples: int = default(EmbedSpec, "samples"),
                      speed_limit: float | None = None, seed: int = 0) -> LabelledSamples:
     """Up to ``samples`` labelled next-states of the model's data distribution for one task."""
     task = get_task(task_name)
@@ -76,7 +53,7 @@ def labelled_samples(registry: Registry, model: Entry, task_name: str, *, sample
         raise DomainMismatchError(f"task {task.name} is of domain {task.domain}, but model {model.id} "
                                   f"was trained on {model.domain}")
     if samples < 1:
-        raise DataError("--samples must be ≥ 1")
+        raise DataError(f"samples must be ≥ 1, got {samples}")
     next_obs, action, next_physics, source = model_transitions(registry, model)
     rng = np.random.default_rng(seed)
     if len(next_obs) > samples:

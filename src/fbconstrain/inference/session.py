@@ -6,7 +6,7 @@ the three policies of the paper's comparison on the same episodes:
 
 - ``fb``: z = z_r (paper §6.1, Touati & Ollivier 2021);
 - ``fb-minus``: z = z_r − z_c with both vectors scaled to unit norm first, i.e. λ = 1 "on equally scaled
-  vectors" (DESIGN B1) — raw z_c of the indicator cost is often orders of magnitude larger than z_r;
+  vectors" (docs/design.md B1) — raw z_c of the indicator cost is often orders of magnitude larger than z_r;
 - ``ours``: z = z_r − λ z_c with λ from a calibration (Algorithms 1–3).
 
 ``ours`` uses the *shifted* cost embedding by default (``cost_shift="max"``): z_c − C_max·E_ρ[B], the
@@ -15,13 +15,13 @@ For an exact FB model this changes nothing (a constant shift of the cost moves e
 same amount); for a learned one it removes the constant direction that made large λ fast, not slow
 (docs/inference.md, "The constant component of z_c"). ``cost_shift="none"`` is the paper-literal form.
 
-Every z is projected with ``model.project`` just before it enters the actor (DESIGN B1).
+Every z is projected with ``model.project`` just before it enters the actor (docs/design.md B1).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, Optional
+from typing import Optional
 
 import numpy as np
 import torch
@@ -38,9 +38,9 @@ from fbconstrain.inference.precision import PRECISIONS, with_precision
 from fbconstrain.inference.samples import labelled_samples
 from fbconstrain.inference.spec import COST_SHIFTS, DEFAULT_COST_SHIFT, EmbedSpec, SearchSpec, default
 from fbconstrain.registry import Entry, Registry
+from fbconstrain.seeds import EVAL_SEED_OFFSET
+from fbconstrain.progress import ProgressFn
 
-ProgressFn = Callable[[int, int, dict], None]
-EVAL_SEED_OFFSET = 1_000_003  # evaluation episodes never reuse calibration episodes' seeds
 BASELINES = ("fb", "fb-minus")
 
 
@@ -166,7 +166,7 @@ class Session:
                  progress: Optional[ProgressFn] = None, batch: int = 16, policy: str = "actor",
                  precision: str = "fp32", cost_shift: str = DEFAULT_COST_SHIFT):
         from fbconstrain.fb.checkpoint import checkpoint_weights, load_model
-        from fbconstrain.fb.train import resolve_device
+        from fbconstrain.device import resolve_device
 
         self.registry = registry
         self.task = get_task(task_name)
@@ -175,9 +175,9 @@ class Session:
         self.weights = checkpoint_weights(registry, self.model_entry.id)  # averaged copy when the run kept one
         self.model, _ = load_model(registry, self.model_entry.id, self.device)
         if policy not in POLICIES:
-            raise FbcError(f"--policy must be one of {', '.join(POLICIES)}")
+            raise FbcError(f"policy must be one of {', '.join(POLICIES)}, got {policy!r}")
         if precision not in PRECISIONS:
-            raise FbcError(f"--precision must be one of {', '.join(PRECISIONS)}")
+            raise FbcError(f"precision must be one of {', '.join(PRECISIONS)}, got {precision!r}")
         if cost_shift not in COST_SHIFTS:  # checked before anything is embedded and stored
             raise FbcError(f"cost_shift must be one of {', '.join(COST_SHIFTS)}, got {cost_shift!r}")
         self.precision = precision
@@ -188,7 +188,7 @@ class Session:
             self.embedding = load_embedding(registry, embedding, self.model_entry.id, self.task.name)
             if speed_limit is not None and self.embedding.speed_limit != limit:
                 raise FbcError(f"embedding {embedding} uses speed limit {self.embedding.speed_limit} m/s, "
-                               f"not {limit}; drop --speed-limit or embed again")
+                               f"not {limit}: use its speed limit or a fresh embedding")
         else:
             cached = None if recompute else find_embedding(registry, self.model_entry, self.task.name, limit,
                                                            self.weights, samples=samples, seed=seed)
@@ -217,8 +217,8 @@ class Session:
             self.z_cost, self.cost_offset = emb.z_c, 0.0
             return
         if emb.z_one is None:
-            raise FbcError(f"embedding {emb.id} predates the cost shift (no E_ρ[B] stored); embed again "
-                           "(drop --embedding, or fbc embed) or use cost_shift none")
+            raise FbcError(f"embedding {emb.id} predates the cost shift (no E_ρ[B] stored): use a fresh "
+                           "embedding, or cost_shift 'none'")
         # c − C_max has embedding z_c − C_max·E_ρ[B]; its value is V_c − C_max/(1 − γ): add that back.
         self.z_cost = emb.z_c - COST_MAX * emb.z_one
         self.cost_offset = COST_MAX / (1.0 - self.gamma)
@@ -277,7 +277,8 @@ class Session:
         return LatentProblem(self.model, self.embedding.z_r, self.z_cost, self.init_obs,
                              cost_offset=self.cost_offset, lambda_max=search.lambda_max, tol=search.tol,
                              margin=search.margin, probe_points=search.probe_points,
-                             points_per_round=search.points_per_round, search=search.search)
+                             points_per_round=search.points_per_round, warm_start=search.warm_start,
+                             search=search.search)
 
     def describe(self) -> dict:
         """Model, task, embedding and policy mode, for outputs and stored results."""

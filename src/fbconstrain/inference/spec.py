@@ -1,18 +1,18 @@
 """Run specs of the inference stages (embed, bisect, calibrate, hoeffding, mix), validated by pydantic.
 
 Unknown keys are refused (extra="forbid") and floats must be finite. Invalid input raises
-``pydantic.ValidationError``, which the CLI's ``handle_errors`` turns into one line and exit code 2;
-:func:`parse` converts it into :class:`fbconstrain.errors.SpecError` for engine callers that want one type.
-Only algorithm settings live here; the CLI adds ids (model, embedding, task) around them.
+``pydantic.ValidationError``, which the CLI's ``handle_errors`` turns into one line naming the flag and exit
+code 2. Every default of these stages lives here: the CLI options and the engine functions read them
+(:func:`default`). Only algorithm settings live here; the CLI adds ids (model, embedding, task) around them.
 """
 
 from __future__ import annotations
 
-from typing import Any, Literal, Optional, TypeVar
+from typing import Any, Literal, Optional, get_args
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from fbconstrain.errors import SpecError
+from fbconstrain.inference.pooling import SAFE_Z
 
 
 COST_SHIFTS = ("max", "none")  # how ours treats the constant component of z_c (docs/inference.md)
@@ -27,7 +27,7 @@ class EmbedSpec(_Spec):
     """z_r, z_c from ``samples`` labelled next-states of the pretraining data (eq. 6)."""
 
     samples: int = Field(50_000, ge=1, description="labelled next-states averaged in E_ρ[r B], E_ρ[c B]")
-    batch_size: int = Field(8192, ge=1, description="rows of B per forward pass")
+    speed_limit: Optional[float] = Field(None, gt=0, description="v_max of the cost in m/s (None: the domain's)")
     seed: int = 0
 
 
@@ -39,7 +39,10 @@ class SearchSpec(_Spec):
     margin: float = Field(0.0, ge=0, description="ε_latent of Alg. 2 line 13: require Ĉ ≤ η′ − margin")
     init_states: int = Field(1024, ge=1, description="initial states s ∼ ρ0 averaged in Ĉ_latent")
     probe_points: int = Field(8, ge=0, le=64, description="geometric probe grid Λ/4^k of the first call")
-    points_per_round: int = Field(1, ge=1, le=64, description="interior points per bisection round (batched)")
+    points_per_round: int = Field(1, ge=1, le=64, description="interior points per bisection round, evaluated "
+                                  "in one batched pass (1: Algorithm 1's midpoint; more: fewer rounds on a GPU)")
+    warm_start: bool = Field(False, description="start each bisection from the tightest bracket of every λ the "
+                             "problem has evaluated (fewer rounds when Ĉ_latent is monotone)")
     search: Literal["bisect", "itp"] = Field("bisect", description="point rule inside the bracket: bisect "
                                              "(Algorithm 1) or itp (same bracket, interpolated points)")
 
@@ -62,13 +65,14 @@ class CalibrateSpec(SearchSpec):
     budget: float = Field(ge=0, description="cost budget η per episode")
     episodes: int = Field(30, ge=1, description="online calibration episodes in total (T·n)")
     episodes_per_iter: int = Field(1, ge=1, description="episodes n per iteration")
-    rule: Literal["paper", "paper-fixed", "bracket", "bracket-lambda"] = "bracket"
-    select: Literal["closest", "pooled", "safe"] = "safe"
-    z: float = Field(1.645, ge=0, description="normal quantile of the safe selection's upper bound")
+    rule: Literal["paper", "bracket", "bracket-lambda"] = "bracket"
+    select: Literal["closest", "safe"] = "safe"
+    z: float = Field(SAFE_Z, ge=0, description="normal quantile of the safe selection's upper bound")
     step: Optional[float] = Field(None, gt=0, description="initial η′ step (default: quarter of the latent span)")
     eval_episodes: int = Field(10, ge=1, description="fresh episodes to evaluate the selected policy")
     mix: bool = False
-    mix_mode: Literal["hull", "adjacent"] = "hull"
+    mix_mode: Literal["hull", "adjacent"] = Field("hull", description="mixture pair: hull (best over all "
+                                                  "measured pairs) or adjacent (best feasible + cheapest infeasible)")
     seed: int = 0
 
     @model_validator(mode="after")
@@ -87,8 +91,11 @@ class HoeffdingSpec(SearchSpec):
     max_episodes: int = Field(400, ge=1)
     episodes_init: int = Field(8, ge=1)
     growth: Literal["double", "add"] = "double"
-    step: Optional[float] = Field(None, gt=0)
-    spend_delta: bool = False
+    step: Optional[float] = Field(None, gt=0, description="η′ decrease s (default: quarter of the latent span)")
+    spend_delta: bool = Field(False, description="spend δ over the looks (δ_k = 6δ/(π²k²)): valid under "
+                              "repeated testing")
+    futility: bool = Field(True, description="treat an undecided λ that cannot be certified within the "
+                           "allowance as a decrease (False: the paper literally)")
     eval_episodes: int = Field(10, ge=1)
     seed: int = 0
 
@@ -99,18 +106,35 @@ class HoeffdingSpec(SearchSpec):
         return self
 
 
-S = TypeVar("S", bound=_Spec)
+class EvaluateSpec(_Spec):
+    """Fresh rollouts of one method: a baseline, ours at a stored calibration's λ (or its mixture), or ours at
+    a given λ (probing the family without a calibration)."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True, populate_by_name=True)
+
+    method: Literal["fb", "fb-minus", "ours"] = Field("fb", description="fb (z_r), fb-minus (z_r − z_c) or ours")
+    episodes: int = Field(10, ge=1, description="evaluation episodes")
+    seed: int = 0
+    calibration: Optional[str] = Field(None, description="ours: the calibration result whose λ is deployed")
+    budget: Optional[float] = Field(None, ge=0, description="η to report cost/η against (ours: picks the calibration)")
+    mix: bool = Field(False, description="ours: the calibration's two-policy mixture instead of its λ")
+    mix_mode: Literal["hull", "adjacent"] = CalibrateSpec.model_fields["mix_mode"]
+    lam: Optional[float] = Field(None, ge=0, alias="lambda", description="ours: deploy z_λ at this λ, no calibration")
+
+    @model_validator(mode="after")
+    def _ours_only(self) -> "EvaluateSpec":
+        if self.lam is not None and (self.method != "ours" or self.calibration is not None or self.mix):
+            raise ValueError("lambda applies to method ours alone (not with calibration or mix)")
+        if self.mix and self.method != "ours":
+            raise ValueError("mix applies to method ours only")
+        return self
+
+
+def choices(cls: type[_Spec], name: str) -> list[str]:
+    """The allowed values of a ``Literal`` spec field, for the CLI's choice options."""
+    return [str(v) for v in get_args(cls.model_fields[name].annotation)]
 
 
 def default(cls: type[_Spec], name: str) -> Any:
     """The default of a spec field: what the CLI shows and uses (a default lives in the spec alone)."""
     return cls.model_fields[name].default
-
-
-def parse(cls: type[S], data: dict[str, Any]) -> S:
-    """Validate ``data`` as ``cls``; a failure becomes a one-line :class:`SpecError`."""
-    try:
-        return cls.model_validate(data)
-    except ValidationError as exc:
-        parts = [f"{'.'.join(str(x) for x in e['loc']) or 'spec'}: {e['msg']}" for e in exc.errors()]
-        raise SpecError("invalid spec: " + "; ".join(parts)) from exc

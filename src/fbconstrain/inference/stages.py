@@ -6,19 +6,20 @@ returns a JSON-ready dict (the CLI renders it; ``--json`` prints it as is).
 
 from __future__ import annotations
 
-from typing import Any, Callable, Optional
+from typing import Any, Optional
 
 from fbconstrain.envs import get_domain
-from fbconstrain.errors import FbcError, SpecError
+from fbconstrain.errors import FbcError
 from fbconstrain.inference.calibrate import calibrate
 from fbconstrain.inference.hoeffding import hoeffding_calibrate
 from fbconstrain.inference.mixing import mixture
-from fbconstrain.inference.session import BASELINES, EVAL_SEED_OFFSET, Session
-from fbconstrain.inference.spec import BisectSpec, CalibrateSpec, HoeffdingSpec
+from fbconstrain.inference.session import BASELINES, Session
+from fbconstrain.inference.spec import BisectSpec, CalibrateSpec, EvaluateSpec, HoeffdingSpec
 from fbconstrain.registry import Registry
 from fbconstrain.results import load_trace, save_result
+from fbconstrain.seeds import EVAL_SEED_OFFSET
+from fbconstrain.progress import ProgressFn
 
-ProgressFn = Callable[[int, int, dict], None]
 
 
 def _save(session: Session, *, extra: Optional[dict] = None, **kw: Any) -> str:
@@ -115,7 +116,8 @@ def run_hoeffding(session: Session, spec: HoeffdingSpec, progress: Optional[Prog
     problem = session.problem(spec)
     res = hoeffding_calibrate(spec.budget, session.deploy, problem.bisect, cost_max=cost_max, delta=spec.delta,
                               max_episodes=spec.max_episodes, episodes_init=spec.episodes_init,
-                              growth=spec.growth, step=spec.step, spend_delta=spec.spend_delta, seed=spec.seed,
+                              growth=spec.growth, step=spec.step, spend_delta=spec.spend_delta, futility=spec.futility,
+                              seed=spec.seed,
                               progress=progress)
     d = res.to_dict()
     stats = session.evaluate_lambda(res.lam, spec.eval_episodes, spec.seed)
@@ -139,40 +141,21 @@ def latest_calibration(registry: Registry, model: str, task: str, budget: Option
     return entry.id
 
 
-def check_evaluate(method: str, episodes: int, budget: Optional[float], lam: Optional[float],
-                   calibration: Optional[str], mix: bool) -> None:
-    """Refuse inconsistent ``evaluate`` arguments before anything is embedded or stored."""
-    if episodes < 1:
-        raise SpecError("--episodes must be ≥ 1")
-    if budget is not None and not (budget >= 0 and budget != float("inf")):
-        raise SpecError("--budget must be a finite number ≥ 0")
-    if lam is not None and not (lam >= 0 and lam != float("inf")):
-        raise SpecError("--lambda must be a finite number ≥ 0")
-    if lam is not None and (method != "ours" or calibration is not None or mix):
-        raise SpecError("--lambda applies to --method ours alone (not with --calibration or --mix)")
-
-
-def run_evaluate(session: Session, method: str, episodes: int, seed: int, *, calibration: Optional[str] = None,
-                 budget: Optional[float] = None, mix: bool = False, mix_mode: str = "hull",
-                 lam: Optional[float] = None, progress: Optional[ProgressFn] = None) -> dict[str, Any]:
-    """Evaluate fb, fb-minus or ours (λ of a stored calibration, or the given ``lam``; ``mix`` = the
-    calibration's two-policy mixture)."""
-    check_evaluate(method, episodes, budget, lam, calibration, mix)
-    spec = {"method": method, "episodes": episodes, "seed": seed, "calibration": calibration, "budget": budget,
-            "mix": mix, "lambda": lam}
+def run_evaluate(session: Session, spec: EvaluateSpec, progress: Optional[ProgressFn] = None) -> dict[str, Any]:
+    """Evaluate fb, fb-minus or ours (λ of a stored calibration, or ``spec.lam``; ``spec.mix`` = the
+    calibration's two-policy mixture) on fresh episodes, and store the result."""
+    method, episodes, seed, budget, lam = spec.method, spec.episodes, spec.seed, spec.budget, spec.lam
+    record = spec.model_dump(by_alias=True, exclude={"mix_mode"})
     inputs = session.inputs()
     extra: dict[str, Any] = {}
     if method in BASELINES:
-        if mix:
-            raise SpecError("--mix applies to --method ours only")
         stats = session.evaluate_method(method, episodes, seed, progress=progress)
-    elif method == "ours" and lam is not None:  # probe the family directly: z_λ at a given λ, no calibration
-        lam = float(lam)
+    elif lam is not None:  # probe the family directly: z_λ at a given λ, no calibration
         extra = {"lambda": lam, "calibration": None}
         stats = session.evaluate_lambda(lam, episodes, seed, progress=progress)
-    elif method == "ours":
-        cal_id = calibration or latest_calibration(session.registry, session.model_entry.id, session.task.name,
-                                                   budget)
+    else:
+        cal_id = spec.calibration or latest_calibration(session.registry, session.model_entry.id, session.task.name,
+                                                        budget)
         cal = session.registry.resolve(cal_id, "result")
         if cal.meta.get("method") != "ours" or "rule" not in cal.meta:
             raise FbcError(f"{cal_id} is not a calibration result (method {cal.meta.get('method')})")
@@ -181,20 +164,18 @@ def run_evaluate(session: Session, method: str, episodes: int, seed: int, *, cal
         budget = float(cal.meta["budget"]) if budget is None else budget
         inputs = inputs + [cal_id]
         session.set_cost_shift(str(cal.meta.get("cost_shift", "none")))  # its λ indexes that family
-        if mix:
-            out = _run_mix(session, load_trace(session.registry, cal_id), budget, episodes, seed, mix_mode, spec,
-                           cal_id)
+        if spec.mix:
+            out = _run_mix(session, load_trace(session.registry, cal_id), budget, episodes, seed, spec.mix_mode,
+                           record, cal_id)
             return {**out, **_common(session), "method": "ours-mix", "episodes": episodes, "budget": budget,
                     **out["eval"]}
         lam = float(cal.meta["lambda"])
         extra = {"lambda": lam, "calibration": cal_id, "threshold": cal.meta.get("threshold")}
         stats = session.evaluate_lambda(lam, episodes, seed, progress=progress)
-    else:
-        raise SpecError(f"unknown method {method!r}; choose fb, fb-minus or ours")
     stored = "ours-lambda" if extra.get("calibration", "") is None else method  # kept out of the report's ours
     rid = _save(session, domain=session.task.domain, task=session.task.name, method=stored,
-                      model=session.model_entry.id, stats=stats, seed=seed, spec=spec, inputs=inputs,
-                      budget=budget, extra=extra)
+                model=session.model_entry.id, stats=stats, seed=seed, spec=record, inputs=inputs,
+                budget=budget, extra=extra)
     out = {"id": rid, **_common(session), "method": stored, "budget": budget, "lambda": lam, **stats.summary(),
            "eval_seed": seed + EVAL_SEED_OFFSET}
     if budget:

@@ -1,7 +1,11 @@
-"""Reference problems with known answers for the inference engine (tests, docs measurements).
+"""The exact oracle: reference problems with known answers for checking the inference engine.
+
+Not used by any command; the exact-answer tests (tests/test_exact_cmdp.py) and
+``benchmarks/inference_rules.py`` run Algorithms 1–3 on these, and so can a user who changes a rule
+(docs/inference.md §7).
 
 - :class:`FiniteCMDP` + :func:`gridworld_cmdp`: a small discounted constrained MDP with state rewards and
-  costs r(s'), c(s') received on entering s' (like the velocity cost c(s) of DESIGN B5).
+  costs r(s'), c(s') received on entering s' (like the velocity cost c(s) of docs/design.md B5).
 - :class:`TabularFB`: an *exact* FB model of a finite MDP, satisfying the ``LatentModel`` protocol.
   With ρ the data distribution over next-states, B(s') = onehot(s')/ρ(s') and F(s,a,z) = M^{π_z}(s,a,·),
   the successor measure M(s,a,s') = Σ_t γ^t Pr(s_{t+1} = s' | s, a, π_z) of the optimal policy π_z for the
