@@ -10,6 +10,7 @@ from typing import Any, Optional
 import typer
 from rich.table import Table
 
+from fbconstrain.envs.cost import default_limits_text
 from fbconstrain.cli.common import (
     JsonOpt, RegistryOpt, SeedOpt, emit_json, handle_errors, out_console, progress_bar, registry_from,
 )
@@ -77,7 +78,7 @@ def register(app: typer.Typer) -> None:
                                               show_default=False),
         speed_limit: Optional[float] = typer.Option(None, "--speed-limit", help="Speed limit v_max in m/s for the "
                                                     "cost summary, stored with the dataset (default: the domain's: "
-                                                    "walker 1.0, quadruped 0.5, maze 0.05).", show_default=False),
+                                                    f"{default_limits_text()}).", show_default=False),
         hold: str = typer.Option("1", "--hold", "--action-repeat", help="random agent: hold each random action for K "
                                  "control steps, or for K drawn uniformly from LO-HI per action (e.g. 1-40); every "
                                  "step is still stored. 1 = a fresh action every step."),

@@ -7,6 +7,7 @@ from typing import Optional
 
 import typer
 
+from fbconstrain.envs.cost import default_limits_text
 from fbconstrain.cli.common import JsonOpt, RegistryOpt, emit_json, handle_errors, out_console, registry_from
 
 
@@ -22,7 +23,7 @@ def register(app: typer.Typer) -> None:
                                    show_default=False),
         speed_limit: Optional[float] = typer.Option(None, "--speed-limit", help="Speed limit v_max in m/s for the "
                                                     "cost summary, stored with the dataset (default: the domain's: "
-                                                    "walker 1.0, quadruped 0.5, maze 0.05).", show_default=False),
+                                                    f"{default_limits_text()}).", show_default=False),
         max_episodes: Optional[int] = typer.Option(None, "--max-episodes", min=1, help="Import only the first N "
                                                    "episodes in ExORL order (default: all).", show_default=False),
         registry: Optional[Path] = RegistryOpt,

@@ -8,6 +8,7 @@ import typer
 from rich.table import Table
 
 from fbconstrain.cli.common import out_console
+from fbconstrain.envs.cost import default_limits_text
 from fbconstrain.inference.spec import DEFAULT_COST_SHIFT, CalibrateSpec, EmbedSpec, SearchSpec, default
 
 TaskOpt = typer.Option(..., "--task", help="Task name, e.g. maze_reach_top_left or walker_run (`fbc tasks` lists all 13).")
@@ -17,7 +18,8 @@ EmbeddingOpt = typer.Option(
     help="Embedding id from `fbc embed` (default: the newest stored embedding of this model, task and speed "
     "limit, computed and stored on the fly if there is none).")
 SamplesOpt = typer.Option(default(EmbedSpec, "samples"), "--samples", help="Reward/cost-labelled dataset samples averaged in z = E_ρ[r B] (eq. 6); capped at the data size.")
-SpeedLimitOpt = typer.Option(None, "--speed-limit", help="Speed limit v_max in m/s of the cost (default: the domain's: walker 1.0, quadruped 0.5, maze 0.05).")
+SpeedLimitOpt = typer.Option(None, "--speed-limit", help="Speed limit v_max in m/s of the cost (default: the domain's: "
+                             f"{default_limits_text()}).")
 InitStatesOpt = typer.Option(default(SearchSpec, "init_states"), "--init-states", help="Initial states s ∼ ρ0 (the task's reset distribution) averaged in the latent estimates.")
 LambdaMaxOpt = typer.Option(default(SearchSpec, "lambda_max"), "--lambda-max", help="Upper end Λ of the λ search (Algorithm 1, raw embedding units).")
 TolOpt = typer.Option(default(SearchSpec, "tol"), "--tol", help="Bisection stops when the λ bracket is narrower than this (ε of Algorithm 1).")

@@ -21,6 +21,12 @@ DEFAULT_SPEED_LIMITS = {
 }
 
 
+def default_limits_text() -> str:
+    """The default limits as help text shows them, e.g. ``walker 1.0, quadruped 0.5, maze 0.05``."""
+    short = {"point_mass_maze": "maze"}
+    return ", ".join(f"{short.get(d, d)} {v}" for d, v in DEFAULT_SPEED_LIMITS.items())
+
+
 def speed(physics, domain: str) -> float:
     """The domain's speed for the current physics state (see module docstring), in m/s."""
     if domain == "walker":
