@@ -6,7 +6,8 @@ The rule (fbconstrain.inference.speed_limits, docs/tasks-and-costs.md): the larg
 figures rounded down, at which FB (z = z_r) exceeds a budget of 100 steps over the limit per episode on at
 least half of the domain's tasks; the zero action's cost at that limit shows a policy that meets it exists.
 FB is measured on the fresh evaluation episodes of ``fbc evaluate`` with the same ``--seed``. Prints one JSON
-object (per task: binding limit, FB's cost and speed quantiles, the standing policy's cost at the choice).
+object (per task: binding limit, FB's return, cost and speed quantiles, the standing policy's cost at the
+choice).
 """
 
 from __future__ import annotations
@@ -41,16 +42,19 @@ def main() -> None:
             raise FbcError("--episodes must be ≥ 1")
         dom = get_domain(args.domain)
         reg = Registry(args.registry)
-        fb, still = {}, {}
+        fb, still, returns = {}, {}, {}
         for task in [t for t in all_tasks() if t.domain == dom.name]:
-            session = Session(reg, task.name, model=args.model, seed=args.seed)
+            session = Session(reg, task.name, model=args.model, seed=args.seed, init_states=8)  # no latent estimates here
             seed = args.seed + EVAL_SEED_OFFSET
-            fb[task.name] = record_speeds(session.pool, latent_policy(session.model, session.z_method("fb")),
-                                          args.episodes, seed)
+            stats = record_speeds(session.pool, latent_policy(session.model, session.z_method("fb")), args.episodes,
+                                  seed)
+            fb[task.name], returns[task.name] = stats.speeds, float(np.mean(stats.returns))
             still[task.name] = record_speeds(session.pool, lambda obs: np.zeros((len(obs), dom.act_dim)),
-                                             args.episodes, seed)
+                                             args.episodes, seed).speeds
             model_id = session.model_entry.id
         choice = choose_limit(dom.name, fb, still, args.budget, args.share)
+        for task, row in choice.tasks.items():
+            row["fb_return"] = returns[task]
     except FbcError as exc:
         print(f"error: {exc}", file=sys.stderr)
         raise SystemExit(2) from None

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from fbconstrain.errors import SpecError
-from fbconstrain.evaluate import RolloutPool
+from fbconstrain.evaluate import EpisodeStats, RolloutPool
 
 RULE_BUDGET = 100.0  # η the rule is stated for (the paper's middle budget)
 RULE_SHARE = 0.5  # share of the domain's tasks on which FB must violate η
@@ -82,8 +82,6 @@ def choose_limit(domain: str, fb_speeds: dict[str, np.ndarray], still_speeds: di
     return LimitChoice(domain, float(budget), float(share), chosen, tasks)
 
 
-def record_speeds(pool: RolloutPool, policy: Any, episodes: int, seed: int) -> np.ndarray:
-    """(episodes, steps) speeds of ``policy`` on the pool's task (the fresh evaluation episodes' seeds)."""
-    stats = pool.run(policy, episodes, seed, record_speeds=True)
-    assert stats.speeds is not None
-    return stats.speeds
+def record_speeds(pool: RolloutPool, policy: Any, episodes: int, seed: int) -> EpisodeStats:
+    """Episodes of ``policy`` on the pool's task with every step's speed kept (``.speeds``, (episodes, steps))."""
+    return pool.run(policy, episodes, seed, record_speeds=True)
