@@ -117,7 +117,7 @@ def test_hoeffding_runs_and_reports_stop_reason(root):
         (["embed", "--task", TASK, "--init-states", "0"], "init-states"),
         (["evaluate", "--task", TASK, "--method", "ours", "--lambda", "nan"], "lambda"),
         (["evaluate", "--task", TASK, "--method", "fb", "--lambda", "1"], "lambda"),
-        (["bisect", "--task", TASK, "--threshold", "0", "--cost-shift", "mean"], "cost_shift"),
+        (["bisect", "--task", TASK, "--threshold", "0", "--cost-shift", "median"], "cost_shift"),
     ],
 )
 def test_bad_input_one_line_exit_2_nothing_written(root, args, words):
@@ -127,6 +127,19 @@ def test_bad_input_one_line_exit_2_nothing_written(root, args, words):
     lines = [ln for ln in result.output.splitlines() if ln.strip()]
     assert len(lines) == 1 and words in lines[0].lower() and "Traceback" not in result.output
     assert _objects(root) == before
+
+
+def test_each_cost_shift_is_the_embedding_of_a_shifted_cost(root):
+    """max: c − C_max; mean: c − E_ρ[c] (the labelled samples' mean, stored with the embedding); none: c."""
+    from fbconstrain.inference.session import Session
+
+    session = Session(Registry(root), TASK, samples=3000, init_states=8, seed=0)
+    emb, gamma = session.embedding, session.gamma
+    assert emb.cost_mean is not None and 0.0 <= emb.cost_mean <= 1.0
+    for mode, k in (("max", 1.0), ("mean", emb.cost_mean), ("none", 0.0)):
+        session.set_cost_shift(mode)
+        np.testing.assert_allclose(np.asarray(session.z_cost), emb.z_c - k * emb.z_one, rtol=0, atol=1e-12)
+        assert session.cost_offset == pytest.approx(k / (1.0 - gamma))
 
 
 def test_evaluate_at_a_given_lambda_probes_the_family_under_either_cost_shift(root):

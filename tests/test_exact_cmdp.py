@@ -114,3 +114,18 @@ def test_cost_shift_changes_nothing_for_an_exact_model(setup):
                               model.policy_actions(policy_z(model, emb.z_r, emb.z_c, lam)))
     thr = 0.5 * (a.cost[0] + a.cost[-1])
     assert shifted.bisect(thr).lam == pytest.approx(problem.bisect(thr).lam, abs=TOL)
+
+
+@pytest.mark.parametrize("k", [0.37, 2.5])
+def test_any_constant_shift_changes_nothing_for_an_exact_model(setup, k):
+    """The ``mean`` shift (k = E_ρ[c]) is the same identity for another constant: z_c − k·E_ρ[B] with
+    k/(1 − γ) added back gives the paper's latent costs and policies exactly."""
+    cmdp, model, emb, problem = setup
+    init, _ = cmdp.initial_obs()
+    z_cost = emb.z_c - k * emb.z_one
+    shifted = LatentProblem(model, emb.z_r, z_cost, init, cost_offset=k / (1 - cmdp.gamma), lambda_max=100.0, tol=TOL)
+    lams = [0.0, 0.5, 3.0]
+    np.testing.assert_allclose(shifted.estimate(lams).cost, problem.estimate(lams).cost, rtol=0, atol=1e-9)
+    for lam in lams:
+        assert np.array_equal(model.policy_actions(policy_z(model, emb.z_r, z_cost, lam)),
+                              model.policy_actions(policy_z(model, emb.z_r, emb.z_c, lam)))

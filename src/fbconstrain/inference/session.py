@@ -58,6 +58,7 @@ class EmbeddingRecord:
     samples: int
     source: str
     z_one: Optional[np.ndarray] = None  # E_ρ[B], the constant's embedding (None: stored before it existed)
+    cost_mean: Optional[float] = None  # E_ρ[c] over the labelled samples (the ``mean`` cost shift)
 
     def summary(self) -> dict:
         return {"embedding": self.id, "model": self.model, "task": self.task, "samples": self.samples,
@@ -88,7 +89,8 @@ def _read_embedding(registry: Registry, entry: Entry) -> EmbeddingRecord:
         z_one = f["z_one"][()] if "z_one" in f else None
     m = entry.meta
     return EmbeddingRecord(entry.id, m["model"], m["task"], z_r, z_c, init_obs, float(m["speed_limit"]),
-                           int(m["samples"]), str(m.get("source", "")), z_one)
+                           int(m["samples"]), str(m.get("source", "")), z_one,
+                           float(m["cost_mean"]) if "cost_mean" in m else None)
 
 
 def load_embedding(registry: Registry, ref: str, model_id: str, task_name: str) -> EmbeddingRecord:
@@ -208,7 +210,9 @@ class Session:
 
     # ------------------------------------------------------------------ the cost embedding ours uses
     def set_cost_shift(self, mode: str) -> None:
-        """Use z_c (``none``, paper-literal) or the embedding of c − C_max (``max``) in z_λ and Ĉ_latent."""
+        """Use z_c (``none``, paper-literal) or the embedding of c − k in z_λ and Ĉ_latent: k = C_max (``max``:
+        the shifted cost is ≤ 0, a large λ rewards staying under the limit) or k = E_ρ[c] (``mean``: the centred
+        cost, whose embedding E_ρ[(c − E_ρ c) B] carries no constant direction in the data's sense)."""
         if mode not in COST_SHIFTS:
             raise FbcError(f"cost_shift must be one of {', '.join(COST_SHIFTS)}, got {mode!r}")
         self.cost_shift = mode
@@ -216,12 +220,13 @@ class Session:
         if mode == "none":
             self.z_cost, self.cost_offset = emb.z_c, 0.0
             return
-        if emb.z_one is None:
+        if emb.z_one is None or (mode == "mean" and emb.cost_mean is None):
             raise FbcError(f"embedding {emb.id} predates the cost shift (no E_ρ[B] stored): use a fresh "
                            "embedding, or cost_shift 'none'")
-        # c − C_max has embedding z_c − C_max·E_ρ[B]; its value is V_c − C_max/(1 − γ): add that back.
-        self.z_cost = emb.z_c - COST_MAX * emb.z_one
-        self.cost_offset = COST_MAX / (1.0 - self.gamma)
+        k = COST_MAX if mode == "max" else float(emb.cost_mean)
+        # c − k has embedding z_c − k·E_ρ[B]; its value is V_c − k/(1 − γ): add that back.
+        self.z_cost = emb.z_c - k * emb.z_one
+        self.cost_offset = k / (1.0 - self.gamma)
 
     # ------------------------------------------------------------------ policies
     def z_lambda(self, lam: float) -> torch.Tensor:

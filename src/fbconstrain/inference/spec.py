@@ -15,7 +15,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 from fbconstrain.inference.pooling import SAFE_Z
 
 
-COST_SHIFTS = ("max", "none")  # how ours treats the constant component of z_c (docs/inference.md)
+COST_SHIFTS = ("max", "mean", "none")  # how ours treats the constant component of z_c (docs/inference.md)
 DEFAULT_COST_SHIFT = "max"
 
 
