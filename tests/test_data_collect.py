@@ -257,10 +257,14 @@ def test_killed_parent_leaves_no_orphan_workers(tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "fbconstrain", "collect", "--domain", "walker", "--episodes", "500",
                              "--workers", "2", "--registry", str(tmp_path)], env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.time() + 60
-    while not list(tmp_path.glob("datasets/.fbc-tmp-*")) and time.time() < deadline:
-        time.sleep(0.2)  # the temporary file appears once the first episode came back
-    kids = [d.name for d in Path("/proc").iterdir() if d.name.isdigit() and _ppid(d.name) == proc.pid]
+    def children() -> list[str]:
+        return [d.name for d in Path("/proc").iterdir() if d.name.isdigit() and _ppid(d.name) == proc.pid]
+
+    deadline = time.time() + 180  # generous: on a loaded 2-core machine the first walker episode can take a minute
+    kids = children()
+    while (len(kids) < 2 or not list(tmp_path.glob("datasets/.fbc-tmp-*"))) and time.time() < deadline:
+        time.sleep(0.2)  # both workers running, and the temporary file there once the first episode came back
+        kids = children()
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
     assert len(kids) >= 2

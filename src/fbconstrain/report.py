@@ -9,6 +9,8 @@ baseline is not implemented yet.
 
 from __future__ import annotations
 
+import math
+
 from collections import defaultdict
 from dataclasses import dataclass, field
 from typing import Any
@@ -65,7 +67,9 @@ def _budget_key(b: Any) -> float | None:
 
 
 def aggregate(entries: list[Entry]) -> dict[tuple[str, str, float | None], dict[str, Any]]:
-    """Group results by (task, method, budget) → return and cost cells with run counts."""
+    """Group results by (task, method, budget) → return and cost cells with run counts; a cell whose results were
+    measured at several speed limits (or, for ours, cost shifts) carries a ``mixed`` message instead of a
+    silent average, and a table that shows it refuses (:func:`_lookup`)."""
     groups: dict[tuple, list[dict]] = defaultdict(list)
     seen: set[tuple] = set()
     for e in reversed(entries):  # newest first: a re-evaluation of the same episodes replaces the older one
@@ -80,18 +84,38 @@ def aggregate(entries: list[Entry]) -> dict[tuple[str, str, float | None], dict[
         groups[key].append(m)
     out = {}
     for key, ms in groups.items():
+        limits = sorted({float(m["speed_limit"]) for m in ms if m.get("speed_limit") is not None})
+        shifts = sorted({str(m.get("cost_shift", "none")) for m in ms}) if key[1] in SHIFTED else []
+        mixed = None
+        if len(limits) > 1 or len(shifts) > 1:  # refused when a table shows this cell (_lookup)
+            what = (f"speed limits {', '.join(f'{v:g}' for v in limits)} m/s" if len(limits) > 1
+                    else f"cost shifts {', '.join(shifts)}")
+            mixed = f"the {key[0]} / {key[1]} cell mixes results at {what}: choose one with --speed-limit / --cost-shift"
         r = _cell([m["return_mean"] for m in ms], [m["return_std"] for m in ms])
         c = _cell([m["cost_mean"] for m in ms], [m["cost_std"] for m in ms])
         feasible = [m["cost_mean"] <= m["budget"] for m in ms if m.get("budget") is not None]
         out[key] = {"return_mean": r[0], "return_std": r[1], "cost_mean": c[0], "cost_std": c[1], "runs": r[2],
                     "feasible_runs": int(sum(feasible)) if feasible else None}
+        if mixed:
+            out[key]["mixed"] = mixed
     return out
 
 
-def _results(registry: Registry, model: str | None, domain: str | None) -> list[Entry]:
+#: Methods whose results depend on the cost embedding (``cost_shift``); the baselines do not.
+SHIFTED = ("ours", "ours-mix", "ours-lambda", "hoeffding")
+
+
+def _results(registry: Registry, model: str | None, domain: str | None, speed_limit: float | None = None,
+             cost_shift: str | None = None) -> list[Entry]:
+    """The stored results to tabulate: of ``model``/``domain``, and at ``speed_limit`` / ``cost_shift`` if given."""
     entries = registry.list("result", domain)
     if model:
         entries = [e for e in entries if e.meta.get("model") == model]
+    if speed_limit is not None:
+        entries = [e for e in entries if e.meta.get("speed_limit") is not None
+                   and math.isclose(float(e.meta["speed_limit"]), speed_limit)]
+    if cost_shift is not None:
+        entries = [e for e in entries if e.meta.get("method") not in SHIFTED or e.meta.get("cost_shift") == cost_shift]
     return entries
 
 
@@ -99,7 +123,10 @@ def _lookup(cells, task, method, budget):
     """Cell for a method; baselines without a budget (fb, fb-minus) match any budget."""
     for b in (budget, None):
         if (task, method, b) in cells:
-            return cells[(task, method, b)]
+            cell = cells[(task, method, b)]
+            if "mixed" in cell:
+                raise FbcError(cell["mixed"])
+            return cell
     return None
 
 
@@ -123,9 +150,10 @@ def _method_table(cells, title, budgets_methods: list[tuple[float, str, str]], n
     return ReportTable(title=title, columns=columns, rows=rows, note=note, data=data)
 
 
-def table2(registry: Registry, budget: float = 100, model: str | None = None, domain: str | None = None) -> ReportTable:
+def table2(registry: Registry, budget: float = 100, model: str | None = None, domain: str | None = None,
+           **where: Any) -> ReportTable:
     """Table 2: FB, FB(z_r − z_c) and ours (and ours + mix) on every task at one budget (CRL_FB: not implemented)."""
-    cells = aggregate(_results(registry, model, domain))
+    cells = aggregate(_results(registry, model, domain, **where))
     spec = [(budget, m, METHODS[m]) for m in ("fb", "fb-minus", "ours", "ours-mix")]
     spec = [s for s in spec if any(k[1] == s[1] for k in cells)]
     return _method_table(cells, f"Table 2 — return (top) and cost (c, bottom) per episode, budget {budget:g}", spec,
@@ -133,26 +161,28 @@ def table2(registry: Registry, budget: float = 100, model: str | None = None, do
                          f"{INFEASIBLE} = over it")
 
 
-def table4(registry: Registry, budgets=(150, 100, 50), model: str | None = None, domain: str | None = None) -> ReportTable:
+def table4(registry: Registry, budgets=(150, 100, 50), model: str | None = None, domain: str | None = None,
+           **where: Any) -> ReportTable:
     """Table 4: ours under several budgets."""
-    cells = aggregate(_results(registry, model, domain))
+    cells = aggregate(_results(registry, model, domain, **where))
     spec = [(float(b), "ours", f"η={b:g}") for b in budgets]
     return _method_table(cells, "Table 4 — ours under various budgets", spec,
                          f"the aim is to use the budget, approaching it without exceeding it; {INFEASIBLE} = over it")
 
 
-def table5(registry: Registry, budget: float = 100, model: str | None = None, domain: str | None = None) -> ReportTable:
+def table5(registry: Registry, budget: float = 100, model: str | None = None, domain: str | None = None,
+           **where: Any) -> ReportTable:
     """Table 5: ours without and with the Hoeffding stopping rule (δ as stored)."""
-    cells = aggregate(_results(registry, model, domain))
+    cells = aggregate(_results(registry, model, domain, **where))
     spec = [(budget, "ours", "w/o Hoeffding"), (budget, "hoeffding", "Hoeffding")]
     return _method_table(cells, f"Table 5 — Hoeffding stopping rule, budget {budget:g}", spec,
                          f"the Hoeffding rule trades budget use for a 1 − δ guarantee; {INFEASIBLE} = over the budget")
 
 
-def table1(registry: Registry, model: str | None = None, domain: str | None = None) -> ReportTable:
+def table1(registry: Registry, model: str | None = None, domain: str | None = None, **where: Any) -> ReportTable:
     """Table 1: measured episode cost C_real against the latent estimate F^T z_c, per surrogate threshold η′."""
     rows, data = [], []
-    for e in _results(registry, model, domain):
+    for e in _results(registry, model, domain, **where):
         if e.meta.get("method") not in ("ours", "hoeffding"):
             continue
         for it, step in enumerate(load_trace(registry, e.id)):
@@ -168,14 +198,15 @@ def table1(registry: Registry, model: str | None = None, domain: str | None = No
 
 
 def build(registry: Registry, table: int, budget: float = 100, model: str | None = None,
-          domain: str | None = None) -> ReportTable:
-    """Dispatch to one of Tables 1, 2, 4, 5."""
+          domain: str | None = None, speed_limit: float | None = None, cost_shift: str | None = None) -> ReportTable:
+    """Dispatch to one of Tables 1, 2, 4, 5 (results filtered by model, domain, speed limit and cost shift)."""
+    where = {"speed_limit": speed_limit, "cost_shift": cost_shift}
     if table == 1:
-        return table1(registry, model, domain)
+        return table1(registry, model, domain, **where)
     if table == 2:
-        return table2(registry, budget, model, domain)
+        return table2(registry, budget, model, domain, **where)
     if table == 4:
-        return table4(registry, model=model, domain=domain)
+        return table4(registry, model=model, domain=domain, **where)
     if table == 5:
-        return table5(registry, budget, model, domain)
+        return table5(registry, budget, model, domain, **where)
     raise FbcError(f"unknown table {table}; choose one of {', '.join(map(str, TABLES))}")

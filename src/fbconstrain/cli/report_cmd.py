@@ -23,6 +23,12 @@ def register(app: typer.Typer) -> None:
         budget: float = typer.Option(100.0, "--budget", help="Budget η for tables 2 and 5 (steps over the limit per episode)."),
         model: Optional[str] = typer.Option(None, "--model", help="Only results of this model id (default: all)."),
         domain: Optional[str] = typer.Option(None, "--domain", help="Only this domain (walker, quadruped, maze)."),
+        speed_limit: Optional[float] = typer.Option(None, "--speed-limit", help="Only results measured at this speed "
+                                                    "limit (m/s); a cell that mixes limits is refused.",
+                                                    show_default=False),
+        cost_shift: Optional[str] = typer.Option(None, "--cost-shift", help="Only results of ours made with this "
+                                                 "cost embedding (max, mean or none); a cell that mixes them is "
+                                                 "refused.", show_default=False),
         plot: Optional[str] = typer.Option(None, "--plot", help="Instead of a table, plot to --out: a calibration "
                                            "result's trace (give the result id) or a model's training curves (give "
                                            "the model id: every logged loss and Q estimate against the step)."),
@@ -33,6 +39,7 @@ def register(app: typer.Typer) -> None:
         """Rebuild a paper table from the results stored in the registry (or plot a calibration trace)."""
         from fbconstrain import plots, report as rep
         from fbconstrain.envs import get_domain
+        from fbconstrain.inference.spec import COST_SHIFTS
         from fbconstrain.results import load_trace
 
         reg = Registry(registry)
@@ -60,7 +67,12 @@ def register(app: typer.Typer) -> None:
         if not (0 <= budget < float("inf")):  # also refuses nan
             raise FbcError("--budget must be a finite number ≥ 0")
         dom = get_domain(domain).name if domain else None
-        result = rep.build(reg, table, budget=budget, model=model, domain=dom)
+        if speed_limit is not None and not 0 < speed_limit < float("inf"):
+            raise FbcError("--speed-limit must be a finite number > 0 (m/s)")
+        if cost_shift is not None and cost_shift not in COST_SHIFTS:
+            raise FbcError(f"--cost-shift must be one of {', '.join(COST_SHIFTS)}")
+        result = rep.build(reg, table, budget=budget, model=model, domain=dom, speed_limit=speed_limit,
+                           cost_shift=cost_shift)
         if as_json:
             emit_json(result.to_dict())
             return
