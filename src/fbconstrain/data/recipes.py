@@ -1,4 +1,4 @@
-"""Each domain's default dataset: the collection recipe its shipped model was trained on (docs/data.md).
+"""Each domain's default dataset: the recipe its shipped model was (or will be) trained on (docs/data.md).
 
 ``fbc pretrain --domain D`` with no dataset of D in the registry collects this one first, so the README's
 ``fbc pretrain --domain maze`` works on a fresh clone; ``fbc collect`` with the same flags makes it by hand.
@@ -15,8 +15,8 @@ from fbconstrain.envs import get_domain
 #: worker), so the recipe fixes it.
 DEFAULT_RECIPES: dict[str, dict[str, Any]] = {
     "point_mass_maze": {"agent": "random", "hold": (1, 40), "start": "uniform", "episodes": 300, "seed": 0},
-    "walker": {"agent": "rnd", "episodes": 200, "seed": 0, "workers": 1},
-    "quadruped": {"agent": "rnd", "episodes": 200, "seed": 0, "workers": 1},
+    "walker": {"agent": "rnd", "episodes": 200, "seed": 0, "workers": 2},
+    "quadruped": {"agent": "rnd", "episodes": 200, "seed": 0, "workers": 2},
 }
 
 
