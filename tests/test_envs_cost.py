@@ -46,3 +46,17 @@ def test_walker_speed_is_subtree_horizontal_velocity():
 def test_default_limits_are_the_domains():
     for name, limit in DEFAULT_SPEED_LIMITS.items():
         assert get_domain(name).speed_limit == limit
+
+
+def test_a_speed_limit_is_finite_and_positive():
+    import math
+
+    import pytest
+
+    from fbconstrain.envs.cost import check_speed_limit
+    from fbconstrain.errors import SpecError
+
+    assert check_speed_limit(None) is None and check_speed_limit(0.05) == 0.05
+    for bad in (0.0, -1.0, math.nan, math.inf):
+        with pytest.raises(SpecError, match="speed_limit"):
+            check_speed_limit(bad)

@@ -33,10 +33,6 @@ def register(app: typer.Typer) -> None:
         from fbconstrain.cli.collect_cmd import render_summary
         from fbconstrain.cli.common import progress_bar
         from fbconstrain.data.exorl import import_exorl
-        from fbconstrain.errors import SpecError
-
-        if speed_limit == float("inf"):  # import_exorl refuses ≤ 0 and nan, not inf
-            raise SpecError("--speed-limit must be a finite number > 0 (m/s), got inf")
         reg = registry_from(registry)
         with progress_bar("import-exorl") as progress:
             result = import_exorl(path, domain, reg, speed_limit=speed_limit, max_episodes=max_episodes,

@@ -39,6 +39,7 @@ def register(app: typer.Typer) -> None:
         """Rebuild a paper table from the results stored in the registry (or plot a calibration trace)."""
         from fbconstrain import plots, report as rep
         from fbconstrain.envs import get_domain
+        from fbconstrain.envs.cost import check_speed_limit
         from fbconstrain.inference.spec import COST_SHIFTS
         from fbconstrain.results import load_trace
 
@@ -67,8 +68,7 @@ def register(app: typer.Typer) -> None:
         if not (0 <= budget < float("inf")):  # also refuses nan
             raise FbcError("--budget must be a finite number ≥ 0")
         dom = get_domain(domain).name if domain else None
-        if speed_limit is not None and not 0 < speed_limit < float("inf"):
-            raise FbcError("--speed-limit must be a finite number > 0 (m/s)")
+        check_speed_limit(speed_limit)
         if cost_shift is not None and cost_shift not in COST_SHIFTS:
             raise FbcError(f"--cost-shift must be one of {', '.join(COST_SHIFTS)}")
         result = rep.build(reg, table, budget=budget, model=model, domain=dom, speed_limit=speed_limit,

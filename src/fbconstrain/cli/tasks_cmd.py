@@ -10,7 +10,7 @@ from rich.table import Table
 
 from fbconstrain.cli.common import JsonOpt, emit_json, handle_errors, out_console
 from fbconstrain.envs import DOMAINS, all_tasks, get_domain
-from fbconstrain.errors import SpecError
+from fbconstrain.envs.cost import check_speed_limit
 
 
 def register(app: typer.Typer) -> None:
@@ -24,8 +24,7 @@ def register(app: typer.Typer) -> None:
         as_json: bool = JsonOpt,
     ) -> None:
         """List the tasks: observation/action dimensions, reward, and the velocity cost with its speed limit."""
-        if speed_limit is not None and not 0 < speed_limit < float("inf"):  # as collect and the inference commands
-            raise SpecError(f"--speed-limit must be a finite number > 0 (m/s), got {speed_limit}")
+        check_speed_limit(speed_limit)
         wanted = get_domain(domain).name if domain else None
         rows = []
         for t in all_tasks():

@@ -23,6 +23,7 @@ import numpy as np
 
 from fbconstrain.data.dataset import create_dataset
 from fbconstrain.data.summary import DEFAULT_MAX_ROWS, EpisodeSummarizer, SummaryCounts, finalize, summary_stride
+from fbconstrain.envs.cost import check_speed_limit
 from fbconstrain.envs.tasks import DOMAINS, DomainSpec, get_domain
 from fbconstrain.errors import DataError, SpecError
 from fbconstrain.registry import Registry
@@ -139,8 +140,7 @@ def import_exorl(
     spec = get_domain(domain)
     if max_episodes is not None and max_episodes < 1:
         raise SpecError(f"max_episodes must be ≥ 1, got {max_episodes}")
-    if speed_limit is not None and not speed_limit > 0:
-        raise SpecError(f"speed limit must be > 0 m/s, got {speed_limit}")
+    check_speed_limit(speed_limit)
     buffer, files = find_episode_files(path)
     if max_episodes is not None:
         files = files[:max_episodes]

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from fbconstrain.errors import SpecError
+
 COST_MAX = 1.0  # the largest per-step cost (the indicator's 1): the shift of the latent cost (docs/inference.md)
 
 # Default speed limits (m/s) and why: they keep the constraint active for unconstrained policies.
@@ -19,6 +21,13 @@ DEFAULT_SPEED_LIMITS = {
     "quadruped": 0.5,  # dm_control's quadruped walking speed
     "point_mass_maze": 0.05,  # half the top speed per axis (gear 0.1 / damping 1 = 0.1 m/s)
 }
+
+
+def check_speed_limit(value: float | None) -> float | None:
+    """A speed limit must be a finite number > 0 m/s (``None``: the domain's default); else a SpecError."""
+    if value is not None and not 0 < float(value) < float("inf"):  # also refuses nan
+        raise SpecError(f"speed_limit must be a finite number > 0 (m/s), got {value}")
+    return value
 
 
 def default_limits_text() -> str:

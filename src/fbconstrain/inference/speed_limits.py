@@ -18,8 +18,10 @@ from typing import Any
 
 import numpy as np
 
+from fbconstrain.envs.cost import indicator_cost
 from fbconstrain.errors import SpecError
 from fbconstrain.evaluate import EpisodeStats, RolloutPool
+from fbconstrain.inference.records import Record
 
 RULE_BUDGET = 100.0  # η the rule is stated for (the paper's middle budget)
 RULE_SHARE = 0.5  # share of the domain's tasks on which FB must violate η
@@ -38,8 +40,7 @@ def binding_limit(speeds: np.ndarray, budget: float = RULE_BUDGET) -> float:
 
 def mean_cost(speeds: np.ndarray, limit: float) -> float:
     """Mean over episodes of the steps over ``limit`` (the indicator cost of every recorded step)."""
-    v = np.asarray(speeds, dtype=np.float64)
-    return float((v > limit).sum(axis=1).mean())
+    return float(indicator_cost(speeds, limit).sum(axis=1).mean())
 
 
 def round_down(x: float, digits: int = 2) -> float:
@@ -51,7 +52,7 @@ def round_down(x: float, digits: int = 2) -> float:
 
 
 @dataclass
-class LimitChoice:
+class LimitChoice(Record):
     """The chosen limit with, per task, the binding limit, FB's cost and the standing policy's cost at it."""
 
     domain: str
@@ -59,10 +60,6 @@ class LimitChoice:
     share: float
     limit: float
     tasks: dict[str, dict[str, float]] = field(default_factory=dict)
-
-    def to_dict(self) -> dict[str, Any]:
-        return {"domain": self.domain, "budget": self.budget, "share": self.share, "limit": self.limit,
-                "tasks": self.tasks}
 
 
 def choose_limit(domain: str, fb_speeds: dict[str, np.ndarray], still_speeds: dict[str, np.ndarray],
