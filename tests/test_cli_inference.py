@@ -9,8 +9,12 @@ from typer.testing import CliRunner
 
 from fbconstrain.cli.app import app
 from fbconstrain.data.collect import CollectSpec, collect
+from fbconstrain.cli.demo_cmd import DEMO_BUDGET
+from fbconstrain.envs.cost import DEFAULT_SPEED_LIMITS
+from fbconstrain.inference.spec import DEFAULT_COST_SHIFT
 from fbconstrain.registry import Registry
 
+MAZE_LIMIT = DEFAULT_SPEED_LIMITS["point_mass_maze"]
 TASK = "maze_reach_top_left"
 FAST = ["--init-states", "64", "--samples", "3000"]
 
@@ -41,7 +45,7 @@ def _objects(root):
 def test_embed_stores_raw_vectors(root):
     out = _json(_cli(["embed", "--task", TASK, "--json"] + FAST, root))
     assert out["task"] == TASK and out["samples"] == 2000 and out["init_states"] == 64  # capped at data size
-    assert out["norm_r"] > 0 and out["norm_c"] > 0 and out["speed_limit"] == 0.05
+    assert out["norm_r"] > 0 and out["norm_c"] > 0 and out["speed_limit"] == MAZE_LIMIT
     assert out["source"].startswith("ds-maze-")
     with Registry(root).open(out["id"], "embedding") as f:
         assert f["z_r"].shape == (8,) and f["init_obs"].shape == (64, 4)
@@ -56,13 +60,14 @@ def test_bisect_reports_iterates_and_edge_cases(root):
 
 
 def test_bisect_itp_bf16_brackets_a_threshold_between_the_ends(root):
-    probe = _json(_cli(["bisect", "--task", TASK, "--threshold", "-1e9", "--json"] + FAST, root))["iterates"]
+    shift = ["--cost-shift", "max"]  # a family whose Ĉ falls below Ĉ(0) on the tiny model
+    probe = _json(_cli(["bisect", "--task", TASK, "--threshold", "-1e9", "--json"] + FAST + shift, root))["iterates"]
     # The tiny model's Ĉ need not fall with λ: search up to the probe point of lowest Ĉ, threshold half-way.
     low = min(probe[1:], key=lambda it: it["latent_cost"])
     assert low["latent_cost"] < probe[0]["latent_cost"]
     mid = 0.5 * (probe[0]["latent_cost"] + low["latent_cost"])
     out = _json(_cli(["bisect", "--task", TASK, "--threshold", repr(mid), "--lambda-max", repr(low["lambda"]),
-                      "--search", "itp", "--precision", "bf16", "--json"] + FAST, root))
+                      "--search", "itp", "--precision", "bf16", "--json"] + FAST + shift, root))
     assert out["status"] == "bracketed" and out["lambda_hi"] - out["lambda_lo"] <= 1e-3
     assert out["latent_cost"] <= mid and out["precision"] == "bf16"
     bad = _cli(["bisect", "--task", TASK, "--threshold", "0", "--precision", "fp8"] + FAST, root)
@@ -170,7 +175,7 @@ def test_embedding_of_another_task_or_model_is_refused(root):
     model = reg.latest("model").id
     made = []
     for task, of_model in (("maze_reach_top_right", model), (TASK, "fb-maze-other")):
-        meta = {"model": of_model, "task": task, "speed_limit": 0.05, "samples": 10}
+        meta = {"model": of_model, "task": task, "speed_limit": MAZE_LIMIT, "samples": 10}
         with reg.create("embedding", domain="point_mass_maze", meta=meta) as w:
             w.file["z_r"], w.file["z_c"], w.file["init_obs"] = np.ones(8), np.ones(8), np.zeros((4, 4))
         made.append(w.id)
@@ -179,6 +184,22 @@ def test_embedding_of_another_task_or_model_is_refused(root):
         result = _cli(["calibrate", "--task", TASK, "--budget", "100", "--embedding", emb], root)
         assert result.exit_code == 2 and word in result.output
     assert _objects(root) == before
+
+
+def test_embedding_under_another_speed_limit_is_not_reused(root):
+    """An embedding stored at an old default limit is skipped under today's default, and refused if named."""
+    reg = Registry(root)
+    model = reg.latest("model").id
+    old = 0.05 if MAZE_LIMIT != 0.05 else 0.1
+    meta = {"model": model, "task": TASK, "speed_limit": old, "samples": 2000, "z_one": True}  # all else matches
+    with reg.create("embedding", domain="point_mass_maze", meta=meta) as w:
+        w.file["z_r"], w.file["z_c"], w.file["init_obs"] = np.ones(8), np.ones(8), np.zeros((4, 4))
+        w.file["z_one"] = np.ones(8)
+    out = _json(_cli(["embed", "--task", TASK, "--json"] + FAST, root))
+    assert out["id"] != w.id and out["speed_limit"] == MAZE_LIMIT
+    result = _cli(["calibrate", "--task", TASK, "--budget", "100", "--embedding", w.id, "--speed-limit",
+                   str(MAZE_LIMIT)], root)
+    assert result.exit_code == 2 and "speed limit" in result.output
 
 
 def test_task_without_reward_in_data_is_refused(root):
@@ -210,7 +231,7 @@ def test_resumed_or_averaged_model_gets_a_fresh_embedding(tmp_path):
 def test_demo_runs_the_method_end_to_end_on_the_newest_model(root):
     """The README's main job on a tiny model: calibration trace, then FB / FB(z_r − z_c) / ours side by side."""
     out = _json(_cli(["demo", "--episodes", "2", "--eval-episodes", "1", "--init-states", "16", "--json"], root))
-    assert out["budget"] == 25.0 and out["cost_shift"] == "max" and len(out["trace"]) == 2
+    assert out["budget"] == DEMO_BUDGET and out["cost_shift"] == DEFAULT_COST_SHIFT and len(out["trace"]) == 2
     assert [m["method"] for m in out["methods"]] == ["fb", "fb-minus", "ours", "ours-mix"]
     text = _cli(["demo", "--episodes", "2", "--eval-episodes", "1", "--init-states", "16", "--budget", "50"], root)
     assert text.exit_code == 0 and "FB vs FB(z_r − z_c) vs ours" in text.output and "η = 50" in text.output

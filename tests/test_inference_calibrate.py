@@ -218,3 +218,17 @@ def test_no_feasible_fallback_judges_each_lambda_by_its_own_episodes() -> None:
     assert trace[idx].lam == 0.0 and not ok  # still the cheapest, flagged
     idx, ok = select_entry(trace, 65.0, "safe")  # own bound 64.4 ≤ 65: feasible by its own episodes
     assert trace[idx].lam == 0.0 and ok
+
+
+@pytest.mark.parametrize("select", ["closest", "safe"])
+def test_lambda_max_dearer_than_fb_probes_lower_lambdas(select: str) -> None:
+    """The latent cost never reaches η = 50 (its floor is 60), so the bisection returns Λ = 50 — which costs 190,
+    more than FB's 90 (the maze model's family, docs/results.md). The rule then probes Λ/10, Λ/100 and 0 below
+    every tried λ, finds the feasible middle of the family (40 for 0.3 ≤ λ ≤ 6) and returns it."""
+    model = CurveModel(lambda lam: 100.0 * torch.exp(-lam) + 60.0, lambda lam: 500.0 / (1.0 + lam))
+    problem = LatentProblem(model, model.z_r, model.z_c, CurveModel.initial_obs(), lambda_max=50.0, tol=1e-4)
+    cost = lambda lam: 90.0 if lam < 0.3 else (40.0 if lam <= 6.0 else 190.0)  # noqa: E731
+    res = calibrate(50.0, _deploy(cost, noise=5.0), problem, episodes=30, rule="bracket", select=select, seed=0)
+    assert res.trace[0].lam == 50.0 and [t.phase for t in res.trace[1:3]] == ["probe", "probe"]
+    assert [t.lam for t in res.trace[1:3]] == [5.0, 0.5]
+    assert res.feasible and 0.3 <= res.lam <= 6.0 and res.cost <= 50.0

@@ -95,6 +95,10 @@ def _check_cell(cell, expected, budget):
     ret_line, cost_line = cell.split("\n")
     assert cost_line.startswith("c ")
     cost_text = cost_line[2:]
+    use = re.search(r" \(([\d.]+|inf)η\)$", cost_text)  # a calibrated method's budget use, cost / η
+    if use:
+        assert float(use.group(1)) == pytest.approx(expected[2] / budget, abs=0.005 + 1e-9)
+        cost_text = cost_text[:use.start()]
     infeasible = expected[2] > budget
     assert cost_text.endswith(" " + INFEASIBLE) == infeasible, (cell, expected, budget)
     for (mean, std, tol), (m, s) in ((_parse(ret_line), expected[:2]),
@@ -129,8 +133,10 @@ def test_table2_cells_are_the_stored_results_at_the_budget(root):
         runs = _stored(path, method, 100.0)
         assert len(runs) == 1
         _check_cell(row[label], _expected_cell(runs), 100.0)
+    assert "η)" in row["Ours"] and "η)" in row["Ours + mix"] and "η)" not in row["FB (z_r)"] + row["FB (z_r − z_c)"]
     data = {d["method"]: d for d in out["data"]}
     assert set(data) == {"fb", "fb-minus", "ours", "ours-mix"} and all(d["runs"] == 1 for d in data.values())
+    assert data["ours"]["budget_use"] == pytest.approx(data["ours"]["cost_mean"] / 100.0)
     for method, d in data.items():
         r_mean, r_std, c_mean, c_std = _stored(path, method, 100.0)[0]
         assert d["return_mean"] == pytest.approx(r_mean) and d["cost_mean"] == pytest.approx(c_mean)

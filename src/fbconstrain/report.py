@@ -24,6 +24,7 @@ from fbconstrain.results import METHODS, load_trace
 
 TABLES = (1, 2, 4, 5)
 INFEASIBLE = "✗"  # marks a cell whose mean cost is over its column's budget
+BUDGET_FREE = ("fb", "fb-minus")  # methods deployed without a budget: no budget use (cost / η) shown
 
 
 @dataclass
@@ -131,7 +132,8 @@ def _lookup(cells, task, method, budget):
 
 
 def _method_table(cells, title, budgets_methods: list[tuple[float, str, str]], note: str) -> ReportTable:
-    """One row per task, one column per method; a cell is "return ± std" over "cost ± std"."""
+    """One row per task, one column per method; a cell is "return ± std" over "cost ± std" (and, for a calibrated
+    method, its budget use cost / η)."""
     tasks = [t.name for t in all_tasks() if any(k[0] == t.name for k in cells)]
     columns = ["task"] + [label for _, _, label in budgets_methods]
     rows, data = [], []
@@ -143,9 +145,13 @@ def _method_table(cells, title, budgets_methods: list[tuple[float, str, str]], n
                 row.append("—")
                 continue
             feasible = bool(cell["cost_mean"] <= budget)  # against the column's budget (fb, fb-minus have none)
+            use = cell["cost_mean"] / budget if budget > 0 else math.inf
+            calibrated = method not in BUDGET_FREE  # its budget use (cost / η) is what calibration aims at
             row.append(f"{_fmt(cell['return_mean'], cell['return_std'])}\n"
-                       f"c {_fmt(cell['cost_mean'], cell['cost_std'])}{'' if feasible else ' ' + INFEASIBLE}")
-            data.append({"task": task, "method": method, "budget": budget, **cell, "feasible": feasible})
+                       f"c {_fmt(cell['cost_mean'], cell['cost_std'])}{'' if feasible else ' ' + INFEASIBLE}"
+                       + (f" ({use:.2f}η)" if calibrated else ""))
+            data.append({"task": task, "method": method, "budget": budget, **cell, "feasible": feasible,
+                         "budget_use": use})
         rows.append(row)
     return ReportTable(title=title, columns=columns, rows=rows, note=note, data=data)
 

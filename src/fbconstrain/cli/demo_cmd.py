@@ -16,7 +16,7 @@ from fbconstrain.cli.common import JsonOpt, RegistryOpt, SeedOpt, emit_json, err
 from fbconstrain.cli.inference_opts import PolicyOpt, eval_table, trace_table
 from fbconstrain.registry import Registry
 
-DEMO_BUDGET = 25.0  # FB costs ≈ 44 on top-left with fb-maze-cpu-v5 (docs/results.md): η = 25 binds
+DEMO_BUDGET = 80.0  # FB costs ≈ 88–93 on top-left at 0.014 m/s (fb-maze-cpu-v5, docs/results.md): 80 binds
 
 
 def register(app: typer.Typer) -> None:
@@ -25,7 +25,7 @@ def register(app: typer.Typer) -> None:
     def demo(
         task: str = typer.Option("maze_reach_top_left", "--task", help="Task to constrain (its domain needs a model)."),
         budget: float = typer.Option(DEMO_BUDGET, "--budget", help="Cost budget η: mean steps over the speed limit per "
-                                     "episode (default 25: below what FB costs on the shipped maze model, so the "
+                                     "episode (default 80: below what FB costs on the shipped maze model, so the "
                                      "constraint binds; the paper's budgets are 50, 100, 150)."),
         episodes: int = typer.Option(30, "--episodes", help="Online calibration episodes (paper: 30)."),
         eval_episodes: int = typer.Option(10, "--eval-episodes", help="Fresh evaluation episodes per method."),

@@ -40,9 +40,9 @@ PrecisionOpt = typer.Option(
     "with AMX at paper size, ≈ 3 significant digits). B and the embedding stay fp32.")
 CostShiftOpt = typer.Option(
     DEFAULT_COST_SHIFT, "--cost-shift",
-    help="Cost embedding of ours, each the same constrained problem: max (default: z_c − C_max·E_ρ[B], the "
-    "embedding of c − 1, so that a large λ rewards staying under the speed limit), mean (z_c − E_ρ[c]·E_ρ[B], "
-    "the centred cost) or none (the paper's z_c literally). See docs/inference.md.")
+    help="Cost embedding of ours, each the same constrained problem for an exact model: none (the paper's z_c), "
+    "max (z_c − C_max·E_ρ[B], the embedding of c − 1: a large λ rewards staying under the speed limit) or mean "
+    "(z_c − E_ρ[c]·E_ρ[B], the centred cost). Which one a learned model favours is measured in docs/inference.md.")
 MixModeOpt = typer.Option(
     default(CalibrateSpec, "mix_mode"), "--mix-mode",
     help="Which two measured policies a mixture uses: hull (default: the pair, or single policy, with the highest "

@@ -19,7 +19,7 @@ COST_MAX = 1.0  # the largest per-step cost (the indicator's 1): the shift of th
 DEFAULT_SPEED_LIMITS = {
     "walker": 1.0,  # dm_control's walking speed; running policies exceed it most of the time
     "quadruped": 0.5,  # dm_control's quadruped walking speed
-    "point_mass_maze": 0.05,  # half the top speed per axis (gear 0.1 / damping 1 = 0.1 m/s)
+    "point_mass_maze": 0.014,  # the rule of docs/tasks-and-costs.md on fb-maze-cpu-v5
 }
 
 

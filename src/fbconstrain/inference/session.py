@@ -9,11 +9,11 @@ the three policies of the paper's comparison on the same episodes:
   vectors" (docs/design.md B1) — raw z_c of the indicator cost is often orders of magnitude larger than z_r;
 - ``ours``: z = z_r − λ z_c with λ from a calibration (Algorithms 1–3).
 
-``ours`` uses the *shifted* cost embedding by default (``cost_shift="max"``): z_c − C_max·E_ρ[B], the
-embedding of c − C_max ≤ 0, with the latent cost read back on the original scale by adding C_max/(1 − γ).
-For an exact FB model this changes nothing (a constant shift of the cost moves every policy's cost by the
-same amount); for a learned one it removes the constant direction that made large λ fast, not slow
-(docs/inference.md, "The constant component of z_c"). ``cost_shift="none"`` is the paper-literal form.
+``ours`` uses the paper-literal z_c by default (``cost_shift="none"``); ``"max"`` uses z_c − C_max·E_ρ[B],
+the embedding of c − C_max ≤ 0, and ``"mean"`` z_c − E_ρ[c]·E_ρ[B], with the latent cost read back on the
+original scale. For an exact FB model a shift changes nothing (a constant shift of the cost moves every
+policy's cost by the same amount); for a learned one it changes which policy the family's cost-averse end is
+(docs/inference.md, "The constant component of z_c", measures all three).
 
 Every z is projected with ``model.project`` just before it enters the actor (docs/design.md B1).
 """

@@ -16,7 +16,7 @@ from fbconstrain.inference.pooling import SAFE_Z
 
 
 COST_SHIFTS = ("max", "mean", "none")  # how ours treats the constant component of z_c (docs/inference.md)
-DEFAULT_COST_SHIFT = "max"
+DEFAULT_COST_SHIFT = "none"
 
 
 class _Spec(BaseModel):

@@ -15,8 +15,10 @@ from the history (docs/inference.md §4 has the measured comparison, ``benchmark
   (non-monotone latent, or the bisection returns a λ outside the bracket) the secant λ is deployed
   directly. A bracket narrower than the bisection tolerance is converged: the remaining iterations
   re-measure its ends (fewest episodes first). With ``safe`` the classification and the secant use the
-  fit's upper bound, so the search aims where the selection will accept; "Λ tried, all infeasible"
-  re-measures the λ with the lowest optimistic own bound.
+  fit's upper bound, so the search aims where the selection will accept. "Λ tried, all infeasible" first
+  probes Λ/10, Λ/100 and 0 once each, those below every tried λ (the measured cost need not fall with λ: on
+  the maze model λ = Λ costs twice what FB does, docs/results.md), then re-measures the λ with the lowest
+  optimistic own bound.
 - ``bracket-lambda``: the same bracketing, but the refinement interpolates the measured cost directly in λ
   (the deployed policy is a function of λ only, so this never depends on the latent model's monotonicity).
 """
@@ -92,6 +94,11 @@ class BracketRule:
         self.expansions = 0
         self.widths: list[float] = []
 
+    def probes(self) -> tuple[float, ...]:
+        """λ's probed, largest first, when Λ was measured over η and the search never went lower: Λ/10, Λ/100, 0."""
+        return tuple(lam for lam in (self.lambda_max / 10.0, self.lambda_max / 100.0, 0.0)
+                     if lam == 0.0 or lam > self.tol_lambda)
+
     def propose(self, trace: Sequence[Any], span: Optional[tuple[float, float]]) -> Proposal:
         eta, lam_max = self.budget, self.lambda_max
         if not trace:
@@ -120,7 +127,13 @@ class BracketRule:
                     return Proposal("expand-lambda", lam=fallback)
                 return Proposal("expand", threshold=min(top + step, hi_span), lam=fallback, bounds=(-math.inf, lam_min))
             lam_top = max(p.lam for p in infeas)  # everything infeasible: spend less, towards λ = Λ
-            if lam_top >= lam_max:  # Λ tried: re-measure the λ whose own episodes allow the lowest cost
+            if lam_top >= lam_max:
+                # Λ tried and over η. The measured cost need not fall with λ (Λ may cost more than FB), so first
+                # probe the grid below every tried λ, then re-measure the λ whose own episodes allow the lowest cost.
+                lowest = min(p.lam for p in pts)
+                probe = next((lam for lam in self.probes() if lam < lowest), None)
+                if probe is not None:
+                    return Proposal("probe", lam=probe)
                 own = own_estimates(trace, self.z)
                 best = min(own, key=lambda p: (2.0 * p.cost - p.cost_ucb, -p.lam))  # mean − z·σ_pe/√n_λ
                 return Proposal("remeasure", lam=best.lam)

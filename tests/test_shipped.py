@@ -1,0 +1,90 @@
+"""What a fresh clone ships in ``checkpoints/``: one small model per domain with its reward-inference sample, and
+the results behind Tables 2 and 4, all at today's default speed limits — rendered by ``fbc report``."""
+
+import json
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from fbconstrain.cli.app import app
+from fbconstrain.envs import all_tasks
+from fbconstrain.envs.cost import DEFAULT_SPEED_LIMITS
+from fbconstrain.fb.checkpoint import read_sample
+from fbconstrain.registry import Registry
+
+ROOT = Path(__file__).resolve().parents[1]
+SHIPPED = ROOT / "checkpoints"
+# Walker and quadruped models are not shipped yet (docs/results.md, "Walker and quadruped: where they stand").
+MODELS = {"point_mass_maze": "fb-maze-cpu-v5"}
+SHIPPED_TASKS = [t.name for t in all_tasks() if t.domain in MODELS]
+SHIPPED_MB = 40  # the whole tracked registry stays small, so `git clone` stays fast
+
+
+def _cli(args):
+    return CliRunner().invoke(app, args, env={"FBC_NO_PROGRESS": "1", "COLUMNS": "250"})
+
+
+def _json(args):
+    result = _cli(args + ["--json"])
+    assert result.exit_code == 0, result.output
+    return json.loads(result.stdout)
+
+
+def test_each_domain_ships_a_small_model_with_its_sample():
+    reg = Registry(SHIPPED)
+    for domain, name in MODELS.items():
+        entry = reg.resolve(name, "model")
+        assert entry.domain == domain and entry.path.stat().st_size < 12e6
+        next_obs, action, physics = read_sample(reg, entry)
+        assert len(next_obs) == len(action) == len(physics) >= 10_000  # embed / calibrate work without the dataset
+    tracked = [p for p in SHIPPED.rglob("*.h5")]
+    assert sum(p.stat().st_size for p in tracked) < SHIPPED_MB * 1e6
+
+
+def test_shipped_results_are_at_todays_default_speed_limits():
+    results = Registry(SHIPPED).list("result")
+    assert {e.domain for e in results} == set(MODELS)
+    for e in results:
+        assert e.meta["speed_limit"] == pytest.approx(DEFAULT_SPEED_LIMITS[e.domain])
+        assert e.meta["model"] == MODELS[e.domain]
+
+
+def test_table2_of_the_shipped_results_covers_every_shipped_task_over_3_seeds():
+    out = _json(["report", "--table", "2", "--budget", "100", "--registry", str(SHIPPED)])
+    assert out["columns"] == ["task", "FB (z_r)", "FB (z_r − z_c)", "Ours"]
+    assert [row[0] for row in out["rows"]] == SHIPPED_TASKS
+    assert all(cell != "—" for row in out["rows"] for cell in row)
+    assert len(out["data"]) == 3 * len(SHIPPED_TASKS) and all(d["runs"] >= 3 for d in out["data"])
+    for d in out["data"]:
+        assert d["feasible"] == (d["cost_mean"] <= 100.0)
+        assert d["budget_use"] == pytest.approx(d["cost_mean"] / 100.0)
+
+
+def test_table4_of_the_shipped_results_has_the_three_budgets_on_every_shipped_task():
+    out = _json(["report", "--table", "4", "--registry", str(SHIPPED)])
+    assert out["columns"] == ["task", "η=150", "η=100", "η=50"]
+    by_budget: dict[float, set[str]] = {}
+    for d in out["data"]:
+        by_budget.setdefault(d["budget"], set()).add(d["task"])
+        assert d["method"] == "ours" and d["runs"] >= 3
+    assert by_budget == {b: set(SHIPPED_TASKS) for b in (50.0, 100.0, 150.0)}
+
+
+def test_table1_lists_the_shipped_calibration_traces():
+    out = _json(["report", "--table", "1", "--registry", str(SHIPPED)])
+    assert {d["task"] for d in out["data"]} == set(SHIPPED_TASKS)
+    budgets = {e.id: e.meta.get("budget") for e in Registry(SHIPPED).list("result")}
+    shipped = [d for d in out["data"] if budgets[d["result"]] in (50.0, 100.0, 150.0)]  # not a local demo's
+    assert len(shipped) >= 30 * 3 * 3 * len(SHIPPED_TASKS)  # 30 episodes × 3 seeds × 3 budgets
+
+
+def test_tasks_lists_each_domains_default_limit_and_docs_state_it():
+    result = _cli(["tasks"])
+    assert result.exit_code == 0
+    docs = (ROOT / "docs" / "tasks-and-costs.md").read_text()
+    for domain, limit in DEFAULT_SPEED_LIMITS.items():
+        n = sum(t.domain == domain for t in all_tasks())
+        assert result.output.count(f"1[speed > {limit:g} m/s]") == n
+        if domain in MODELS:  # a shipped domain's limit is the rule's result, in bold in the docs table
+            assert f"**{limit:g}**" in docs
