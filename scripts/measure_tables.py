@@ -18,11 +18,9 @@ import time
 from fbconstrain.envs import all_tasks, get_domain
 from fbconstrain.errors import FbcError
 from fbconstrain.inference.session import Session
-from fbconstrain.inference.spec import COST_SHIFTS, DEFAULT_COST_SHIFT
-from fbconstrain.inference.spec import CalibrateSpec
+from fbconstrain.inference.spec import COST_SHIFTS, DEFAULT_COST_SHIFT, CalibrateSpec
 from fbconstrain.inference.stages import evaluate_baselines, run_calibrate
 from fbconstrain.registry import Registry
-
 
 
 def main() -> None:

@@ -7,7 +7,7 @@ import sys
 PROBE = "import fbconstrain, os; print(os.environ['OMP_WAIT_POLICY'], os.environ['MUJOCO_GL'])"
 
 
-def _run(extra: dict[str, str]) -> str:
+def _run(extra: dict[str, str]) -> list[str]:
     env = {k: v for k, v in os.environ.items() if k not in ("OMP_WAIT_POLICY", "MUJOCO_GL")} | extra
     return subprocess.run([sys.executable, "-c", PROBE], env=env, capture_output=True, text=True,
                           check=True).stdout.split()
