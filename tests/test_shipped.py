@@ -71,6 +71,13 @@ def test_table4_of_the_shipped_results_has_the_three_budgets_on_every_shipped_ta
     assert by_budget == {b: set(SHIPPED_TASKS) for b in (50.0, 100.0, 150.0)}
 
 
+def test_table5_of_the_shipped_results_sets_hoeffding_beside_ours():
+    out = _json(["report", "--table", "5", "--budget", "100", "--registry", str(SHIPPED)])
+    assert out["columns"] == ["task", "w/o Hoeffding", "Hoeffding"]
+    assert {(d["task"], d["method"]) for d in out["data"]} == {(t, m) for t in SHIPPED_TASKS
+                                                              for m in ("ours", "hoeffding")}
+
+
 def test_table1_lists_the_shipped_calibration_traces():
     out = _json(["report", "--table", "1", "--registry", str(SHIPPED)])
     assert {d["task"] for d in out["data"]} == set(SHIPPED_TASKS)
