@@ -13,10 +13,13 @@ leaves whole seeds behind (continue with ``--first-seed``).
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 
-from fbconstrain.envs import all_tasks, get_domain
-from fbconstrain.errors import FbcError
+from pydantic import ValidationError
+
+from fbconstrain.envs import all_tasks, get_domain, get_task
+from fbconstrain.errors import FbcError, validation_message
 from fbconstrain.inference.session import Session
 from fbconstrain.inference.spec import COST_SHIFTS, DEFAULT_COST_SHIFT, CalibrateSpec
 from fbconstrain.inference.stages import evaluate_baselines, run_calibrate
@@ -24,6 +27,14 @@ from fbconstrain.registry import Registry
 
 
 def main() -> None:
+    try:
+        run()
+    except (FbcError, ValidationError) as exc:  # bad input: one line, exit 2, like the CLI
+        print(f"error: {validation_message(exc) if isinstance(exc, ValidationError) else exc}", file=sys.stderr)
+        raise SystemExit(2) from None
+
+
+def run() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--registry", default="checkpoints")
     ap.add_argument("--model", default=None)
@@ -42,7 +53,11 @@ def main() -> None:
     ap.add_argument("--cost-shift", default=DEFAULT_COST_SHIFT, choices=COST_SHIFTS)
     args = ap.parse_args()
     reg = Registry(args.registry)
-    tasks = args.tasks or [t.name for t in all_tasks() if t.domain in {get_domain(d).name for d in args.domains}]
+    tasks = ([get_task(t).name for t in args.tasks] if args.tasks
+             else [t.name for t in all_tasks() if t.domain in {get_domain(d).name for d in args.domains}])
+    for budget in args.budgets:  # every spec is valid before any episode runs
+        CalibrateSpec(budget=budget, episodes=args.episodes, eval_episodes=args.eval_episodes,
+                      init_states=args.init_states, search=args.search)
     t0 = time.time()
     rows = []
     sessions: dict[str, Session | None] = {}
@@ -53,7 +68,7 @@ def main() -> None:
                     sessions[task] = Session(reg, task, model=args.model, seed=0, init_states=args.init_states,
                                              speed_limit=args.speed_limit, cost_shift=args.cost_shift)
                 except FbcError as exc:
-                    print(f"| {task} | skipped: {exc} |")
+                    print(f"| {task} | skipped: {exc} |")  # e.g. a domain without a model yet
                     sessions[task] = None
             session = sessions[task]
             if session is None:

@@ -48,3 +48,12 @@ def test_q_gap_prints_finite_q_values_of_the_model(tiny_maze_registry):
     assert all(np.isfinite(out[k]) for k in ("q_data", "q_pi", "q_rand", "m_data"))
     bad = _run("q_gap.py", "--registry", str(tiny_maze_registry), "--model", "no-such-model")
     assert bad.returncode == 2 and bad.stderr.startswith("error:") and "Traceback" not in bad.stderr
+
+
+def test_measure_tables_refuses_bad_input_before_any_work(tmp_path):
+    root = tmp_path / "registry"
+    for args in (["--tasks", "nope"], ["--budgets", "-5"], ["--episodes", "0"], ["--domains", "mars"]):
+        res = _run("measure_tables.py", "--registry", str(root), *args)
+        assert res.returncode == 2 and res.stderr.startswith("error:"), (args, res.stderr)
+        assert len(res.stderr.strip().splitlines()) == 1 and "Traceback" not in res.stderr
+    assert not root.exists()  # nothing written

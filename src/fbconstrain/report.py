@@ -20,11 +20,10 @@ import numpy as np
 from fbconstrain.envs import all_tasks
 from fbconstrain.errors import FbcError
 from fbconstrain.registry import Entry, Registry
-from fbconstrain.results import METHODS, load_trace
+from fbconstrain.results import BASELINES, METHODS, load_trace
 
 TABLES = (1, 2, 4, 5)
 INFEASIBLE = "✗"  # marks a cell whose mean cost is over its column's budget
-BUDGET_FREE = ("fb", "fb-minus")  # methods deployed without a budget: no budget use (cost / η) shown
 
 
 @dataclass
@@ -102,8 +101,8 @@ def aggregate(entries: list[Entry]) -> dict[tuple[str, str, float | None], dict[
     return out
 
 
-#: Methods whose results depend on the cost embedding (``cost_shift``); the baselines do not.
-SHIFTED = ("ours", "ours-mix", "ours-lambda", "hoeffding")
+#: Methods whose results depend on the cost embedding (``cost_shift``): all but the baselines.
+SHIFTED = tuple(m for m in METHODS if m not in BASELINES)
 
 
 def _results(registry: Registry, model: str | None, domain: str | None, speed_limit: float | None = None,
@@ -146,7 +145,7 @@ def _method_table(cells, title, budgets_methods: list[tuple[float, str, str]], n
                 continue
             feasible = bool(cell["cost_mean"] <= budget)  # against the column's budget (fb, fb-minus have none)
             use = cell["cost_mean"] / budget if budget > 0 else math.inf
-            calibrated = method not in BUDGET_FREE  # its budget use (cost / η) is what calibration aims at
+            calibrated = method not in BASELINES  # its budget use (cost / η) is what calibration aims at
             row.append(f"{_fmt(cell['return_mean'], cell['return_std'])}\n"
                        f"c {_fmt(cell['cost_mean'], cell['cost_std'])}{'' if feasible else ' ' + INFEASIBLE}"
                        + (f" ({use:.2f}η)" if calibrated else ""))

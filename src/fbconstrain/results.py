@@ -24,6 +24,7 @@ METHODS = {
     "ours-lambda": "z_λ at a given λ (no calibration)",
     "hoeffding": "Ours + Hoeffding",
 }
+BASELINES = ("fb", "fb-minus")  # deployed without a budget or a cost embedding choice: z_r, z_r − z_c
 
 
 def save_result(

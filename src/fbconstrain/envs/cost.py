@@ -31,7 +31,7 @@ def check_speed_limit(value: float | None) -> float | None:
 
 
 def default_limits_text() -> str:
-    """The default limits as help text shows them, e.g. ``walker 1.0, quadruped 0.5, maze 0.05``."""
+    """The default limits as help text shows them, e.g. ``walker 1.0, quadruped 0.5, maze 0.014``."""
     short = {"point_mass_maze": "maze"}
     return ", ".join(f"{short.get(d, d)} {v}" for d, v in DEFAULT_SPEED_LIMITS.items())
 

@@ -41,8 +41,6 @@ from fbconstrain.registry import Entry, Registry
 from fbconstrain.seeds import EVAL_SEED_OFFSET
 from fbconstrain.progress import ProgressFn
 
-BASELINES = ("fb", "fb-minus")
-
 
 @dataclass
 class EmbeddingRecord:

@@ -13,10 +13,10 @@ from fbconstrain.errors import FbcError
 from fbconstrain.inference.calibrate import calibrate
 from fbconstrain.inference.hoeffding import hoeffding_calibrate
 from fbconstrain.inference.mixing import mixture
-from fbconstrain.inference.session import BASELINES, Session
+from fbconstrain.inference.session import Session
 from fbconstrain.inference.spec import BisectSpec, CalibrateSpec, EvaluateSpec, HoeffdingSpec
 from fbconstrain.registry import Registry
-from fbconstrain.results import load_trace, save_result
+from fbconstrain.results import BASELINES, load_trace, save_result
 from fbconstrain.seeds import EVAL_SEED_OFFSET
 from fbconstrain.progress import ProgressFn
 
