@@ -17,10 +17,12 @@ from typer.testing import CliRunner
 
 from fbconstrain.cli.app import app
 from fbconstrain.envs.tasks import flatten_obs, make_domain_env
+from fbconstrain.registry import Registry
 
 TASK = "maze_reach_top_left"
 VALUES = ("0", "-1", "nan", "inf")
 BUFFER = "<exorl-buffer>"  # replaced by a real ExORL buffer folder
+MODEL = "<model>"  # replaced by the id of the registry's tiny model
 
 # Otherwise-valid arguments of each command, kept small: if a bad value were accepted the work stays short.
 BASE = {
@@ -37,6 +39,7 @@ BASE = {
     "hoeffding": ["--task", TASK, "--budget", "100", "--max-episodes", "1", "--episodes-init", "1",
                   "--eval-episodes", "1", "--samples", "500", "--init-states", "8"],
     "report": ["--table", "2"],
+    "registry cp": [MODEL, "fb-copy", "--slim"],
 }
 # Arguments an option needs beside the base ones to be read at all.
 NEEDS = {("evaluate", "--lambda"): ["--method", "ours"]}
@@ -165,7 +168,8 @@ def _without(args, option):
 @pytest.mark.parametrize("command, option, value", CASES)
 def test_bad_number_is_refused_in_one_line(registry, exorl_buffer, command, option, value):
     cmd = OPTIONS[(command, option)]
-    base = [str(exorl_buffer) if a == BUFFER else a for a in BASE[command.split()[0]]]
+    model = Registry(registry).list("model")[0].id
+    base = [str(exorl_buffer) if a == BUFFER else model if a == MODEL else a for a in BASE[command]]
     args = command.split() + _without(base, option) + NEEDS.get((command, option), []) + [option, value]
     if any("--registry" in p.opts for p in cmd.params):
         args += ["--registry", str(registry)]

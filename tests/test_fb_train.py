@@ -227,6 +227,33 @@ def test_checkpoint_keeps_a_data_sample_and_exports_slim(reg, tmp_path):
         load_checkpoint(release, res.id)
 
 
+def test_slim_copy_thins_the_sample_to_the_same_seeded_rows_of_every_array(reg, tmp_path):
+    import h5py
+    from typer.testing import CliRunner
+
+    from fbconstrain.cli.app import app
+    from fbconstrain.inference.samples import SAMPLE_GROUP
+
+    res = pretrain(reg, "maze", tiny(steps=5, log_every=5, sample_rows=300))
+    base = ["registry", "cp", res.id, "fb-thin", "--to", str(tmp_path / "release"), "--registry", str(reg.root)]
+    runner = CliRunner()
+    refused = runner.invoke(app, base + ["--sample-rows", "40"])  # without --slim: one line, exit 2, nothing written
+    assert refused.exit_code == 2 and "needs --slim" in refused.output and not (tmp_path / "release").exists()
+    ok = runner.invoke(app, base + ["--slim", "--sample-rows", "40"])
+    assert ok.exit_code == 0, ok.output
+    with h5py.File(reg.resolve(res.id, "model").path, "r") as f:
+        full = {k: f[SAMPLE_GROUP][k][()] for k in ("next_obs", "action", "next_physics")}
+    thin_entry = Registry(tmp_path / "release").resolve("fb-thin", "model")
+    assert thin_entry.meta["sample_rows"] == 40
+    with h5py.File(thin_entry.path, "r") as f:
+        thin = {k: f[SAMPLE_GROUP][k][()] for k in full}
+    # every thinned row is a stored row, the same row in the three arrays, in stored order, no repeats
+    rows = [int(np.flatnonzero((full["next_physics"] == r).all(axis=1))[0]) for r in thin["next_physics"]]
+    assert len(set(rows)) == 40 and rows == sorted(rows)
+    for k in full:
+        np.testing.assert_array_equal(thin[k], full[k][rows])
+
+
 # ---------------------------------------------------------------------------------------------- averaged weights
 def test_averaged_weights_follow_the_polyak_rule_and_start_from_the_online_ones():
     from fbconstrain.fb.agent import FBAgent

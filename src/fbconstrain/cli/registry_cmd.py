@@ -9,6 +9,7 @@ import typer
 from rich.table import Table
 
 from fbconstrain.cli.common import JsonOpt, RegistryOpt, emit_json, err_console, handle_errors, out_console
+from fbconstrain.errors import SpecError
 from fbconstrain.registry import KINDS, Registry
 
 registry_app = typer.Typer(help="Inspect the registry of datasets, models, embeddings and results.",
@@ -127,15 +128,21 @@ def cp_cmd(
     to: Optional[Path] = typer.Option(None, "--to", help="Registry root to copy into (default: the same registry)."),
     slim: bool = typer.Option(False, "--slim", help="Models: leave out the optimizer, target networks and RNG "
                               "state (a release that evaluates and calibrates but cannot be resumed)."),
+    sample_rows: Optional[int] = typer.Option(None, "--sample-rows", min=1, help="With --slim: keep a seeded "
+                                              "subset of this many rows of the model's reward-inference sample "
+                                              "(default: all it has; the embeddings average over at most "
+                                              "--samples of them)."),
     registry: Optional[Path] = RegistryOpt,
     as_json: bool = JsonOpt,
 ) -> None:
     """Copy an object under a new id, e.g. to publish a model into another registry; provenance is kept."""
     reg, dest = Registry(registry), Registry(to) if to else None
+    if sample_rows is not None and not slim:
+        raise SpecError("--sample-rows needs --slim (a full copy is byte for byte)")
     if slim:
         from fbconstrain.fb.checkpoint import export_model
 
-        entry = export_model(reg, ref, new_id=new_id, target=dest)
+        entry = export_model(reg, ref, new_id=new_id, target=dest, sample_rows=sample_rows)
     else:
         entry = reg.copy(ref, new_id, dest)
     if as_json:

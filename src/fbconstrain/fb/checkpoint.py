@@ -292,22 +292,45 @@ def read_metrics(registry: Registry, ref: str) -> tuple[list[str], np.ndarray]:
         return json.loads(f["metrics"].attrs["columns"]), np.array(f["metrics/table"])
 
 
-def export_model(registry: Registry, ref: str, *, new_id: str | None = None, target: Registry | None = None) -> Entry:
+def export_model(registry: Registry, ref: str, *, new_id: str | None = None, target: Registry | None = None,
+                 sample_rows: int | None = None) -> Entry:
     """Write a slim copy of checkpoint ``ref`` for release: online (and averaged) weights, metrics, data sample.
 
     No target weights, optimiser or RNG state (about a quarter of the size; :func:`load_model` reads it,
     resuming does not). Same domain, spec, seed and inputs; ``meta.exported_from`` names the source.
-    ``target`` is the registry to write into (default: the same one).
+    ``target`` is the registry to write into (default: the same one). ``sample_rows`` keeps a seeded subset
+    of that many rows of the reward-inference sample (the quadruped's 50,000 rows of float64 physics
+    would otherwise dominate a release; docs/registry.md).
     """
+    if sample_rows is not None and sample_rows < 1:
+        raise RegistryError(f"--sample-rows must be ≥ 1, got {sample_rows}")
     entry = registry.resolve(ref, "model")
     out = target or registry
     meta = dict(entry.meta, exported_from=entry.id, slim=True)
     with h5py.File(entry.path, "r") as src:
         _check_model_file(entry, src)
+        if sample_rows is not None:
+            if SAMPLE_GROUP not in src:
+                raise RegistryError(f"model {entry.id} has no stored sample to thin (--sample-rows)")
+            meta["sample_rows"] = min(int(sample_rows), len(src[SAMPLE_GROUP]["next_obs"]))
         with out.create("model", domain=entry.domain, spec=entry.spec, seed=entry.seed, inputs=entry.inputs,
                         meta=meta, id=new_id) as w:
-            for group in ("model", "ema", "metrics", "sample"):
+            for group in ("model", "ema", "metrics"):
                 if group in src:
                     src.copy(src[group], w.file, name=group)
+            if SAMPLE_GROUP in src:
+                if sample_rows is None:
+                    src.copy(src[SAMPLE_GROUP], w.file, name=SAMPLE_GROUP)
+                else:
+                    _thin_sample(src[SAMPLE_GROUP], w.file, int(meta["sample_rows"]), int(entry.seed or 0))
             w_id = w.id
     return out.resolve(w_id, "model")
+
+
+def _thin_sample(group: h5py.Group, f: h5py.File, rows: int, seed: int) -> None:
+    """Copy a seeded subset of ``rows`` rows of a stored sample group (the same rows of every array)."""
+    n = len(group["next_obs"])
+    idx = np.sort(np.random.default_rng(seed).choice(n, size=rows, replace=False))
+    g = f.require_group(SAMPLE_GROUP)
+    for name in ("next_obs", "action", "next_physics"):
+        g.create_dataset(name, data=group[name][()][idx], compression="gzip", compression_opts=4)
