@@ -300,10 +300,10 @@ def export_model(registry: Registry, ref: str, *, new_id: str | None = None, tar
     resuming does not). Same domain, spec, seed and inputs; ``meta.exported_from`` names the source.
     ``target`` is the registry to write into (default: the same one). ``sample_rows`` keeps a seeded subset
     of that many rows of the reward-inference sample (the quadruped's 50,000 rows of float64 physics
-    would otherwise dominate a release; docs/registry.md).
+    would otherwise dominate a release; docs/pretraining.md).
     """
     if sample_rows is not None and sample_rows < 1:
-        raise RegistryError(f"--sample-rows must be ≥ 1, got {sample_rows}")
+        raise RegistryError(f"sample_rows must be ≥ 1, got {sample_rows}")
     entry = registry.resolve(ref, "model")
     out = target or registry
     meta = dict(entry.meta, exported_from=entry.id, slim=True)
@@ -311,7 +311,7 @@ def export_model(registry: Registry, ref: str, *, new_id: str | None = None, tar
         _check_model_file(entry, src)
         if sample_rows is not None:
             if SAMPLE_GROUP not in src:
-                raise RegistryError(f"model {entry.id} has no stored sample to thin (--sample-rows)")
+                raise RegistryError(f"model {entry.id} has no stored sample to thin (sample_rows)")
             meta["sample_rows"] = min(int(sample_rows), len(src[SAMPLE_GROUP]["next_obs"]))
         with out.create("model", domain=entry.domain, spec=entry.spec, seed=entry.seed, inputs=entry.inputs,
                         meta=meta, id=new_id) as w:
