@@ -149,14 +149,22 @@ SAMPLE_GROUP = "sample"
 
 def write_sample(f: h5py.File, data: Transitions, max_rows: int, seed: int) -> int:
     """Store a seeded random subset of transitions (next_obs, action, next_physics) in a model file."""
-    rng = np.random.default_rng(seed)
-    n = min(int(max_rows), len(data))
-    idx = np.sort(rng.choice(len(data), size=n, replace=False))
+    return _write_rows(f, {name: getattr(data, name) for name in SAMPLE_ARRAYS}, max_rows, seed)
+
+
+SAMPLE_ARRAYS = ("next_obs", "action", "next_physics")
+
+
+def _write_rows(f: h5py.File, arrays: Mapping[str, Any], max_rows: int, seed: int) -> int:
+    """Write the same seeded subset of at most ``max_rows`` rows of each array into the sample group."""
+    total = len(arrays["next_obs"])
+    n = min(int(max_rows), total)
+    idx = np.sort(np.random.default_rng(seed).choice(total, size=n, replace=False))
     g = f.require_group(SAMPLE_GROUP)
-    for name in ("next_obs", "action", "next_physics"):
+    for name, values in arrays.items():
         if name in g:
             del g[name]
-        g.create_dataset(name, data=getattr(data, name)[idx], compression="gzip", compression_opts=4)
+        g.create_dataset(name, data=np.asarray(values)[idx], compression="gzip", compression_opts=4)
     return n
 
 
@@ -322,15 +330,7 @@ def export_model(registry: Registry, ref: str, *, new_id: str | None = None, tar
                 if sample_rows is None:
                     src.copy(src[SAMPLE_GROUP], w.file, name=SAMPLE_GROUP)
                 else:
-                    _thin_sample(src[SAMPLE_GROUP], w.file, int(meta["sample_rows"]), int(entry.seed or 0))
+                    _write_rows(w.file, {k: src[SAMPLE_GROUP][k] for k in SAMPLE_ARRAYS}, int(meta["sample_rows"]),
+                                int(entry.seed or 0))
             w_id = w.id
     return out.resolve(w_id, "model")
-
-
-def _thin_sample(group: h5py.Group, f: h5py.File, rows: int, seed: int) -> None:
-    """Copy a seeded subset of ``rows`` rows of a stored sample group (the same rows of every array)."""
-    n = len(group["next_obs"])
-    idx = np.sort(np.random.default_rng(seed).choice(n, size=rows, replace=False))
-    g = f.require_group(SAMPLE_GROUP)
-    for name in ("next_obs", "action", "next_physics"):
-        g.create_dataset(name, data=group[name][()][idx], compression="gzip", compression_opts=4)
