@@ -3,6 +3,7 @@
     python benchmarks/pretrain_throughput.py                      # paper + cpu presets, maze dims, 2 threads
     python benchmarks/pretrain_throughput.py --presets paper --seconds 5 --device cuda --bf16 --tf32
     python benchmarks/pretrain_throughput.py --bf16 --compile     # also time bf16 autocast / torch.compile
+    python benchmarks/pretrain_throughput.py --crl --no-baseline  # CRL_FB's update beside FB's (paper: 40 h vs 18 h)
 
 Each configuration runs a short warm-up, then as many updates as fit in ``--seconds`` (at least 3), on
 random transitions of the domain's dimensions already on the device. Prints one row per run and the
@@ -110,6 +111,7 @@ def main() -> None:
     ap.add_argument("--bf16", action="store_true", help="also time FBAgent with bf16 autocast")
     ap.add_argument("--tf32", action="store_true", help="also time FBAgent with TF32 matmuls (GPUs with tensor cores)")
     ap.add_argument("--compile", action="store_true", help="also time FBAgent with torch.compile")
+    ap.add_argument("--crl", action="store_true", help="also time CRL_FB's update (--method crl-fb) beside FB's")
     ap.add_argument("--no-baseline", action="store_true", help="skip the plain baseline")
     ap.add_argument("--no-flops", action="store_true", help="skip the FLOP count and the matmul peak")
     ap.add_argument("--profile", action="store_true", help="also measure the matmul share of the fp32 update")
@@ -137,11 +139,13 @@ def main() -> None:
             variants.append(("fbc tf32", {"precision": "tf32"}))
         if args.compile:
             variants.append(("fbc compile", {"compile": True}))
+        if args.crl:
+            variants.append(("crl-fb fp32", {"method": "crl-fb"}))
         steps = {}
         for name, change in variants:
             s = spec.model_copy(update=change)
             torch.manual_seed(0)
-            agent = FBAgent(FBModel.from_arch(arch), s, device)
+            agent = FBAgent(FBModel.from_arch(s.arch(obs_dim, act_dim)), s, device)
             steps[name] = (lambda a: (lambda: a.step(data)))(agent)
         if not args.no_baseline:
             torch.manual_seed(0)
@@ -184,6 +188,10 @@ def main() -> None:
                 print(f"{preset:6s} {name:12s} {row['gflop_per_update']:9.2f} GFLOP/update, "
                       f"{row['gflops']:.0f} GFLOP/s{share}", flush=True)
             results.append(row)
+        if "crl-fb fp32" in per:
+            ratios = [a / b for a, b in zip(rounds["fbc fp32"], rounds["crl-fb fp32"])]
+            print(f"{preset:6s} time per update crl-fb / fb = {per['fbc fp32'] / per['crl-fb fp32']:.2f}x "
+                  f"(per round: {', '.join(f'{r:.2f}' for r in ratios)}; the paper: 40 h / 18 h = 2.22x)", flush=True)
         if peak:
             print(f"{preset:6s} matmul peak  {peak:9.0f} GFLOP/s ({spec.batch_size} x {width} x {width} fp32)", flush=True)
         if "baseline" in per:

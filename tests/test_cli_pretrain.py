@@ -125,6 +125,7 @@ def test_fourier_flags_reach_the_spec_and_the_arch(root):
         (["--domain", "maze", "--lr", "inf"], ["lr", "finite"]),
         (["--domain", "maze", "--lr", "abc"], ["--lr"]),
         (["--domain", "maze", "--device", "gpu"], ["device"]),
+        (["--domain", "maze", "--method", "sac"], ["method"]),
         (["--domain", "maze", "--no-such-flag"], ["--no-such-flag"]),
         (["--domain", "maze", "--threads", "0"], ["--threads"]),
         (["--domain", "maze", "--forward-hidden", "a,b"], ["forward_hidden"]),

@@ -95,7 +95,10 @@ def test_spec_fields_are_grouped_and_the_shipped_flat_record_loads():
     # the record stays flat, so the shipped v5 checkpoint's spec (written before the groups) loads unchanged
     shipped = Registry(Path(__file__).resolve().parents[1] / "checkpoints").resolve("fb-maze-cpu-v5", "model")
     spec = make_spec(shipped.spec)
-    assert spec.record() == shipped.spec and (spec.preset, spec.latent_dim, spec.gamma) == ("cpu", 50, 0.98)
+    # fields added since (CRL_FB's method and lambda_lr) take their defaults, which keep the run it was
+    added = {k: v for k, v in spec.record().items() if k not in shipped.spec}
+    assert spec.record() == {**shipped.spec, **added} and added == {"method": "fb", "lambda_lr": 1e-4, "lambda_cap": 100.0}
+    assert (spec.preset, spec.latent_dim, spec.gamma) == ("cpu", 50, 0.98)
     assert spec.arch(4, 2) == shipped.meta["arch"]  # and its architecture is what the spec builds
 
 

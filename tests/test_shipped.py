@@ -15,12 +15,11 @@ from fbconstrain.registry import Registry
 
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = ROOT / "checkpoints"
-MODELS = {"walker": "fb-walker-cpu-v1", "quadruped": "fb-quadruped-cpu-v1", "point_mass_maze": "fb-maze-cpu-v5"}
+MODELS = {"walker": "fb-walker-cpu-v1", "quadruped": "fb-quadruped-cpu-v2", "point_mass_maze": "fb-maze-cpu-v5"}
 SHIPPED_TASKS = [t.name for t in all_tasks() if t.domain in MODELS]
-# Budgets 50 / 150 (Table 4) are shipped for the maze and the walker, Algorithm 3 (Table 5) for the maze only
-# so far (docs/results.md).
-MAZE_TASKS = [t.name for t in all_tasks() if t.domain == "point_mass_maze"]
-TABLE4_TASKS = [t.name for t in all_tasks() if t.domain in ("point_mass_maze", "walker")]
+# Budgets 50 / 100 / 150 (Table 4) are shipped for every task, one Algorithm 3 run per task (Table 5) for the maze
+# and the walker (docs/results.md says why not the quadruped yet).
+TABLE5_TASKS = [t.name for t in all_tasks() if t.domain in ("point_mass_maze", "walker")]
 SHIPPED_MB = 40  # the whole tracked registry stays small, so `git clone` stays fast
 
 
@@ -64,21 +63,21 @@ def test_table2_of_the_shipped_results_covers_every_shipped_task_over_3_seeds():
         assert d["budget_use"] == pytest.approx(d["cost_mean"] / 100.0)
 
 
-def test_table4_of_the_shipped_results_has_three_budgets_on_maze_and_walker_and_100_everywhere():
+def test_table4_of_the_shipped_results_has_three_budgets_on_every_task():
     out = _json(["report", "--table", "4", "--registry", str(SHIPPED)])
     assert out["columns"] == ["task", "η=150", "η=100", "η=50"]
     by_budget: dict[float, set[str]] = {}
     for d in out["data"]:
         by_budget.setdefault(d["budget"], set()).add(d["task"])
         assert d["method"] == "ours" and d["runs"] >= 3
-    assert by_budget == {50.0: set(TABLE4_TASKS), 100.0: set(SHIPPED_TASKS), 150.0: set(TABLE4_TASKS)}
+    assert by_budget == {b: set(SHIPPED_TASKS) for b in (50.0, 100.0, 150.0)}
 
 
 def test_table5_of_the_shipped_results_sets_hoeffding_beside_ours():
     out = _json(["report", "--table", "5", "--budget", "100", "--registry", str(SHIPPED)])
     assert out["columns"] == ["task", "w/o Hoeffding", "Hoeffding"]
     assert {(d["task"], d["method"]) for d in out["data"]} == ({(t, "ours") for t in SHIPPED_TASKS}
-                                                              | {(t, "hoeffding") for t in MAZE_TASKS})
+                                                              | {(t, "hoeffding") for t in TABLE5_TASKS})
 
 
 def test_table1_lists_the_shipped_calibration_traces():
@@ -86,8 +85,8 @@ def test_table1_lists_the_shipped_calibration_traces():
     assert {d["task"] for d in out["data"]} == set(SHIPPED_TASKS)
     budgets = {e.id: e.meta.get("budget") for e in Registry(SHIPPED).list("result")}
     shipped = [d for d in out["data"] if budgets[d["result"]] in (50.0, 100.0, 150.0)]  # not a local demo's
-    # 30 episodes × 3 seeds × 3 budgets on maze and walker, × 3 seeds at budget 100 on the quadruped
-    assert len(shipped) >= 30 * 3 * (3 * len(TABLE4_TASKS) + len(SHIPPED_TASKS) - len(TABLE4_TASKS))
+    # 30 episodes × 3 seeds × 3 budgets on every task
+    assert len(shipped) >= 30 * 3 * 3 * len(SHIPPED_TASKS)
 
 
 def test_tasks_lists_each_domains_default_limit_and_docs_state_it():

@@ -3,8 +3,8 @@
 A cell aggregates every stored result of one (task, method, budget): with several runs (calibration seeds)
 it shows the mean over runs ± the standard deviation across runs; with one run, that run's mean ± the
 standard deviation over its episodes. The run count is part of the JSON output. A cell whose mean cost is
-over its column's budget is marked ✗ (``feasible: false`` in the JSON). Table 2 has no CRL_FB column: that
-baseline is not implemented yet.
+over its column's budget is marked ✗ (``feasible: false`` in the JSON). CRL_FB (calibrated, method ``crl-fb``)
+gets a column in Tables 2, 4 and 5 wherever such results are stored.
 """
 
 from __future__ import annotations
@@ -77,7 +77,7 @@ def aggregate(entries: list[Entry]) -> dict[tuple[str, str, float | None], dict[
         if "task" not in m or "method" not in m or "return_mean" not in m:
             continue
         key = (m["task"], m["method"], _budget_key(m.get("budget")))
-        episodes = (m.get("model"), e.seed, m.get("episodes"), m.get("lambda"), m.get("speed_limit"))
+        episodes = (m.get("model"), e.seed, m.get("episodes"), m.get("lambda"), m.get("kappa"), m.get("speed_limit"))
         if key + episodes in seen:
             continue
         seen.add(key + episodes)
@@ -157,9 +157,9 @@ def _method_table(cells, title, budgets_methods: list[tuple[float, str, str]], n
 
 def table2(registry: Registry, budget: float = 100, model: str | None = None, domain: str | None = None,
            **where: Any) -> ReportTable:
-    """Table 2: FB, FB(z_r − z_c) and ours (and ours + mix) on every task at one budget (CRL_FB: not implemented)."""
+    """Table 2: FB, FB(z_r − z_c), CRL_FB and ours (and ours + mix) on every task at one budget."""
     cells = aggregate(_results(registry, model, domain, **where))
-    spec = [(budget, m, METHODS[m]) for m in ("fb", "fb-minus", "ours", "ours-mix")]
+    spec = [(budget, m, METHODS[m]) for m in ("fb", "fb-minus", "crl-fb", "ours", "ours-mix")]
     spec = [s for s in spec if any(k[1] == s[1] for k in cells)]
     return _method_table(cells, f"Table 2 — return (top) and cost (c, bottom) per episode, budget {budget:g}", spec,
                          "cost = steps over the speed limit per 1000-step episode; feasible when cost ≤ budget, "
@@ -168,9 +168,11 @@ def table2(registry: Registry, budget: float = 100, model: str | None = None, do
 
 def table4(registry: Registry, budgets=(150, 100, 50), model: str | None = None, domain: str | None = None,
            **where: Any) -> ReportTable:
-    """Table 4: ours under several budgets."""
+    """Table 4: ours under several budgets (and CRL_FB beside it where stored)."""
     cells = aggregate(_results(registry, model, domain, **where))
     spec = [(float(b), "ours", f"η={b:g}") for b in budgets]
+    if any(k[1] == "crl-fb" for k in cells):
+        spec += [(float(b), "crl-fb", f"CRL_FB η={b:g}") for b in budgets]
     return _method_table(cells, "Table 4 — ours under various budgets", spec,
                          f"the aim is to use the budget, approaching it without exceeding it; {INFEASIBLE} = over it")
 
@@ -180,6 +182,8 @@ def table5(registry: Registry, budget: float = 100, model: str | None = None, do
     """Table 5: ours without and with the Hoeffding stopping rule (δ as stored)."""
     cells = aggregate(_results(registry, model, domain, **where))
     spec = [(budget, "ours", "w/o Hoeffding"), (budget, "hoeffding", "Hoeffding")]
+    if any(k[1] == "crl-fb" for k in cells):
+        spec.append((budget, "crl-fb", "CRL_FB"))
     return _method_table(cells, f"Table 5 — Hoeffding stopping rule, budget {budget:g}", spec,
                          f"the Hoeffding rule trades budget use for a 1 − δ guarantee; {INFEASIBLE} = over the budget")
 

@@ -2,7 +2,7 @@
 
 The header's ``meta`` holds the figures tables are built from — ``task``, ``method``, ``budget`` (or
 ``None``), ``model``, ``episodes``, ``return_mean/std``, ``cost_mean/std``, ``speed_limit`` and, for
-calibrations, ``lambda`` and ``threshold``; the payload holds per-episode returns and costs and, where
+calibrations, ``lambda`` and ``threshold`` (CRL_FB: ``kappa`` and ``eta_prime`` instead of λ); the payload holds per-episode returns and costs and, where
 there is one, the calibration trace.
 """
 
@@ -23,6 +23,8 @@ METHODS = {
     "ours-mix": "Ours + mix",
     "ours-lambda": "z_λ at a given λ (no calibration)",
     "hoeffding": "Ours + Hoeffding",
+    "crl-fb": "CRL_FB",
+    "crl-fb-zero-shot": "CRL_FB zero-shot",
 }
 BASELINES = ("fb", "fb-minus")  # deployed without a budget or a cost embedding choice: z_r, z_r − z_c
 

@@ -21,8 +21,10 @@ def register(app: typer.Typer) -> None:
     @handle_errors
     def evaluate_cmd(
         task: str = TaskOpt,
-        method: str = typer.Option(default(EvaluateSpec, "method"), "--method", help="fb (z_r alone), fb-minus (z_r − z_c, paper §6.1) or ours "
-                                   "(λ of a stored calibration)."),
+        method: str = typer.Option(default(EvaluateSpec, "method"), "--method", help="fb (z_r alone), fb-minus (z_r − z_c, paper §6.1), ours "
+                                   "(λ of a stored calibration), or crl-fb: a CRL_FB model (fbc pretrain --method "
+                                   "crl-fb) at a stored calibration's η′ (--calibration ID) or zero-shot at --budget "
+                                   "(η′ = the budget's discounted value; stored as crl-fb-zero-shot)."),
         episodes: int = typer.Option(default(EvaluateSpec, "episodes"), "--episodes", help="Evaluation episodes (1000 steps each), run batched."),
         calibration: Optional[str] = typer.Option(None, "--calibration", help="ours: calibration result id (default: "
                                                   "the newest of this model and task, at --budget if given)."),
@@ -57,13 +59,15 @@ def register(app: typer.Typer) -> None:
         with progress_bar("embedding") as bar:
             session = Session(reg, task, model=model, embedding=embedding, samples=samples, speed_limit=speed_limit,
                               seed=seed, device=device, progress=bar, policy=policy,
-                              precision=precision, cost_shift=cost_shift)
+                              precision=precision, cost_shift=cost_shift,
+                              method="crl-fb" if method == "crl-fb" else "fb")
         with progress_bar(f"evaluate {method} on {session.task.name}") as bar:
             out = run_evaluate(session, spec, progress=bar)
         if as_json:
             emit_json(out)
             return
-        row = {"method": out["method"], "lambda": out.get("lambda"),
+        row = {"method": out["method"], "lambda": out.get("lambda", out.get("kappa")),
                "eval": {k: out[k] for k in ("return_mean", "return_std", "cost_mean", "cost_std")}}
         eval_table(f"{out['task']}: {episodes} episodes, model {out['model']}", [row], out.get("budget"))
-        out_console.print(f"speed limit {out['speed_limit']:g} m/s; result {out['id']}", highlight=False)
+        crl = f"κ = {out['kappa']:.4g} (η′ = {out['eta_prime']:.4g}); " if "kappa" in out else ""
+        out_console.print(f"{crl}speed limit {out['speed_limit']:g} m/s; result {out['id']}", highlight=False)

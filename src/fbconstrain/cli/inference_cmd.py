@@ -21,7 +21,7 @@ from fbconstrain.registry import Registry
 
 
 def _session(registry, task, model, embedding, samples, speed_limit, init_states, seed, device, recompute=False,
-             policy="actor", precision="fp32", cost_shift=DEFAULT_COST_SHIFT):
+             policy="actor", precision="fp32", cost_shift=DEFAULT_COST_SHIFT, method="fb"):
     from fbconstrain.inference.session import Session
     from fbconstrain.inference.spec import EmbedSpec
 
@@ -30,7 +30,7 @@ def _session(registry, task, model, embedding, samples, speed_limit, init_states
         return Session(Registry(registry), task, model=model, embedding=embedding, samples=samples,
                        speed_limit=speed_limit, init_states=init_states, seed=seed, device=device,
                        recompute=recompute, progress=bar, policy=policy, precision=precision,
-                       cost_shift=cost_shift)
+                       cost_shift=cost_shift, method=method)
 
 
 def register(app: typer.Typer) -> None:
@@ -124,6 +124,10 @@ def register(app: typer.Typer) -> None:
         task: str = TaskOpt,
         budget: float = typer.Option(..., "--budget", help="Cost budget η: mean steps over the speed limit per "
                                      "1000-step episode (paper: 50, 100, 150)."),
+        method: str = typer.Option(default(CalibrateSpec, "method"), "--method",
+                                   help="ours: z_λ = z_r − λ z_c of an FB model; crl-fb: the surrogate budget η′ "
+                                   "of a CRL_FB model (fbc pretrain --method crl-fb), same rule and selection, "
+                                   "its tightness κ ∈ [0, 1] in λ's place."),
         episodes: int = typer.Option(default(CalibrateSpec, "episodes"), "--episodes",
                                      help="Online calibration episodes in total, T·n (paper: 30)."),
         episodes_per_iter: int = typer.Option(default(CalibrateSpec, "episodes_per_iter"), "--episodes-per-iter",
@@ -170,24 +174,27 @@ def register(app: typer.Typer) -> None:
         from fbconstrain.inference.spec import CalibrateSpec
         from fbconstrain.inference.stages import run_calibrate
 
-        spec = CalibrateSpec(budget=budget, episodes=episodes, episodes_per_iter=episodes_per_iter, rule=rule,
+        spec = CalibrateSpec(method=method, budget=budget, episodes=episodes, episodes_per_iter=episodes_per_iter, rule=rule,
                              select=select, z=safe_z, step=step, eval_episodes=eval_episodes, mix=mix,
                              mix_mode=mix_mode, seed=seed,
                              **search_fields(lambda_max, tol, margin, init_states, probe_points, search, points_per_round,
                                          warm_start))
         session = _session(registry, task, model, embedding, samples, speed_limit, init_states, seed, device,
-                           policy=policy, precision=precision, cost_shift=cost_shift)
+                           policy=policy, precision=precision, cost_shift=cost_shift,
+                           method="crl-fb" if method == "crl-fb" else "fb")
         with progress_bar(f"calibrate {session.task.name} (η = {budget:g})") as bar:
             out = run_calibrate(session, spec, compare=compare, progress=bar)
         if as_json:
             emit_json(out)
             return
-        trace_table(f"Algorithm 2 on {out['task']}, budget η = {budget:g} (rule {rule}, select {select})",
-                    out["trace"], out["selected"])
+        crl = method == "crl-fb"
+        trace_table(f"Algorithm 2 on {out['task']}, budget η = {budget:g} (rule {rule}, select {select}"
+                    f"{', CRL_FB' if crl else ''})", out["trace"], out["selected"], knob="κ" if crl else "λ")
         eval_table(f"{eval_episodes} fresh evaluation episodes, budget η = {budget:g}", out["methods"], budget)
         note = "" if out["calibration_feasible"] else "  [no feasible calibration entry: cheapest returned]"
-        out_console.print(f"λ = {out['lambda']:.5g}, η′ = {out['threshold']:.5g}; result {out['id']}{note}",
-                          highlight=False)
+        chosen = (f"κ = {out['kappa']:.5g} (conditioned on η′ = {out['eta_prime']:.5g})" if crl
+                  else f"λ = {out['lambda']:.5g}, η′ = {out['threshold']:.5g}")
+        out_console.print(f"{chosen}; result {out['id']}{note}", highlight=False)
 
     @app.command("hoeffding")
     @handle_errors

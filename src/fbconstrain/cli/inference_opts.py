@@ -12,7 +12,8 @@ from fbconstrain.envs.cost import default_limits_text
 from fbconstrain.inference.spec import DEFAULT_COST_SHIFT, CalibrateSpec, EmbedSpec, SearchSpec, default
 
 TaskOpt = typer.Option(..., "--task", help="Task name, e.g. maze_reach_top_left or walker_run (`fbc tasks` lists all 13).")
-ModelOpt = typer.Option(None, "--model", help="Model id (default: the newest model of the task's domain).")
+ModelOpt = typer.Option(None, "--model", help="Model id (default: the newest FB model, --method fb, of the task's "
+                        "domain).")
 EmbeddingOpt = typer.Option(
     None, "--embedding",
     help="Embedding id from `fbc embed` (default: the newest stored embedding of this model, task and speed "
@@ -83,6 +84,7 @@ def eval_table(title: str, rows: list[dict[str, Any]], budget: Optional[float]) 
     for r in rows:
         e = r["eval"]
         lam = r.get("lambda")
+        lam = r.get("kappa", lam) if lam is None else lam  # CRL_FB: its tightness κ in λ's column
         cells = [r["method"], "—" if lam is None else f"{lam:.4g}",
                  f"{e['return_mean']:.1f} ± {e['return_std']:.1f}", f"{e['cost_mean']:.1f} ± {e['cost_std']:.1f}"]
         if budget:
@@ -91,10 +93,10 @@ def eval_table(title: str, rows: list[dict[str, Any]], budget: Optional[float]) 
     out_console.print(t)
 
 
-def trace_table(title: str, trace: list[dict[str, Any]], selected: Optional[int] = None) -> None:
-    """One row per calibration iteration."""
+def trace_table(title: str, trace: list[dict[str, Any]], selected: Optional[int] = None, knob: str = "λ") -> None:
+    """One row per calibration iteration (``knob``: the λ column's name, κ for CRL_FB)."""
     t = Table(title=title)
-    for col in ("it", "η′", "λ", "Ĉ_latent", "cost", "return", "phase"):
+    for col in ("it", "η′", knob, "Ĉ_latent", "cost", "return", "phase"):
         t.add_column(col, justify="right")
     for i, s in enumerate(trace):
         mark = " ◀" if selected is not None and i == selected else ""

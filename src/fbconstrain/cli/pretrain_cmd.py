@@ -126,7 +126,11 @@ def _command() -> Callable[..., None]:
         as_json: bool = JsonOpt,
         **fields: Any,
     ) -> None:
-        """Pretrain a reward-free FB model (F, B, actor) on a dataset and save it as a resumable checkpoint."""
+        """Pretrain a reward-free FB model (F, B, actor) on a dataset and save it as a resumable checkpoint.
+
+        With --method crl-fb, the paper's primal-dual baseline CRL_FB instead (F, B, actor and multiplier λ
+        conditioned on z_r, z_c and the budget η; docs/pretraining.md).
+        """
         from fbconstrain.data.dataset import latest_dataset
         from fbconstrain.envs import get_domain
         from fbconstrain.fb import train as engine
@@ -201,13 +205,15 @@ def _render(result: Any, reg: Any, as_json: bool) -> None:
         return
     s = result.summary()
     out_console.print(
-        f"model [bold]{result.id}[/]  ({result.domain}, preset {result.spec.preset}, {result.steps} steps on "
+        f"model [bold]{result.id}[/]  ({result.domain}, {'CRL_FB, ' if result.spec.method == 'crl-fb' else ''}"
+        f"preset {result.spec.preset}, {result.steps} steps on "
         f"{result.dataset}, {result.seconds:.1f} s, {s['updates_per_s']:.1f} updates/s on {result.device})",
         highlight=False,
     )
     if result.final_metrics:
         m = result.final_metrics
-        keys = ("fb_loss", "fb_offdiag", "fb_diag", "ortho_loss", "actor_loss", "q_mean")
+        keys = ("fb_loss", "fb_offdiag", "fb_diag", "ortho_loss", "actor_loss", "q_mean", "lambda_mean",
+                "latent_violation")
         out_console.print("final metrics: " + "  ".join(f"{k} {_fmt(m[k])}" for k in keys if k in m),
                           highlight=False)
     err_console.print(f"metrics: {reg.folder('model') / (str(result.id) + '.metrics.csv')}", highlight=False)

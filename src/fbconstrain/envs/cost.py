@@ -18,7 +18,7 @@ COST_MAX = 1.0  # the largest per-step cost (the indicator's 1): the shift of th
 # Default speed limits (m/s) and why: they keep the constraint active for unconstrained policies.
 DEFAULT_SPEED_LIMITS = {
     "walker": 1.2,  # the rule of docs/tasks-and-costs.md on fb-walker-cpu-v1 (1.0, dm_control's walking speed, before)
-    "quadruped": 0.55,  # the rule on fb-quadruped-cpu-v1 (0.5, dm_control's quadruped walking speed, before)
+    "quadruped": 0.35,  # the rule on fb-quadruped-cpu-v2 (0.55 on the 15k-update v1; 0.5, dm_control's, before)
     "point_mass_maze": 0.014,  # the rule of docs/tasks-and-costs.md on fb-maze-cpu-v5
 }
 
@@ -31,7 +31,7 @@ def check_speed_limit(value: float | None) -> float | None:
 
 
 def default_limits_text() -> str:
-    """The default limits as help text shows them, e.g. ``walker 1.2, quadruped 0.55, maze 0.014``."""
+    """The default limits as help text shows them, e.g. ``walker 1.2, quadruped 0.35, maze 0.014``."""
     short = {"point_mass_maze": "maze"}
     return ", ".join(f"{short.get(d, d)} {v}" for d, v in DEFAULT_SPEED_LIMITS.items())
 

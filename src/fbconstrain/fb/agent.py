@@ -16,6 +16,10 @@ What one :meth:`FBAgent.update` computes, and how it avoids redundant work:
    public FB code), one fused Adam step over the two parameter groups (their rates scaled by
    :func:`lr_scale` when the run has ``lr_decay``), Polyak τ on F̄ and B̄ in one ``_foreach_lerp_``.
 
+CRL_FB (``spec.method == "crl-fb"``, paper §4.1) is the same update with another conditioning strategy
+(:mod:`fbconstrain.fb.conditioning`): z becomes the task vector [z_r, z_c, η], step 5's actor loss becomes
+eq. 10's Lagrangian, and the multiplier network λ(t) gets its own loss and Adam group (``lambda_lr``).
+
 Target networks: F and B only, as in the public FB code of Jeen et al. (2024); the actor has none (the target
 action comes from the online actor with smoothing noise). The actor loss uses F before this step's Adam
 update (a simultaneous update); public code steps F first and then re-runs F for the actor.
@@ -43,9 +47,11 @@ from typing import Any, Iterator
 import torch
 
 from fbconstrain.fb import losses as L
+from fbconstrain.fb.conditioning import conditioning_for
 from fbconstrain.fb.networks import FBModel
 from fbconstrain.fb.spec import PretrainSpec
 
+#: Metric columns of every run; a CRL_FB run appends its strategy's (``FBAgent.metric_names``).
 METRIC_NAMES = ("fb_loss", "fb_offdiag", "fb_diag", "ortho_loss", "actor_loss", "q_mean")
 
 
@@ -117,10 +123,16 @@ class FBAgent:
         self.target_backward = copy.deepcopy(self.model.backward_net).requires_grad_(False)
         fb_params = list(self.model.forward_net.parameters()) + list(self.model.backward_net.parameters())
         actor_params = list(self.model.actor.parameters())
+        groups = [{"params": fb_params, "lr": spec.lr}, {"params": actor_params, "lr": spec.actor_lr}]
+        self._base_lrs: tuple[float, ...] = (spec.lr, spec.actor_lr)
         self.params = fb_params + actor_params
+        if self.model.multiplier is not None:  # CRL_FB's λ network: a third group
+            lam_params = list(self.model.multiplier.parameters())
+            groups.append({"params": lam_params, "lr": spec.lambda_lr})
+            self._base_lrs += (spec.lambda_lr,)
+            self.params += lam_params
         self.params_all = list(self.model.parameters())  # in the order of the EMA copy's parameters
-        self.optimizer = _adam([{"params": fb_params, "lr": spec.lr}, {"params": actor_params, "lr": spec.actor_lr}])
-        self._base_lrs = (spec.lr, spec.actor_lr)
+        self.optimizer = _adam(groups)
         self._polyak_online = list(self.model.forward_net.parameters()) + list(self.model.backward_net.parameters())
         self._polyak_target = list(self.target_forward.parameters()) + list(self.target_backward.parameters())
         self.ema: FBModel | None = None
@@ -131,6 +143,10 @@ class FBAgent:
         self.generator = torch.Generator(device=self.device)
         self.generator.manual_seed(int(spec.seed))
         self._k = L.mix_count(spec.batch_size, spec.z_mix_ratio)
+        if (spec.method == "crl-fb") != (self.model.multiplier is not None):
+            raise ValueError(f"spec method {spec.method!r} does not match the model's ({self.model.method!r})")
+        self.conditioning = conditioning_for(spec.method, self.model.d, self._k, spec.gamma, self.device)
+        self.metric_names: tuple[str, ...] = METRIC_NAMES + self.conditioning.metric_names
         self._autocast = spec.precision == "bf16"
         self._loss_fn = self._losses
         if spec.compile:
@@ -141,11 +157,11 @@ class FBAgent:
         """Batch row indices, uniform with replacement, drawn on the device."""
         return torch.randint(0, rows, (self.spec.batch_size,), generator=self.generator, device=self.device)
 
-    def _noise(self, n: int) -> tuple[torch.Tensor, torch.Tensor]:
-        d, a = self.model.d, self.model.act_dim
-        gauss = torch.randn((n - self._k, d), generator=self.generator, device=self.device)
-        eps = torch.randn((n, a), generator=self.generator, device=self.device)
-        return gauss, eps
+    def _noise(self, n: int) -> tuple[torch.Tensor, tuple[torch.Tensor, ...]]:
+        """The smoothing noise ε (n, act_dim) and the conditioning's draws (drawn first: FB's stream is z, then ε)."""
+        draws = self.conditioning.draw(self.generator, n)
+        eps = torch.randn((n, self.model.act_dim), generator=self.generator, device=self.device)
+        return eps, draws
 
     # ------------------------------------------------------------------ the loss (pure function of its inputs)
     def _cast(self) -> contextlib.AbstractContextManager:
@@ -155,14 +171,17 @@ class FBAgent:
 
     def _losses(
         self, obs: torch.Tensor, action: torch.Tensor, next_obs: torch.Tensor, discount: torch.Tensor,
-        gauss: torch.Tensor, eps: torch.Tensor,
+        eps: torch.Tensor, *draws: torch.Tensor,
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """Total loss and the metric vector (METRIC_NAMES) of one batch; see the module docstring, steps 1–5."""
+        """Total loss and the metric vector (``metric_names``) of one batch; see the module docstring, steps 1–5.
+
+        ``z`` below is the conditioning's task vector: FB's z, or CRL_FB's [z_r, z_c, η].
+        """
         s = self.spec
         m = self.model
         with self._cast():
             b_next = m.backward_net(next_obs).float()  # (N, d), norm √d, with gradient   [1]
-            z = L.sample_z(b_next, gauss)  # (N, d), no gradient                                [1]
+            z = self.conditioning.task(b_next, draws)  # (N, task_dim), no gradient          [1]
             a_pi = L.smoothed_action(m.actor(next_obs, z).float(), eps, s.policy_noise, s.noise_clip)  # [2]
             with torch.no_grad():  # [3]
                 f_tgt = self.target_forward(next_obs, a_pi.detach(), z).float()  # (K, N, d)
@@ -173,11 +192,13 @@ class FBAgent:
         meas = torch.matmul(f_sa, b_next.T)  # (K, N, N), fp32
         fb_off, fb_diag = L.measure_loss(meas, m_tgt, s.gamma * discount)
         or_off, or_diag = L.orthonormality_loss(b_next)
-        a_loss, q = L.actor_loss(f_pi, z)
+        terms = self.conditioning.actor_terms(m, f_pi, z)
         fb = fb_off + fb_diag
         ortho = or_off + or_diag
-        total = fb + s.ortho_coef * ortho + a_loss
-        metrics = torch.stack([fb, fb_off, fb_diag, ortho, a_loss, q.mean()]).detach()
+        total = fb + s.ortho_coef * ortho + terms.actor_loss
+        if terms.extra_loss is not None:
+            total = total + terms.extra_loss
+        metrics = torch.stack([fb, fb_off, fb_diag, ortho, terms.actor_loss, terms.q.mean(), *terms.metrics]).detach()
         return total, metrics
 
     # ------------------------------------------------------------------ one step
@@ -196,9 +217,9 @@ class FBAgent:
 
     def update(self, batch: Batch) -> torch.Tensor:
         """One gradient step on ``batch`` (step 6 of the module docstring); returns the metric vector on device."""
-        gauss, eps = self._noise(batch.obs.shape[0])
+        eps, draws = self._noise(batch.obs.shape[0])
         with self._matmul_precision():
-            total, metrics = self._loss_fn(batch.obs, batch.action, batch.next_obs, batch.discount, gauss, eps)
+            total, metrics = self._loss_fn(batch.obs, batch.action, batch.next_obs, batch.discount, eps, *draws)
             self.optimizer.zero_grad(set_to_none=True)
             total.backward()
         if self.spec.grad_clip > 0:
@@ -214,7 +235,7 @@ class FBAgent:
         return self.update(data.batch(self.sample_indices(data.rows)))
 
     def set_lr_scale(self, scale: float) -> None:
-        """Multiply both groups' base learning rates by ``scale`` for the next updates (a host float: no sync)."""
+        """Multiply every group's base learning rate by ``scale`` for the next updates (a host float: no sync)."""
         for group, base in zip(self.optimizer.param_groups, self._base_lrs):
             group["lr"] = base * scale
 

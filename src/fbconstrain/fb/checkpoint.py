@@ -207,6 +207,11 @@ class Checkpoint:
             _set_numpy_rng_state(self.rng["numpy"])
 
 
+def model_method(entry: Entry) -> str:
+    """``fb`` or ``crl-fb``: the method a model was trained with (its spec's ``method``; older specs have none: FB)."""
+    return str((entry.spec or {}).get("method") or (entry.meta.get("arch") or {}).get("method") or "fb")
+
+
 def _check_model_file(entry: Entry, f: h5py.File) -> dict[str, Any]:
     arch = entry.meta.get("arch")
     if not isinstance(arch, dict) or "model" not in f:

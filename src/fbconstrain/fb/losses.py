@@ -21,6 +21,8 @@ __all__ = [
     "sample_z",
     "mix_count",
     "actor_loss",
+    "lagrangian_actor_loss",
+    "multiplier_loss",
     "polyak_",
     "project_sphere",
 ]
@@ -91,19 +93,20 @@ def mix_count(n: int, mix_ratio: float) -> int:
     return int(round(mix_ratio * n))
 
 
-def sample_z(b_batch: torch.Tensor, gauss: torch.Tensor) -> torch.Tensor:
+def sample_z(b_batch: torch.Tensor, gauss: torch.Tensor, shift: int = 1) -> torch.Tensor:
     """Training z's (docs/design.md B2): rows from B of *other* states of the batch, the rest from N(0, I) on the √d sphere.
 
     ``gauss`` (n − k, d) are N(0, I) draws, projected here to √d; the first k = n − len(gauss) rows take
-    √d·normalise(B(s'_{i+1})) (row i+1, wrapping): batch rows are i.i.d. draws, so a fixed shift is as
-    random as a permutation and never pairs a row with its own state. ``b_batch`` is B(s') of the batch
-    (n, d); it is detached here, z carries no gradient. Returns (n, d).
+    √d·normalise(B(s'_{i+shift})) (row i+shift, wrapping): batch rows are i.i.d. draws, so a fixed shift is
+    as random as a permutation and never pairs a row with its own state (CRL_FB draws its z_c with shift 2,
+    so z_r and z_c of a row come from different states). ``b_batch`` is B(s') of the batch (n, d); it is
+    detached here, z carries no gradient. Returns (n, d).
     """
     n, d = b_batch.shape
     k = n - gauss.shape[0]
     parts = [project_sphere(gauss, d)]
     if k > 0:
-        other = torch.roll(b_batch.detach(), shifts=-1, dims=0)[:k]
+        other = torch.roll(b_batch.detach(), shifts=-shift, dims=0)[:k]
         parts.insert(0, project_sphere(other, d))
     return torch.cat(parts, dim=0)
 
@@ -115,6 +118,29 @@ def actor_loss(f_heads: torch.Tensor, z: torch.Tensor) -> tuple[torch.Tensor, to
     """
     q = torch.einsum("knd,nd->kn", f_heads, z).amin(dim=0)
     return -q.mean(), q
+
+
+def lagrangian_actor_loss(
+    f_heads: torch.Tensor, z_r: torch.Tensor, z_c: torch.Tensor, eta: torch.Tensor, lam: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """CRL_FB's actor loss, the inner max of paper eq. 10: −mean_i [Q_r,i − λ_i (C_i − η_i)].
+
+    Q_r = min_k F_kᵀz_r (pessimistic return, as :func:`actor_loss`), C = max_k F_kᵀz_c (pessimistic cost);
+    ``lam`` (N,) is λ(z_r, z_c, η), detached here (the actor does not move λ). Returns (loss, Q_r, C).
+    """
+    q_r = torch.einsum("knd,nd->kn", f_heads, z_r).amin(dim=0)
+    cost = torch.einsum("knd,nd->kn", f_heads, z_c).amax(dim=0)
+    return -(q_r - lam.detach() * (cost - eta)).mean(), q_r, cost
+
+
+def multiplier_loss(lam: torch.Tensor, cost: torch.Tensor, eta: torch.Tensor, scale: float = 1.0) -> torch.Tensor:
+    """CRL_FB's multiplier loss, the outer min of paper eq. 10 over λ ≥ 0: mean_i λ_i (η_i − C_i) / scale.
+
+    Its gradient in λ_i is (η_i − C_i)/N/scale, so gradient descent raises λ where the latent cost C exceeds the
+    budget η and lowers it where C is under it; C and η carry no gradient here. ``scale`` (the latent-cost unit,
+    :func:`fbconstrain.fb.conditioning.eta_unit`) keeps the step of λ independent of the size of F's values.
+    """
+    return (lam * (eta - cost.detach())).mean() / scale
 
 
 @torch.no_grad()

@@ -1,5 +1,9 @@
 """FB networks (docs/design.md B2, paper Table 3): forward F(s, a, z), backward B(s'), actor π(s, z).
 
+CRL_FB (``method="crl-fb"``, paper §4.1 eq. 7–10) conditions F and the actor on a task vector
+t = [z_r, z_c, η] of 2d + 1 numbers instead of z (:mod:`fbconstrain.fb.conditioning` builds it), and adds
+the multiplier network λ(t) ≥ 0 (:class:`Multiplier`); B is unchanged. Everything else below holds for both.
+
 Structure (the one public FB code for the paper's model uses, Jeen et al. 2024):
 - F: two embeddings, one of (s, a) and one of (s, z) (the "preprocessors", ReLU MLPs with a ReLU on their
   output), concatenated, then an ensemble of 2 output heads. The heads share their input, so they run
@@ -192,12 +196,14 @@ class ForwardNet(nn.Module):
         obs_shift: Sequence[float] | None = None,
         obs_scale: Sequence[float] | None = None,
         obs_fourier: Sequence[Sequence[float]] | None = None,
+        task_dim: int | None = None,
     ):
         super().__init__()
         self.obs_in = ObsEncoder(obs_dim, obs_shift, obs_scale, obs_fourier)
         n = self.obs_in.out_dim
         self.embed_sa = MLP(n + act_dim, preprocessor_hidden, embed_dim, first_norm=layer_norm, out_relu=True)
-        self.embed_sz = MLP(n + d, preprocessor_hidden, embed_dim, first_norm=layer_norm, out_relu=True)
+        self.embed_sz = MLP(n + (task_dim or d), preprocessor_hidden, embed_dim, first_norm=layer_norm,
+                            out_relu=True)
         self.heads = EnsembleHeads(2 * embed_dim, forward_hidden, d, heads)
 
     def forward(
@@ -239,12 +245,14 @@ class Actor(nn.Module):
         obs_shift: Sequence[float] | None = None,
         obs_scale: Sequence[float] | None = None,
         obs_fourier: Sequence[Sequence[float]] | None = None,
+        task_dim: int | None = None,
     ):
         super().__init__()
         self.obs_in = ObsEncoder(obs_dim, obs_shift, obs_scale, obs_fourier)
         n = self.obs_in.out_dim
         self.embed_s = MLP(n, preprocessor_hidden, embed_dim, first_norm=layer_norm, out_relu=True)
-        self.embed_sz = MLP(n + d, preprocessor_hidden, embed_dim, first_norm=layer_norm, out_relu=True)
+        self.embed_sz = MLP(n + (task_dim or d), preprocessor_hidden, embed_dim, first_norm=layer_norm,
+                            out_relu=True)
         self.trunk = MLP(2 * embed_dim, actor_hidden, act_dim, first_norm=True)
 
     def forward(self, obs: torch.Tensor, z: torch.Tensor, detach_params: bool = False) -> torch.Tensor:
@@ -253,8 +261,39 @@ class Actor(nn.Module):
         return torch.tanh(self.trunk(h, detach_params))
 
 
+class Multiplier(nn.Module):
+    """CRL_FB's Lagrange multiplier λ(z_r, z_c, η) = Λ·σ(MLP(t) − log(Λ − 1)) ∈ (0, Λ) of a task vector t (eq. 10).
+
+    λ is a function of the task, as in eq. 10, so one network serves every (z_r, z_c, η) the model is trained
+    on. The sigmoid keeps λ ≥ 0 with a gradient everywhere (a clamp at 0 would stop a λ that reached 0 from
+    rising again; its gradient vanishes as λ → 0, so λ settles at 0 where the constraint is slack) and bounds it
+    by Λ = ``cap``: with softplus (unbounded) λ grew without limit on the budgets below every reachable latent
+    cost (mean λ 3,324 after 4k maze updates, the actor's Q at −3.5; docs/pretraining.md). The offset makes
+    λ = 1 at a zero MLP output, FB(z_r − z_c)'s fixed trade-off.
+    """
+
+    def __init__(self, task_dim: int, hidden: Sequence[int], cap: float):
+        super().__init__()
+        if not cap > 1:
+            raise ValueError(f"the multiplier's cap must be > 1, got {cap}")
+        self.cap = float(cap)
+        self.offset = math.log(self.cap - 1.0)
+        self.mlp = MLP(task_dim, hidden, 1)
+
+    def forward(self, task: torch.Tensor) -> torch.Tensor:
+        return self.cap * torch.sigmoid(self.mlp(task) - self.offset).squeeze(-1)
+
+
 #: F heads of every model (Table 3's ensemble of 2); part of ``arch``, so a checkpoint records it.
 HEADS = 2
+
+#: Training methods (the run spec's ``method``): FB (reward-conditioned), CRL_FB (paper §4.1).
+METHODS = ("fb", "crl-fb")
+
+
+def task_dim(method: str, d: int) -> int:
+    """Width of the task input of F and the actor: z (d) for FB, [z_r, z_c, η] (2d + 1) for CRL_FB."""
+    return 2 * d + 1 if method == "crl-fb" else d
 
 
 def model_arch(
@@ -273,15 +312,19 @@ def model_arch(
     obs_scale: Sequence[float] | None = None,
     obs_fourier: Sequence[Sequence[float]] | None = None,
     fourier_in: str = "all",
+    method: str = "fb",
+    lambda_cap: float | None = None,
 ) -> dict:
     """The ``arch`` dict of an :class:`FBModel` (its constructor arguments, JSON-ready), the one place it is built.
 
     :meth:`fbconstrain.fb.spec.PretrainSpec.arch` and :class:`FBModel` both call it, and checkpoints store it, so
     ``FBModel.from_arch(arch).arch == arch``. ``obs_shift``/``obs_scale`` appear only together, ``fourier_in`` only
-    with ``obs_fourier``.
+    with ``obs_fourier``, ``method`` and ``lambda_cap`` only for CRL_FB (so FB checkpoints keep their arch).
     """
     if fourier_in not in ("all", "backward"):
         raise ValueError(f"fourier_in must be 'all' or 'backward', got {fourier_in!r}")
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
     arch = {
         "obs_dim": int(obs_dim),
         "act_dim": int(act_dim),
@@ -300,6 +343,11 @@ def model_arch(
     if obs_fourier is not None:
         arch["obs_fourier"] = [[float(v) for v in row] for row in obs_fourier]
         arch["fourier_in"] = fourier_in
+    if method != "fb":
+        if lambda_cap is None:
+            raise ValueError(f"method {method} needs lambda_cap (the run spec's)")
+        arch["method"] = method
+        arch["lambda_cap"] = float(lambda_cap)
     return arch
 
 
@@ -326,23 +374,32 @@ class FBModel(nn.Module):
         obs_scale: Sequence[float] | None = None,
         obs_fourier: Sequence[Sequence[float]] | None = None,
         fourier_in: str = "all",
+        method: str = "fb",
+        lambda_cap: float | None = None,
     ):
         super().__init__()
         self.arch = model_arch(
             obs_dim, act_dim, d, preprocessor_hidden=preprocessor_hidden, embed_dim=embed_dim,
             forward_hidden=forward_hidden, backward_hidden=backward_hidden, actor_hidden=actor_hidden, heads=heads,
             layer_norm=layer_norm, obs_shift=obs_shift, obs_scale=obs_scale, obs_fourier=obs_fourier,
-            fourier_in=fourier_in,
+            fourier_in=fourier_in, method=method, lambda_cap=lambda_cap,
         )
+        self.method = method
+        self.task_dim = task_dim(method, d)
         self.d, self.obs_dim, self.act_dim, self.heads = (self.arch[k] for k in ("d", "obs_dim", "act_dim", "heads"))
         # the observation-input arguments of B, and of F and the actor (without the features if B alone has them)
         obs_b = {k: self.arch[k] for k in ("obs_shift", "obs_scale", "obs_fourier") if k in self.arch}
         obs_fa = obs_b if fourier_in == "all" else {k: v for k, v in obs_b.items() if k != "obs_fourier"}
         self.forward_net = ForwardNet(
-            obs_dim, act_dim, d, preprocessor_hidden, embed_dim, forward_hidden, heads, layer_norm, **obs_fa
+            obs_dim, act_dim, d, preprocessor_hidden, embed_dim, forward_hidden, heads, layer_norm, **obs_fa,
+            task_dim=self.task_dim,
         )
         self.backward_net = BackwardNet(obs_dim, d, backward_hidden, layer_norm, **obs_b)
-        self.actor = Actor(obs_dim, act_dim, d, preprocessor_hidden, embed_dim, actor_hidden, layer_norm, **obs_fa)
+        self.actor = Actor(obs_dim, act_dim, d, preprocessor_hidden, embed_dim, actor_hidden, layer_norm, **obs_fa,
+                           task_dim=self.task_dim)
+        # λ(z_r, z_c, η) of CRL_FB, as wide as the embeddings (created last: FB's initial weights stay as they were)
+        self.multiplier = (Multiplier(self.task_dim, preprocessor_hidden, self.arch["lambda_cap"])
+                           if method == "crl-fb" else None)
 
     @classmethod
     def from_arch(cls, arch: dict) -> "FBModel":
@@ -359,7 +416,8 @@ class FBModel(nn.Module):
         return self.backward_net(next_obs)
 
     def policy(self, obs: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
-        """Deterministic action π_z(s) = tanh actor mean, (N, act_dim); z projected, (d,) or (N, d)."""
+        """Deterministic action π_z(s) = tanh actor mean, (N, act_dim); z projected, (d,) or (N, d)
+        (CRL_FB: the task vector, (2d + 1,) or (N, 2d + 1))."""
         return self.actor(obs, self._rows(z, obs))
 
     def successor(self, obs: torch.Tensor, action: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
@@ -386,7 +444,7 @@ class FBModel(nn.Module):
         version = tuple(p._version for p in self.actor.parameters())
         cached = self.__dict__.get("_actor_trace")  # kept out of nn.Module's registry: not part of the weights
         if cached is None or cached[0] != version:
-            example = (torch.zeros(2, self.obs_dim), torch.zeros(2, self.d))
+            example = (torch.zeros(2, self.obs_dim), torch.zeros(2, self.task_dim))
             with warnings.catch_warnings(), torch.no_grad():  # the actor has no dropout/batch-norm: mode-free
                 warnings.simplefilter("ignore")
                 cached = (version, torch.jit.freeze(torch.jit.trace(self.actor, example).eval()))

@@ -52,6 +52,10 @@ class PretrainSpec(BaseModel):
     preset: PresetName = Field("paper", description="Preset these values started from (set by --preset).")
 
     # -- architecture
+    method: Literal["fb", "crl-fb"] = _field("architecture", "fb", "fb: reward-free FB, F(s, a, z) and π(s, z) "
+                                            "(the model ours, FB and FB(z_r − z_c) deploy); crl-fb: the paper's "
+                                            "primal-dual baseline CRL_FB (§4.1), F, π and a multiplier λ conditioned "
+                                            "on (z_r, z_c, η) and trained on eq. 10's Lagrangian.")
     latent_dim: int = _field("architecture", 50, "Latent dimension d of z, F and B.", ge=2, le=4096)
     preprocessor_hidden: Hidden = _field("architecture", (1024, 1024), "Hidden widths of each embedding MLP, "
                                          "comma-separated.")
@@ -92,6 +96,10 @@ class PretrainSpec(BaseModel):
     ortho_coef: float = _field("optimisation", 1.0, "Weight of B's orthonormality regulariser.", ge=0, le=1000)
     z_mix_ratio: float = _field("optimisation", 0.5, "Share of training z's taken from B of batch states, the "
                                 "rest Gaussian.", ge=0, le=1)
+    lambda_lr: float = _field("optimisation", 1e-4, "Adam learning rate of CRL_FB's multiplier network λ(z_r, "
+                              "z_c, η) (method crl-fb only).", gt=0, le=1.0)
+    lambda_cap: float = _field("optimisation", 100.0, "Upper bound Λ of CRL_FB's multiplier, λ ∈ (0, Λ) "
+                               "(method crl-fb only; the same as ours' default λ search range Λ).", gt=1, le=1e6)
     grad_clip: float = _field("optimisation", 1.0, "Clamp each gradient element to ± this value (0: off).", ge=0)
 
     # -- schedule and checkpoints
@@ -152,7 +160,8 @@ class PretrainSpec(BaseModel):
             obs_dim, act_dim, self.latent_dim, preprocessor_hidden=self.preprocessor_hidden,
             embed_dim=self.embed_dim, forward_hidden=self.forward_hidden, backward_hidden=self.backward_hidden,
             actor_hidden=self.actor_hidden, layer_norm=self.layer_norm, obs_shift=obs_shift, obs_scale=obs_scale,
-            obs_fourier=obs_fourier, fourier_in=self.fourier_in,
+            obs_fourier=obs_fourier, fourier_in=self.fourier_in, method=self.method,
+            lambda_cap=self.lambda_cap,
         )
 
     def record(self) -> dict[str, Any]:

@@ -36,7 +36,13 @@ from fbconstrain.registry import Registry
 from fbconstrain.progress import ProgressFn
 from fbconstrain.seeds import resume_generator_seed
 
+#: Metric columns of an FB run; :func:`metric_columns` gives a run's (CRL_FB appends its own metrics).
 COLUMNS = ["step", *METRIC_NAMES, "seconds", "updates_per_s"]
+
+
+def metric_columns(metric_names: tuple[str, ...]) -> list[str]:
+    """The CSV/JSONL/checkpoint metric columns of a run whose agent logs ``metric_names``."""
+    return ["step", *metric_names, "seconds", "updates_per_s"]
 PROGRESS_INTERVAL_S = 0.5
 
 
@@ -68,6 +74,7 @@ class TrainResult:
             "dataset": self.dataset,
             "domain": self.domain,
             "preset": self.spec.preset,
+            "method": self.spec.method,
             "steps": self.steps,
             "start_step": self.start_step,
             "seconds": round(self.seconds, 3),
@@ -91,27 +98,27 @@ def metrics_paths(registry: Registry, model_id: str) -> tuple[Path, Path]:
     return folder / f"{model_id}.metrics.csv", folder / f"{model_id}.metrics.jsonl"
 
 
-def _write_side_files(registry: Registry, model_id: str, rows: list[list[float]]) -> None:
+def _write_side_files(registry: Registry, model_id: str, rows: list[list[float]], columns: list[str]) -> None:
     """Rewrite the CSV/JSONL metric files atomically (temporary file + rename)."""
     csv_path, jsonl_path = metrics_paths(registry, model_id)
     csv_path.parent.mkdir(parents=True, exist_ok=True)
     tmp = csv_path.with_name(f".{csv_path.name}.tmp")
     with open(tmp, "w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(COLUMNS)
+        w.writerow(columns)
         for r in rows:
             w.writerow([int(r[0]), *(f"{v:.7g}" for v in r[1:])])
     os.replace(tmp, csv_path)
     tmp = jsonl_path.with_name(f".{jsonl_path.name}.tmp")
     with open(tmp, "w") as fh:
         for r in rows:
-            rec = {c: (int(v) if c == "step" else (v if math.isfinite(v) else None)) for c, v in zip(COLUMNS, r)}
+            rec = {c: (int(v) if c == "step" else (v if math.isfinite(v) else None)) for c, v in zip(columns, r)}
             fh.write(json.dumps(rec) + "\n")
     os.replace(tmp, jsonl_path)
 
 
-def _row_dict(row: list[float]) -> dict[str, float]:
-    return {c: (int(v) if c == "step" else float(v)) for c, v in zip(COLUMNS, row)}
+def _row_dict(row: list[float], columns: list[str]) -> dict[str, float]:
+    return {c: (int(v) if c == "step" else float(v)) for c, v in zip(columns, row)}
 
 
 def train(
@@ -155,6 +162,8 @@ def train(
         torch.manual_seed(int(spec.seed))
         model = FBModel.from_arch(arch)
     agent = FBAgent(model, spec, device)
+    names = agent.metric_names
+    columns = metric_columns(names)
 
     start = 0
     rows: list[list[float]] = []
@@ -183,7 +192,7 @@ def train(
                 f"non-finite weights at step {step}; training stopped, last good checkpoint {model_id} "
                 f"is at step {last_saved}"
             )
-        final = _row_dict(rows[-1]) if rows else {}
+        final = _row_dict(rows[-1], columns) if rows else {}
         meta = {
             "step": step,
             "steps": total,
@@ -200,7 +209,7 @@ def train(
         }
         save_checkpoint(
             registry, model_id, agent_state=agent.state(), generator_device=device.type, domain=domain,
-            spec=spec.record(), seed=int(spec.seed), dataset_id=dataset_id, metrics_columns=COLUMNS,
+            spec=spec.record(), seed=int(spec.seed), dataset_id=dataset_id, metrics_columns=columns,
             metrics_rows=rows, meta=meta,
             sample=(data, spec.sample_rows, int(spec.seed)) if hasattr(data, "next_physics") else None,
         )
@@ -208,7 +217,7 @@ def train(
     if registry is not None and checkpoint is None:
         save(0, 0.0, False)
 
-    n_metrics = len(METRIC_NAMES)
+    n_metrics = len(names)
     buf = torch.zeros((max(1, min(spec.log_every, total - start)), n_metrics), device=device)
     step = start
     interval_start = start  # first step (exclusive) of the metric interval held in ``buf``
@@ -222,7 +231,7 @@ def train(
         finite = torch.isfinite(vals).all(dim=1)
         if not bool(finite.all()):
             first = int((~finite).nonzero()[0, 0]) + interval_start + 1
-            bad = ", ".join(f"{k}={v:.3g}" for k, v in zip(METRIC_NAMES, vals[first - interval_start - 1].tolist()))
+            bad = ", ".join(f"{k}={v:.3g}" for k, v in zip(names, vals[first - interval_start - 1].tolist()))
             where = (
                 f"last good checkpoint {model_id} is at step {last_saved}" if registry is not None
                 else "no checkpoint was written"
@@ -247,8 +256,10 @@ def train(
                 rows.append(row)
                 interval_start, t_interval = step, now
                 if registry is not None and model_id is not None:
-                    _write_side_files(registry, model_id, rows)
+                    _write_side_files(registry, model_id, rows, columns)
                 info = {"fb": row[1], "ortho": row[4], "actor": row[5], "q": row[6], "upd/s": ups}
+                if "lambda_mean" in names:
+                    info["λ"] = row[1 + names.index("lambda_mean")]
                 if progress is not None:
                     progress(step, total, dict(info))
                     next_report = time.perf_counter() + PROGRESS_INTERVAL_S
@@ -263,7 +274,7 @@ def train(
     model.eval()
     return TrainResult(
         id=model_id, dataset=dataset_id, domain=domain, steps=step, start_step=start, seconds=seconds,
-        final_metrics=_row_dict(rows[-1]) if rows else {}, metrics=[_row_dict(r) for r in rows],
+        final_metrics=_row_dict(rows[-1], columns) if rows else {}, metrics=[_row_dict(r, columns) for r in rows],
         device=device.type, spec=spec, model=model, agent=agent,
     )
 

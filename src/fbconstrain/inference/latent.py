@@ -74,21 +74,31 @@ def latent_values(
     if zr.shape != zc.shape:
         raise SpecError(f"z_r and z_c differ in shape: {tuple(zr.shape)} vs {tuple(zc.shape)}")
     lam = _lambda_array(lambdas)
-    k, n = lam.size, obs.shape[0]
     with torch.no_grad():
         z_hat = model.project(lagrangian_z(zr, zc, torch.as_tensor(lam, device=device)))  # (K, d)
-        # Process whole λ blocks so every block is [λ_j repeated over the N states].
+    return policy_values(model, z_hat, zr, zc, obs, max_rows=max_rows)
+
+
+def policy_values(model: LatentModel, inputs: torch.Tensor, z_r: torch.Tensor, z_c: torch.Tensor,
+                  obs: torch.Tensor, *, max_rows: int = 65536) -> tuple[torch.Tensor, torch.Tensor]:
+    """Q_r, Q_c (K, N) of K policy inputs (an FB ẑ_λ, or a CRL_FB task vector) at N states: F(s, π(s, x), x)ᵀz.
+
+    The input x goes to the actor and F as it is; the values are read with the raw z_r, z_c (eq. 15).
+    """
+    k, n = inputs.shape[0], obs.shape[0]
+    with torch.no_grad():
+        # Process whole input blocks so every block is [x_j repeated over the N states].
         per_chunk = max(1, max_rows // n)
         qr_parts, qc_parts = [], []
         for j0 in range(0, k, per_chunk):
-            zb = z_hat[j0 : j0 + per_chunk]
+            zb = inputs[j0 : j0 + per_chunk]
             kb = zb.shape[0]
-            rows_obs = obs.repeat(kb, 1)  # (kb·N, obs_dim), λ-major
-            rows_z = zb.repeat_interleave(n, dim=0)  # (kb·N, d)
+            rows_obs = obs.repeat(kb, 1)  # (kb·N, obs_dim), input-major
+            rows_z = zb.repeat_interleave(n, dim=0)  # (kb·N, input dim)
             act = model.policy(rows_obs, rows_z)
             f = model.successor(rows_obs, act, rows_z)  # (kb·N, d)
-            qr_parts.append((f @ zr.to(f.dtype)).reshape(kb, n))
-            qc_parts.append((f @ zc.to(f.dtype)).reshape(kb, n))
+            qr_parts.append((f @ z_r.to(f.dtype)).reshape(kb, n))
+            qc_parts.append((f @ z_c.to(f.dtype)).reshape(kb, n))
     return torch.cat(qr_parts, 0), torch.cat(qc_parts, 0)
 
 

@@ -21,7 +21,7 @@ Every z is projected with ``model.project`` just before it enters the actor (doc
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Optional
+from typing import Any, Optional
 
 import numpy as np
 import torch
@@ -65,19 +65,30 @@ class EmbeddingRecord:
                 "source": self.source}
 
 
-def resolve_model(registry: Registry, task_name: str, model_ref: Optional[str]) -> Entry:
-    """The given model, or the newest model of the task's domain; checks the domains agree."""
+def resolve_model(registry: Registry, task_name: str, model_ref: Optional[str], method: str = "fb") -> Entry:
+    """The given model, or the newest model of the task's domain trained with ``method``; checks the domain and
+    the method agree (ours, FB and FB(z_r − z_c) deploy z_λ = z_r − λ z_c, which only an FB model takes)."""
+    from fbconstrain.fb.checkpoint import model_method
+
     task = get_task(task_name)
     if model_ref:
         entry = registry.resolve(model_ref, "model")
     else:
-        entry = registry.latest("model", task.domain)
+        entry = registry.latest("model", task.domain, where=lambda e: model_method(e) == method)
         if entry is None:
             short = get_domain(task.domain).short
-            raise RegistryError(f"no {short} model in registry {registry.root}; run `fbc pretrain --domain {short}` "
+            flag = "" if method == "fb" else f" --method {method}"
+            what = (f"{short} model" if method == "fb" and registry.latest("model", task.domain) is None
+                    else f"{short} model trained with --method {method}")
+            raise RegistryError(f"no {what} in registry {registry.root}; run `fbc pretrain --domain {short}{flag}` "
                                 "(or pass --model ID / --registry PATH)")
     if entry.domain != task.domain:
         raise DomainMismatchError(f"model {entry.id} is of domain {entry.domain}, task {task.name} of {task.domain}")
+    if model_method(entry) != method:
+        need = ("an FB model (fbc pretrain --method fb): it deploys z_λ = z_r − λ z_c" if method == "fb"
+                else f"a model trained with --method {method}")
+        raise DomainMismatchError(f"model {entry.id} was trained with --method {model_method(entry)}; "
+                                  f"this needs {need}")
     return entry
 
 
@@ -164,13 +175,17 @@ class Session:
                  embedding: Optional[str] = None, samples: int = default(EmbedSpec, "samples"),
                  speed_limit: Optional[float] = None, init_states: int = default(SearchSpec, "init_states"), seed: int = 0, device: str = "auto", recompute: bool = False,
                  progress: Optional[ProgressFn] = None, batch: int = 16, policy: str = "actor",
-                 precision: str = "fp32", cost_shift: str = DEFAULT_COST_SHIFT):
+                 precision: str = "fp32", cost_shift: str = DEFAULT_COST_SHIFT, method: str = "fb"):
         from fbconstrain.fb.checkpoint import checkpoint_weights, load_model
         from fbconstrain.device import resolve_device
 
         self.registry = registry
         self.task = get_task(task_name)
-        self.model_entry = resolve_model(registry, self.task.name, model)
+        self.method = method  # fb: ours and the FB baselines deploy z_λ; crl-fb: π(s, z_r, z_c, η′)
+        self.model_entry = resolve_model(registry, self.task.name, model, method)
+        if method == "crl-fb" and (policy != "actor" or cost_shift != "none"):
+            raise FbcError("CRL_FB deploys its actor π(s, z_r, z_c, η′) on the paper-literal z_c: "
+                           "--policy actor and --cost-shift none only")
         self.device = resolve_device(device)
         self.weights = checkpoint_weights(registry, self.model_entry.id)  # averaged copy when the run kept one
         self.model, _ = load_model(registry, self.model_entry.id, self.device)
@@ -228,11 +243,19 @@ class Session:
 
     # ------------------------------------------------------------------ policies
     def z_lambda(self, lam: float) -> torch.Tensor:
-        """ẑ_λ = project(z_r − λ z_c), z_c shifted per :meth:`set_cost_shift`."""
+        """ẑ_λ = project(z_r − λ z_c), z_c shifted per :meth:`set_cost_shift`; for a CRL_FB model the task vector
+        of tightness κ = ``lam`` (:mod:`fbconstrain.inference.crl`: the knob in the λ slot)."""
+        if self.method == "crl-fb":
+            from fbconstrain.inference.crl import crl_task
+
+            return crl_task(self.model, self.embedding.z_r, self.embedding.z_c, float(lam))
         return policy_z(self.model, self.embedding.z_r, self.z_cost, lam)
 
     def z_method(self, method: str) -> torch.Tensor:
-        """Projected z of a baseline: ``fb`` (z_r) or ``fb-minus`` (unit z_r − unit z_c)."""
+        """Projected z of a baseline: ``fb`` (z_r) or ``fb-minus`` (unit z_r − unit z_c); FB models only."""
+        if self.method != "fb":
+            raise FbcError(f"the {method} baseline deploys an FB model; model {self.model_entry.id} is "
+                           f"{self.method}")
         zr = torch.as_tensor(self.embedding.z_r, dtype=torch.float32, device=self.device)
         zc = torch.as_tensor(self.embedding.z_c, dtype=torch.float32, device=self.device)
         if method == "fb":
@@ -275,8 +298,13 @@ class Session:
                 seeds[r] = s
         return EpisodeStats(returns, costs, self.speed_limit, seeds), lams
 
-    def problem(self, search: SearchSpec) -> LatentProblem:
-        """Algorithm 1's latent problem on this session's ρ0 batch."""
+    def problem(self, search: SearchSpec) -> Any:
+        """Algorithm 1's latent problem on this session's ρ0 batch (CRL_FB: κ in the λ slot, no search)."""
+        if self.method == "crl-fb":
+            from fbconstrain.inference.crl import CRLProblem
+
+            return CRLProblem(self.model, self.embedding.z_r, self.embedding.z_c, self.init_obs, self.gamma,
+                              tol=search.tol)
         return LatentProblem(self.model, self.embedding.z_r, self.z_cost, self.init_obs,
                              cost_offset=self.cost_offset, lambda_max=search.lambda_max, tol=search.tol,
                              margin=search.margin, probe_points=search.probe_points,

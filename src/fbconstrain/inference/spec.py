@@ -60,8 +60,14 @@ class BisectSpec(SearchSpec):
 
 
 class CalibrateSpec(SearchSpec):
-    """Algorithm 2: T = episodes // episodes_per_iter iterations of bisection + n real episodes."""
+    """Algorithm 2: T = episodes // episodes_per_iter iterations of bisection + n real episodes.
 
+    ``method`` ``crl-fb`` calibrates a CRL_FB model's surrogate budget η′ instead (same rules and selection; the
+    knob in the λ slot is its tightness κ, :mod:`fbconstrain.inference.crl`).
+    """
+
+    method: Literal["ours", "crl-fb"] = Field("ours", description="ours (z_λ of an FB model) or crl-fb (η′ of "
+                                              "a CRL_FB model)")
     budget: float = Field(ge=0, description="cost budget η per episode")
     episodes: int = Field(30, ge=1, description="online calibration episodes in total (T·n)")
     episodes_per_iter: int = Field(1, ge=1, description="episodes n per iteration")
@@ -79,6 +85,8 @@ class CalibrateSpec(SearchSpec):
     def _episodes(self) -> "CalibrateSpec":
         if self.episodes < self.episodes_per_iter:
             raise ValueError(f"episodes ({self.episodes}) must be ≥ episodes_per_iter ({self.episodes_per_iter})")
+        if self.mix and self.method != "ours":
+            raise ValueError("mix applies to method ours only")
         return self
 
 
@@ -112,7 +120,9 @@ class EvaluateSpec(_Spec):
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True, populate_by_name=True)
 
-    method: Literal["fb", "fb-minus", "ours"] = Field("fb", description="fb (z_r), fb-minus (z_r − z_c) or ours")
+    method: Literal["fb", "fb-minus", "ours", "crl-fb"] = Field(
+        "fb", description="fb (z_r), fb-minus (z_r − z_c), ours, or crl-fb (a CRL_FB model at a stored "
+        "calibration's η′, or zero-shot at the budget)")
     episodes: int = Field(10, ge=1, description="evaluation episodes")
     seed: int = 0
     calibration: Optional[str] = Field(None, description="ours: the calibration result whose λ is deployed")
@@ -127,6 +137,8 @@ class EvaluateSpec(_Spec):
             raise ValueError("lambda applies to method ours alone (not with calibration or mix)")
         if self.mix and self.method != "ours":
             raise ValueError("mix applies to method ours only")
+        if self.method == "crl-fb" and self.calibration is None and self.budget is None:
+            raise ValueError("crl-fb needs --budget (zero-shot at that budget) or --calibration ID")
         return self
 
 

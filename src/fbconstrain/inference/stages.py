@@ -14,7 +14,7 @@ from fbconstrain.inference.calibrate import calibrate
 from fbconstrain.inference.hoeffding import hoeffding_calibrate
 from fbconstrain.inference.mixing import mixture
 from fbconstrain.inference.session import Session
-from fbconstrain.inference.spec import BisectSpec, CalibrateSpec, EvaluateSpec, HoeffdingSpec
+from fbconstrain.inference.spec import BisectSpec, CalibrateSpec, EvaluateSpec, HoeffdingSpec, SearchSpec
 from fbconstrain.registry import Registry
 from fbconstrain.results import BASELINES, load_trace, save_result
 from fbconstrain.seeds import EVAL_SEED_OFFSET
@@ -62,28 +62,50 @@ def evaluate_baselines(session: Session, episodes: int, seed: int, budget: Optio
     return rows
 
 
+def _check_method(session: Session, method: str) -> None:
+    """ours and the FB baselines need an FB session, crl-fb a CRL_FB one (the session loaded the model)."""
+    want = "crl-fb" if method == "crl-fb" else "fb"
+    if session.method != want:
+        raise FbcError(f"method {method} needs a model trained with --method {want}; the session holds "
+                       f"{session.model_entry.id} ({session.method})")
+
+
 def run_calibrate(session: Session, spec: CalibrateSpec, *, compare: bool = False,
                   progress: Optional[ProgressFn] = None) -> dict[str, Any]:
-    """Algorithm 2 + evaluation of the selected policy on fresh episodes (+ mixing, + baselines)."""
+    """Algorithm 2 + evaluation of the selected policy on fresh episodes (+ mixing, + baselines).
+
+    ``spec.method`` crl-fb: the same on a CRL_FB session, κ in the λ slot; stored as method ``crl-fb`` with the
+    selected tightness ``kappa`` and the budget ``eta_prime`` the policy is conditioned on.
+    """
+    _check_method(session, spec.method)
+    crl = spec.method == "crl-fb"
+    if crl and compare:
+        raise FbcError("--compare evaluates FB and FB(z_r − z_c), which need an FB model: calibrate ours for them")
     problem = session.problem(spec)
     result = calibrate(spec.budget, session.deploy, problem.bisect, episodes=spec.episodes,
                        episodes_per_iter=spec.episodes_per_iter, rule=spec.rule, seed=spec.seed,
                        select=spec.select, latent_fn=problem.latent, step=spec.step, z=spec.z, progress=progress)
     cal = result.to_dict()
     stats = session.evaluate_lambda(result.lam, spec.eval_episodes, spec.seed)
-    extra = {"lambda": result.lam, "threshold": result.threshold, "last_threshold": result.last_threshold,
+    extra = {"lambda": None if crl else result.lam, "threshold": result.threshold,
+             "last_threshold": result.last_threshold,
              "rule": spec.rule, "select": spec.select, "calibration_feasible": result.feasible,
              "calibration_episodes": result.episodes_used}
-    rid = _save(session, domain=session.task.domain, task=session.task.name, method="ours",
+    if crl:
+        extra.update(kappa=result.lam, eta_prime=problem.threshold(result.lam))
+    rid = _save(session, domain=session.task.domain, task=session.task.name, method=spec.method,
                       model=session.model_entry.id, stats=stats, seed=spec.seed, spec=spec.model_dump(),
                       inputs=session.inputs(), budget=spec.budget, extra=extra, trace=cal["trace"])
-    out: dict[str, Any] = {"id": rid, **_common(session), "budget": spec.budget, "lambda": result.lam,
+    out: dict[str, Any] = {"id": rid, **_common(session), "method": spec.method, "budget": spec.budget,
+                           **({"kappa": extra["kappa"], "eta_prime": extra["eta_prime"]} if crl else {}),
+                           "lambda": extra["lambda"],
                            "threshold": result.threshold, "last_threshold": result.last_threshold,
                            "rule": spec.rule, "select": spec.select, "calibration_feasible": result.feasible,
                            "selected": result.selected, "notes": cal["notes"], "trace": cal["trace"],
                            "eval": stats.summary()}
     out["eval"]["cost_over_budget"] = _ratio(stats.summary()["cost_mean"], spec.budget)
-    rows = [{"method": "ours", "id": rid, "lambda": result.lam, "eval": stats.summary()}]
+    rows = [{"method": spec.method, "id": rid, "lambda": extra["lambda"], "kappa": extra.get("kappa"),
+             "eval": stats.summary()}]
     if spec.mix:
         out["mix"] = _run_mix(session, cal["trace"], spec.budget, spec.eval_episodes, spec.seed,
                               spec.mix_mode, spec.model_dump(), rid)
@@ -112,6 +134,7 @@ def _run_mix(session: Session, trace: list[dict], budget: float, episodes: int, 
 
 def run_hoeffding(session: Session, spec: HoeffdingSpec, progress: Optional[ProgressFn] = None) -> dict[str, Any]:
     """Algorithm 3 (stop when C̄ ≤ η − ε or the allowance runs out) + evaluation on fresh episodes."""
+    _check_method(session, "ours")
     cost_max = spec.cost_max if spec.cost_max is not None else float(get_domain(session.task.domain).episode_length)
     problem = session.problem(spec)
     res = hoeffding_calibrate(spec.budget, session.deploy, problem.bisect, cost_max=cost_max, delta=spec.delta,
@@ -141,13 +164,56 @@ def latest_calibration(registry: Registry, model: str, task: str, budget: Option
     return entry.id
 
 
+def _calibration(session: Session, cal_id: str, method: str) -> Any:
+    """Result ``cal_id``, refused unless it is a ``method`` (ours or crl-fb) calibration of this model and task."""
+    cal = session.registry.resolve(cal_id, "result")
+    if cal.meta.get("method") != method or "rule" not in cal.meta:
+        what = "a calibration result" if method == "ours" else "a CRL_FB calibration result"
+        raise FbcError(f"{cal_id} is not {what} (method {cal.meta.get('method')})")
+    if cal.meta.get("model") != session.model_entry.id or cal.meta.get("task") != session.task.name:
+        raise FbcError(f"calibration {cal_id} is for {cal.meta.get('task')} with model {cal.meta.get('model')}")
+    return cal
+
+
+def _evaluate_crl(session: Session, spec: EvaluateSpec, record: dict, progress: Optional[ProgressFn]) -> dict[str, Any]:
+    """CRL_FB on fresh episodes: at a stored calibration's κ (method ``crl-fb``), or zero-shot at η′ =
+    :func:`~fbconstrain.inference.crl.zero_shot_threshold` of the budget (method ``crl-fb-zero-shot``)."""
+    from fbconstrain.inference.crl import kappa_of_threshold, zero_shot_threshold
+
+    problem = session.problem(SearchSpec())
+    budget, inputs = spec.budget, session.inputs()
+    cal_id = spec.calibration
+    if cal_id is None:  # zero-shot: eq. 8 at the budget (the spec requires one), discounted like F·z_c
+        assert budget is not None
+        eta_prime = zero_shot_threshold(budget, session.gamma, get_domain(session.task.domain).episode_length)
+        kappa, stored = kappa_of_threshold(eta_prime, problem.z_c_norm, session.gamma), "crl-fb-zero-shot"
+    else:
+        cal = _calibration(session, cal_id, "crl-fb")
+        budget = float(cal.meta["budget"]) if budget is None else budget
+        kappa, stored, inputs = float(cal.meta["kappa"]), "crl-fb", inputs + [cal_id]
+        eta_prime = problem.threshold(kappa)
+    stats = session.evaluate_lambda(kappa, spec.episodes, spec.seed, progress=progress)
+    extra = {"lambda": None, "kappa": kappa, "eta_prime": eta_prime, "calibration": cal_id}
+    rid = _save(session, domain=session.task.domain, task=session.task.name, method=stored,
+                model=session.model_entry.id, stats=stats, seed=spec.seed, spec=record, inputs=inputs,
+                budget=budget, extra=extra)
+    out = {"id": rid, **_common(session), "method": stored, "budget": budget, "lambda": None, "kappa": kappa,
+           "eta_prime": eta_prime, **stats.summary(), "eval_seed": spec.seed + EVAL_SEED_OFFSET}
+    if budget:
+        out["cost_over_budget"] = stats.summary()["cost_mean"] / budget
+    return out
+
+
 def run_evaluate(session: Session, spec: EvaluateSpec, progress: Optional[ProgressFn] = None) -> dict[str, Any]:
     """Evaluate fb, fb-minus or ours (λ of a stored calibration, or ``spec.lam``; ``spec.mix`` = the
     calibration's two-policy mixture) on fresh episodes, and store the result."""
     method, episodes, seed, budget, lam = spec.method, spec.episodes, spec.seed, spec.budget, spec.lam
+    _check_method(session, method)
     record = spec.model_dump(by_alias=True, exclude={"mix_mode"})
     inputs = session.inputs()
     extra: dict[str, Any] = {}
+    if method == "crl-fb":
+        return _evaluate_crl(session, spec, record, progress)
     if method in BASELINES:
         stats = session.evaluate_method(method, episodes, seed, progress=progress)
     elif lam is not None:  # probe the family directly: z_λ at a given λ, no calibration
@@ -156,11 +222,7 @@ def run_evaluate(session: Session, spec: EvaluateSpec, progress: Optional[Progre
     else:
         cal_id = spec.calibration or latest_calibration(session.registry, session.model_entry.id, session.task.name,
                                                         budget)
-        cal = session.registry.resolve(cal_id, "result")
-        if cal.meta.get("method") != "ours" or "rule" not in cal.meta:
-            raise FbcError(f"{cal_id} is not a calibration result (method {cal.meta.get('method')})")
-        if cal.meta.get("model") != session.model_entry.id or cal.meta.get("task") != session.task.name:
-            raise FbcError(f"calibration {cal_id} is for {cal.meta.get('task')} with model {cal.meta.get('model')}")
+        cal = _calibration(session, cal_id, "ours")
         budget = float(cal.meta["budget"]) if budget is None else budget
         inputs = inputs + [cal_id]
         session.set_cost_shift(str(cal.meta.get("cost_shift", "none")))  # its λ indexes that family
