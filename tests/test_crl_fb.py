@@ -277,6 +277,9 @@ def test_cli_crl_fb_evaluate_calibrate_and_report(reg):
     text = _cli(["calibrate", "--method", "crl-fb", "--budget", "100", "--episodes", "1", "--eval-episodes", "1",
                  "--init-states", "8", *common[:-1]])
     assert text.exit_code == 0 and "κ" in text.stdout and "conditioned on η′" in text.stdout, text.output
+    shown = _cli(["evaluate", "--method", "crl-fb", "--budget", "100", "--episodes", "1", *common[:-1]])
+    row = next(line for line in shown.stdout.splitlines() if "crl-fb-zero-shot" in line)
+    assert f"{out['kappa']:.4g}" in row  # the table's λ column shows κ
     table = _cli(["report", "--table", "2", "--registry", root, "--json"])
     assert table.exit_code == 0, table.output
     t = json.loads(table.stdout)
