@@ -36,13 +36,13 @@ from fbconstrain.registry import Registry
 from fbconstrain.progress import ProgressFn
 from fbconstrain.seeds import resume_generator_seed
 
-#: Metric columns of an FB run; :func:`metric_columns` gives a run's (CRL_FB appends its own metrics).
-COLUMNS = ["step", *METRIC_NAMES, "seconds", "updates_per_s"]
-
-
 def metric_columns(metric_names: tuple[str, ...]) -> list[str]:
     """The CSV/JSONL/checkpoint metric columns of a run whose agent logs ``metric_names``."""
     return ["step", *metric_names, "seconds", "updates_per_s"]
+
+
+#: Metric columns of an FB run (a CRL_FB run appends its own metrics: ``metric_columns(agent.metric_names)``).
+COLUMNS = metric_columns(METRIC_NAMES)
 PROGRESS_INTERVAL_S = 0.5
 
 
