@@ -13,5 +13,5 @@ python -m pip install -q --disable-pip-version-check --upgrade pip 2>&1 | grep -
 if ! python -c "import torch" 2>/dev/null; then
   python -m pip install -q --disable-pip-version-check "$TORCH_SPEC" 2>&1 | grep -v "^WARNING: Location" || true
 fi
-python -m pip install -q --disable-pip-version-check -e ".[dev,plot]" 2>&1 | grep -v "^WARNING: Location" || true
+python -m pip install -q --disable-pip-version-check -e ".[dev,plot,ray]" 2>&1 | grep -v "^WARNING: Location" || true
 python -c "import torch, fbconstrain" || { echo "setup failed: torch/fbconstrain not importable" >&2; exit 1; }

@@ -102,6 +102,26 @@ def test_decreases_threshold_when_confidently_infeasible() -> None:
     assert min(t.threshold for t in smart.trace) < 100.0
 
 
+def test_a_decrease_starts_below_the_latent_cost_of_lambda_zero() -> None:
+    """Ĉ(λ) = 50 e^{-λ} − 150 lies far below η = 100 (Ĉ(0) = −100, as on the shipped models), real cost 150 e^{-λ}:
+    the first decrease goes to Ĉ(0) − s = −112.5 (s = span/4 = 12.5), not to η − s, which still gives λ = 0."""
+    from fbconstrain.oracle import CurveModel
+
+    model = CurveModel(lambda lam: 50.0 * torch.exp(-lam) - 150.0)
+    prob = LatentProblem(model, model.z_r, model.z_c, CurveModel.initial_obs(), lambda_max=50.0, tol=1e-9)
+
+    def deploy(lam: float, n: int, seed: int) -> EpisodeStats:
+        return EpisodeStats(returns=np.full(n, -lam), costs=np.full(n, 150.0 * math.exp(-lam)))
+
+    res = hoeffding_calibrate(100.0, deploy, prob, cost_max=200.0, max_episodes=1000, episodes_init=8)
+    assert res.trace[0].lam == 0.0 and res.trace[0].decision in ("decrease", "futile")
+    first_move = next(t for t in res.trace if t.threshold != 100.0)
+    assert first_move.threshold == pytest.approx(-112.5)
+    assert first_move.lam == pytest.approx(math.log(4 / 3), abs=1e-6)  # Ĉ = −112.5 ⇔ e^{-λ} = 3/4
+    assert res.certified and res.lam == pytest.approx(math.log(2), abs=1e-6)  # η′ = −125: real cost 75
+    assert res.cost == pytest.approx(75.0, abs=1e-3)
+
+
 def test_paper_literal_keeps_redeploying_a_policy_at_the_budget() -> None:
     # η′: 100 → 50 (step = span/4) gives a real cost of exactly η = 100: never decided without futility.
     prob, deploy = _setup(2.0)

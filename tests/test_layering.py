@@ -16,6 +16,7 @@ SRC = Path(fbconstrain.__file__).parent
 #: Layer of each top-level module or package, highest first (the index is the rank).
 LAYERS: list[set[str]] = [
     {"__main__", "cli"},
+    {"sweep"},
     {"inference"},
     {"evaluate", "results", "report", "plots"},
     {"fb"},

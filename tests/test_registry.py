@@ -159,3 +159,14 @@ def test_ids_and_task_names_never_wrap_at_80_columns(tmp_path):
         assert t.name in out.output
     out = runner.invoke(app, ["registry", "list", "--registry", str(tmp_path)], env=env)
     assert out.exit_code == 0 and rid in out.output
+
+
+def test_an_object_written_meanwhile_by_another_process_is_never_replaced(tmp_path):
+    """Two writers of one id (sweep workers on a shared registry): the second commit is refused, the first kept."""
+    reg = Registry(tmp_path)
+    with pytest.raises(RegistryError, match="written by another process"):
+        with reg.create("result", domain="maze", id="res-maze-20261218-000000-abcd", meta={"who": "second"}) as w:
+            with reg.create("result", domain="maze", id=w.id, meta={"who": "first"}):
+                pass  # the other process commits first
+    assert reg.resolve("res-maze-20261218-000000-abcd").meta == {"who": "first"}
+    assert reg.stale_temporaries() == []

@@ -111,7 +111,7 @@ def _check_cell(cell, expected, budget):
 
 def _table(root, *args):
     out = _json(_cli(["report", "--table", *args, "--json"], root))
-    assert set(out) == {"title", "columns", "rows", "note", "data"}
+    assert set(out) == {"title", "columns", "rows", "note", "data", "missing"}
     assert all(len(row) == len(out["columns"]) for row in out["rows"])
     return out
 
@@ -168,7 +168,10 @@ def test_table4_one_column_per_budget_missing_ones_empty(root):
     out = _table(path, "4")
     assert out["columns"] == ["task", "η=150", "η=100", "η=50"]
     row = _row(out)
-    assert row["η=150"] == "—"  # nothing calibrated at 150
+    assert row["η=150"] == "—"  # nothing calibrated at 150: the note says which sweep fills it
+    command = f"fbc sweep --tasks {TASK} --methods ours --budgets 150 --seeds 0 --registry {path}"
+    assert out["missing"] == [{"task": TASK, "column": "η=150", "method": "ours", "budget": 150.0, "command": command}]
+    assert out["note"].splitlines()[-1] == command
     for budget in (100.0, 50.0):
         _check_cell(row[f"η={budget:g}"], _expected_cell(_stored(path, "ours", budget)), budget)
     assert sorted(d["budget"] for d in out["data"]) == [50.0, 100.0]
@@ -219,6 +222,29 @@ def test_plot_draws_a_calibration_trace_and_refuses_results_without_one(root, tm
         lines = [ln for ln in bad.output.splitlines() if ln.strip()]
         assert bad.exit_code == 2 and len(lines) == 1 and lines[0].startswith("error:"), bad.output
         assert not png.exists()
+
+
+def test_frontier_and_grid_plots_of_the_engines_results(root, tmp_path):
+    """The frontier holds every stored calibration iterate of the task; the grid, cost / η of each cell."""
+    from fbconstrain.report import frontier, grid
+    from fbconstrain.results import load_trace
+
+    path, ids = root
+    reg = Registry(path)
+    data = frontier(reg, TASK)
+    assert len(data["iterates"]) == sum(len(load_trace(reg, ids[k])) for k in ("ours100", "ours50", "hoeffding")) > 0
+    assert {p["result"] for p in data["calibrated"]} == {ids["ours100"], ids["ours50"], ids["hoeffding"]}
+    assert [b["method"] for b in data["baselines"]] == ["fb", "fb-minus"] and data["budgets"] == [50.0, 100.0]
+    fb = data["baselines"][0]  # the budget-free evaluations (seeds 0, 1), not the comparison beside a calibration
+    assert fb["runs"] == 2 and fb["cost_mean"] == pytest.approx(_expected_cell(_stored(path, "fb", None))[2])
+    g = grid(reg, 100.0)
+    ours = _stored(path, "ours", 50.0)[0]
+    assert dict(zip(g["columns"], g["values"][0]))["Ours η=50"] == pytest.approx(ours[2] / 50.0)
+    for figure, extra in (("frontier", ["--task", TASK]), ("grid", [])):
+        png = tmp_path / f"{figure}.png"
+        out = _json(_cli(["report", "--plot", figure, *extra, "--out", str(png), "--json"], path))
+        assert out["plot"] == str(png) and out["figure"] == figure
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
 
 
 def test_training_curves_plot_of_the_models_metrics(root, tmp_path):

@@ -1,5 +1,6 @@
-"""What a fresh clone ships in ``checkpoints/``: one small model per domain with its reward-inference sample, and
-the results behind Tables 2 and 4, all at today's default speed limits — rendered by ``fbc report``."""
+"""What a fresh clone ships in ``checkpoints/``: one small FB model per domain (and a CRL_FB one for the maze) with
+its reward-inference sample, and the results behind Tables 1, 2, 4 and 5, all at today's default speed limits —
+rendered by ``fbc report``."""
 
 import json
 from pathlib import Path
@@ -16,11 +17,12 @@ from fbconstrain.registry import Registry
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = ROOT / "checkpoints"
 MODELS = {"walker": "fb-walker-cpu-v1", "quadruped": "fb-quadruped-cpu-v2", "point_mass_maze": "fb-maze-cpu-v5"}
+CRL_MODELS = {"point_mass_maze": "fb-maze-crlfb-cpu-v1"}  # CRL_FB (paper §4.1): the maze's alone so far
 SHIPPED_TASKS = [t.name for t in all_tasks() if t.domain in MODELS]
-# Budgets 50 / 100 / 150 (Table 4) are shipped for every task, one Algorithm 3 run per task (Table 5) for the maze
-# and the walker (docs/results.md says why not the quadruped yet).
-TABLE5_TASKS = [t.name for t in all_tasks() if t.domain in ("point_mass_maze", "walker")]
-SHIPPED_MB = 40  # the whole tracked registry stays small, so `git clone` stays fast
+CRL_TASKS = [t.name for t in all_tasks() if t.domain in CRL_MODELS]
+# Budgets 50 / 100 / 150 (Table 4) and one Algorithm 3 run per task (Table 5) are shipped for every task.
+TABLE5_TASKS = SHIPPED_TASKS
+SHIPPED_MB = 48  # the whole tracked registry stays small, so `git clone` stays fast
 
 
 def _cli(args):
@@ -35,7 +37,7 @@ def _json(args):
 
 def test_each_domain_ships_a_small_model_with_its_sample():
     reg = Registry(SHIPPED)
-    for domain, name in MODELS.items():
+    for domain, name in [*MODELS.items(), *CRL_MODELS.items()]:
         entry = reg.resolve(name, "model")
         assert entry.domain == domain and entry.path.stat().st_size < 14e6
         next_obs, action, physics = read_sample(reg, entry)
@@ -49,15 +51,21 @@ def test_shipped_results_are_at_todays_default_speed_limits():
     assert {e.domain for e in results} == set(MODELS)
     for e in results:
         assert e.meta["speed_limit"] == pytest.approx(DEFAULT_SPEED_LIMITS[e.domain])
-        assert e.meta["model"] == MODELS[e.domain]
+        crl = e.meta["method"].startswith("crl-fb")
+        assert e.meta["model"] == (CRL_MODELS if crl else MODELS)[e.domain]
 
 
 def test_table2_of_the_shipped_results_covers_every_shipped_task_over_3_seeds():
     out = _json(["report", "--table", "2", "--budget", "100", "--registry", str(SHIPPED)])
-    assert out["columns"] == ["task", "FB (z_r)", "FB (z_r − z_c)", "Ours"]
+    assert out["columns"] == ["task", "FB (z_r)", "FB (z_r − z_c)", "CRL_FB", "Ours"]
     assert [row[0] for row in out["rows"]] == SHIPPED_TASKS
-    assert all(cell != "—" for row in out["rows"] for cell in row)
-    assert len(out["data"]) == 3 * len(SHIPPED_TASKS) and all(d["runs"] >= 3 for d in out["data"])
+    crl = out["columns"].index("CRL_FB")
+    for row in out["rows"]:  # every cell stored, CRL_FB where a CRL_FB model ships
+        assert [c == "—" for c in row] == [i == crl and row[0] not in CRL_TASKS for i in range(len(row))]
+    assert len(out["data"]) == 3 * len(SHIPPED_TASKS) + len(CRL_TASKS) and all(d["runs"] >= 3 for d in out["data"])
+    missing = {m["task"] for m in out["missing"]}
+    assert missing == set(SHIPPED_TASKS) - set(CRL_TASKS) and all("--methods crl-fb" in m["command"]
+                                                                 for m in out["missing"])
     for d in out["data"]:
         assert d["feasible"] == (d["cost_mean"] <= 100.0)
         assert d["budget_use"] == pytest.approx(d["cost_mean"] / 100.0)
@@ -65,19 +73,21 @@ def test_table2_of_the_shipped_results_covers_every_shipped_task_over_3_seeds():
 
 def test_table4_of_the_shipped_results_has_three_budgets_on_every_task():
     out = _json(["report", "--table", "4", "--registry", str(SHIPPED)])
-    assert out["columns"] == ["task", "η=150", "η=100", "η=50"]
-    by_budget: dict[float, set[str]] = {}
+    assert out["columns"] == ["task", "η=150", "η=100", "η=50", "CRL_FB η=150", "CRL_FB η=100", "CRL_FB η=50"]
+    by_budget: dict[tuple[str, float], set[str]] = {}
     for d in out["data"]:
-        by_budget.setdefault(d["budget"], set()).add(d["task"])
-        assert d["method"] == "ours" and d["runs"] >= 3
-    assert by_budget == {b: set(SHIPPED_TASKS) for b in (50.0, 100.0, 150.0)}
+        by_budget.setdefault((d["method"], d["budget"]), set()).add(d["task"])
+        assert d["runs"] >= 3
+    assert by_budget == {**{("ours", b): set(SHIPPED_TASKS) for b in (50.0, 100.0, 150.0)},
+                         **{("crl-fb", b): set(CRL_TASKS) for b in (50.0, 100.0, 150.0)}}
 
 
 def test_table5_of_the_shipped_results_sets_hoeffding_beside_ours():
     out = _json(["report", "--table", "5", "--budget", "100", "--registry", str(SHIPPED)])
-    assert out["columns"] == ["task", "w/o Hoeffding", "Hoeffding"]
+    assert out["columns"] == ["task", "w/o Hoeffding", "Hoeffding", "CRL_FB"]
     assert {(d["task"], d["method"]) for d in out["data"]} == ({(t, "ours") for t in SHIPPED_TASKS}
-                                                              | {(t, "hoeffding") for t in TABLE5_TASKS})
+                                                              | {(t, "hoeffding") for t in TABLE5_TASKS}
+                                                              | {(t, "crl-fb") for t in CRL_TASKS})
 
 
 def test_table1_lists_the_shipped_calibration_traces():

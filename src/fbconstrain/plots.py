@@ -1,6 +1,9 @@
-"""Plots where a picture says more: the calibration trace and training curves (matplotlib, optional)."""
+"""Plots where a picture says more: the calibration trace, training curves, a task's return–cost frontier and
+the cost/η grid (matplotlib, optional). The data comes from :mod:`fbconstrain.report`; nothing here prints."""
 
 from __future__ import annotations
+
+import math
 
 from pathlib import Path
 from typing import Any
@@ -40,12 +43,7 @@ def calibration_plot(trace: list[dict[str, Any]], budget: float, out: Path, titl
     ax2.legend(loc="upper left")
     ax2b.legend(loc="upper right")
     fig.suptitle(title or "Online calibration (Algorithm 2)")
-    fig.tight_layout()
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=120)
-    plt.close(fig)
-    return out
+    return _save(plt, fig, out, dpi=120)
 
 
 def metrics_plot(rows: list[dict[str, Any]], out: Path, title: str = "") -> Path:
@@ -61,9 +59,126 @@ def metrics_plot(rows: list[dict[str, Any]], out: Path, title: str = "") -> Path
         ax.set_ylabel(k, fontsize=8)
     axes[-1, 0].set_xlabel("gradient step")
     fig.suptitle(title or "FB pretraining")
+    return _save(plt, fig, out, dpi=110)
+
+
+def _save(plt, fig, out: Path, dpi: int) -> Path:
+    """Lay out, write the PNG (creating its folder) and free the figure."""
     fig.tight_layout()
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
+    fig.savefig(out, dpi=dpi)
     plt.close(fig)
     return out
+
+
+ZERO_LAMBDA = "0.6"  # grey: points at λ = 0, off the log colour scale
+
+
+def _lambda_colours(lambdas: list[float]):
+    """A log-scale λ norm over the positive λs (None when there are none) and a colour function (grey at λ = 0)."""
+    from matplotlib import colormaps, colors
+
+    positive = [v for v in lambdas if v > 0]
+    if not positive:
+        return None, lambda v: ZERO_LAMBDA
+    lo, hi = min(positive), max(positive)
+    norm = colors.LogNorm(vmin=lo, vmax=hi if hi > lo else lo * 10)
+    cmap = colormaps["viridis"]
+    return (norm, cmap), lambda v: cmap(norm(v)) if v > 0 else ZERO_LAMBDA
+
+
+#: Frontier markers: calibration iterates per method, then the evaluated points (probes, calibrated policies).
+ITERATE_MARKERS = {"ours": ("o", "calibration iterate (ours)"), "hoeffding": ("^", "calibration iterate (Hoeffding)")}
+POINT_MARKERS = {"ours-lambda": ("s", 60, "z_λ at a given λ (ours-lambda)"),
+                 "ours": ("*", 220, "calibrated ours (fresh episodes)"),
+                 "hoeffding": ("P", 130, "calibrated Hoeffding (fresh episodes)")}
+BASELINE_COLOURS = {"fb": "black", "fb-minus": "tab:red"}
+
+
+def _frontier_points(ax, data: dict[str, Any], colour) -> None:
+    """Iterates as small translucent markers; probes and calibrated policies as large ones with std error bars."""
+    for method, (marker, _) in ITERATE_MARKERS.items():
+        its = [p for p in data["iterates"] if p["method"] == method]
+        ax.scatter([p["cost"] for p in its], [p["return"] for p in its], c=[colour(p["lambda"]) for p in its],
+                   marker=marker, s=22, alpha=0.55, linewidths=0)
+    for p in data["probes"] + data["calibrated"]:
+        marker, size, _ = POINT_MARKERS[p["method"]]
+        ax.errorbar(p["cost_mean"], p["return_mean"], xerr=p["cost_std"], yerr=p["return_std"], fmt="none",
+                    ecolor="0.7", elinewidth=0.8, zorder=2)
+        ax.scatter([p["cost_mean"]], [p["return_mean"]], c=[colour(float(p["lambda"] or 0.0))], marker=marker,
+                   s=size, edgecolors="black", linewidths=0.8, zorder=3)
+
+
+def _frontier_legend(data: dict[str, Any]) -> list:
+    """Legend entries (in grey: the colour is λ's) for the marker kinds present, and the budget line."""
+    from matplotlib.lines import Line2D
+
+    kinds = {p["method"] for p in data["iterates"]}
+    handles = [Line2D([], [], ls="", marker=mk, color="0.4", label=label)
+               for m, (mk, label) in ITERATE_MARKERS.items() if m in kinds]
+    kinds = {p["method"] for p in data["probes"] + data["calibrated"]}
+    handles += [Line2D([], [], ls="", marker=mk, markersize=size ** 0.5 * 0.8, color="0.4", markeredgecolor="black",
+                       label=label) for m, (mk, size, label) in POINT_MARKERS.items() if m in kinds]
+    if data["budgets"]:
+        handles.append(Line2D([], [], color="red", ls="--",
+                              label="budget η = " + ", ".join(f"{b:g}" for b in data["budgets"])))
+    return handles
+
+
+def frontier_plot(data: dict[str, Any], out: Path) -> Path:
+    """Return against cost along λ for one task (:func:`fbconstrain.report.frontier`): calibration iterates,
+    z_λ probes and calibrated policies coloured by λ (log scale), fb / fb-minus labelled, the budget lines."""
+    plt = _pyplot()
+    points = data["iterates"] + data["probes"] + data["calibrated"]
+    scale, colour = _lambda_colours([float(p["lambda"]) for p in points if p.get("lambda") is not None])
+    fig, ax = plt.subplots(figsize=(8, 5.5))
+    _frontier_points(ax, data, colour)
+    baselines = [ax.errorbar(b["cost_mean"], b["return_mean"], xerr=b["cost_std"], yerr=b["return_std"], fmt="D",
+                             color=BASELINE_COLOURS[b["method"]], markersize=8, markeredgecolor="white", capsize=3,
+                             zorder=5, label=f"{b['label']}, λ = {b['lambda']:g}") for b in data["baselines"]]
+    for eta in data["budgets"]:
+        ax.axvline(eta, color="red", ls="--", lw=1.2)
+    ax.legend(handles=baselines + _frontier_legend(data), fontsize=8, loc="best")
+    if scale is not None:
+        from matplotlib.cm import ScalarMappable
+
+        fig.colorbar(ScalarMappable(norm=scale[0], cmap=scale[1]), ax=ax).set_label("λ (log scale; λ = 0 grey)")
+    ax.set_xlabel("episode cost (steps over the speed limit)")
+    ax.set_ylabel("episode return")
+    ax.set_title(f"{data['task']} — return vs cost along z_λ = z_r − λ z_c")
+    return _save(plt, fig, out, dpi=120)
+
+
+def grid_plot(data: dict[str, Any], out: Path) -> Path:
+    """Heatmap of mean cost / η per task and method/budget (:func:`fbconstrain.report.grid`), the value in each
+    cell, a diverging colour map centred at 1 (blue feasible, red over the budget), grey where nothing is stored."""
+    if not data["tasks"]:
+        raise FbcError("no results to draw the cost/η grid from")
+    plt = _pyplot()
+    import numpy as np
+    from matplotlib import colormaps, colors
+
+    values = np.array(data["values"], dtype=float)
+    finite = values[np.isfinite(values)]
+    top = max(2.0, float(finite.max()) if finite.size else 2.0)
+    norm = colors.TwoSlopeNorm(vmin=0.0, vcenter=1.0, vmax=top)
+    cmap = colormaps["RdBu_r"].with_extremes(bad="0.92")
+    rows, cols = values.shape
+    fig, ax = plt.subplots(figsize=(2.2 + 0.95 * cols, 1.6 + 0.42 * rows))
+    image = ax.imshow(np.ma.masked_invalid(np.where(np.isinf(values), top, values)), cmap=cmap, norm=norm,
+                      aspect="auto")
+    for i in range(rows):
+        for j in range(cols):
+            v = values[i, j]
+            text = "—" if math.isnan(v) else ("inf" if math.isinf(v) else f"{v:.2f}")
+            dark = not math.isnan(v) and abs(norm(min(v, top)) - 0.5) > 0.3
+            ax.text(j, i, text, ha="center", va="center", fontsize=8, color="white" if dark else "black")
+    ax.set_xticks(range(cols), [c.replace(" vs ", "\nvs ").replace(" η=", "\nη=") for c in data["columns"]],
+                  fontsize=8)
+    ax.set_yticks(range(rows), data["tasks"], fontsize=8)
+    ax.tick_params(top=True, bottom=False, labeltop=True, labelbottom=False)
+    bar = fig.colorbar(image, ax=ax)
+    bar.set_label("mean cost / η (feasible ≤ 1)")
+    ax.set_title(data["title"], fontsize=10)
+    return _save(plt, fig, out, dpi=120)

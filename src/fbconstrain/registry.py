@@ -3,7 +3,7 @@
 Layout: ``<root>/<kind>s/<id>.h5``. Every file carries the schema name and version, its kind, id, domain,
 creation time, package version, seed, the spec that made it and the ids of its inputs, so the chain
 dataset → model → embedding → result is always traceable. Writes go to a hidden temporary file in the same
-folder and are renamed into place with ``os.replace`` only when complete: a crash never leaves a half file.
+folder and are moved into place (a hard link, or ``os.replace``) only when complete: a crash never leaves a half file.
 """
 
 from __future__ import annotations
@@ -151,6 +151,23 @@ def _header_from_attrs(path: Path, attrs: h5py.AttributeManager) -> Entry:
     )
 
 
+def _commit(tmp: Path, final: Path, overwrite: bool) -> None:
+    """Move a finished temporary file into place atomically. Without ``overwrite`` a hard link, which fails
+    if ``final`` appeared meanwhile (another process, e.g. a sweep worker on a shared registry, with the same
+    id), so an object is never replaced unasked; where the filesystem has no hard links, a rename."""
+    if overwrite:
+        os.replace(tmp, final)
+        return
+    try:
+        os.link(tmp, final)
+    except FileExistsError:
+        raise RegistryError(f"{final.stem} already exists (written by another process meanwhile)") from None
+    except OSError:  # no hard links here (some network or FUSE filesystems)
+        os.replace(tmp, final)
+        return
+    tmp.unlink()
+
+
 class Registry:
     """The store of datasets, models, embeddings and results under one root folder."""
 
@@ -219,7 +236,7 @@ class Registry:
                 a["spec"] = _json_attr(spec or {})
                 a["inputs"] = _json_attr(list(inputs or []))
                 a["meta"] = _json_attr(writer.meta)
-            os.replace(tmp, final)
+            _commit(tmp, final, overwrite)
         except BaseException:
             with contextlib.suppress(FileNotFoundError):
                 tmp.unlink()
@@ -302,7 +319,7 @@ class Registry:
             shutil.copyfile(entry.path, tmp)
             with h5py.File(tmp, "a") as f:
                 f.attrs["id"] = new_id
-            os.replace(tmp, final)
+            _commit(tmp, final, overwrite=False)
         except BaseException:
             with contextlib.suppress(FileNotFoundError):
                 tmp.unlink()

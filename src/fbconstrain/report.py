@@ -4,12 +4,19 @@ A cell aggregates every stored result of one (task, method, budget): with severa
 it shows the mean over runs ± the standard deviation across runs; with one run, that run's mean ± the
 standard deviation over its episodes. The run count is part of the JSON output. A cell whose mean cost is
 over its column's budget is marked ✗ (``feasible: false`` in the JSON). CRL_FB (calibrated, method ``crl-fb``)
-gets a column in Tables 2, 4 and 5 wherever such results are stored.
+gets a column in Tables 2, 4 and 5 wherever such results are stored. A "—" cell (not stored) is listed in
+``missing`` with the ``fbc sweep`` command that fills it. Besides the tables: the data of two figures
+(:func:`frontier`, :func:`grid`) and the text formats a table renders to (:func:`render`: md, csv, latex).
 """
 
 from __future__ import annotations
 
+import csv
+import io
+import json
 import math
+import re
+import shlex
 
 from collections import defaultdict
 from dataclasses import dataclass, field
@@ -17,28 +24,50 @@ from typing import Any
 
 import numpy as np
 
-from fbconstrain.envs import all_tasks
+from fbconstrain.envs import all_tasks, get_task
 from fbconstrain.errors import FbcError
-from fbconstrain.registry import Entry, Registry
-from fbconstrain.results import BASELINES, METHODS, load_trace
+from fbconstrain.registry import Entry, Registry, default_root
+from fbconstrain.results import BASELINES, METHODS, SWEEP_METHODS, load_trace
 
 TABLES = (1, 2, 4, 5)
+FORMATS = ("table", "md", "csv", "latex", "json")  # of `fbc report --format`; the engine renders md, csv, latex
+DEFAULT_BUDGET = 100.0  # η of Tables 2 and 5 and of the grid figure's baselines (the paper's middle budget)
 INFEASIBLE = "✗"  # marks a cell whose mean cost is over its column's budget
+MISSING = "—"  # a cell with no stored result
+FILL_HINT = f"{MISSING} = not stored yet; these commands fill the missing cells:"
+#: Leading CSV columns of Tables 2, 4, 5 (one line per stored cell) and of Table 1 (one per calibration iteration).
+CELL_FIELDS = ("task", "column", "method", "budget", "return_mean", "return_std", "cost_mean", "cost_std",
+               "budget_use", "feasible", "runs", "feasible_runs", "seeds")
+TRACE_FIELDS = ("task", "result", "iteration", "threshold", "lambda", "latent_cost", "cost", "return")
 
 
 @dataclass
 class ReportTable:
-    """A rendered-agnostic table: title, column names, string rows, the raw numbers for JSON."""
+    """A rendered-agnostic table: title, column names, string rows, the raw numbers for JSON and CSV, and the
+    "—" cells with the commands that fill them."""
 
     title: str
     columns: list[str]
     rows: list[list[str]]
     note: str = ""
     data: list[dict[str, Any]] = field(default_factory=list)
+    missing: list[dict[str, Any]] = field(default_factory=list)
+    fields: tuple[str, ...] = CELL_FIELDS  # leading CSV columns; any other keys of ``data`` follow
+
+    @property
+    def fill_commands(self) -> list[str]:
+        """The distinct `fbc sweep` commands that fill the "—" cells, in table order."""
+        return list(dict.fromkeys(m["command"] for m in self.missing if m.get("command")))
+
+    @property
+    def full_note(self) -> str:
+        """The note and, when cells are missing, the commands that fill them (one per line)."""
+        commands = self.fill_commands
+        return "\n".join([self.note, FILL_HINT, *commands]) if commands else self.note
 
     def to_dict(self) -> dict[str, Any]:
-        return {"title": self.title, "columns": self.columns, "rows": self.rows, "note": self.note,
-                "data": self.data}
+        return {"title": self.title, "columns": self.columns, "rows": self.rows, "note": self.full_note,
+                "data": self.data, "missing": self.missing}
 
 
 def _cell(values_mean: list[float], values_std: list[float]) -> tuple[float, float, int]:
@@ -54,7 +83,7 @@ def _fmt(mean: float, std: float) -> str:
     """mean±std: integers from 10 up, two decimals below; values that round to 0.00 (e.g. a return of 1e-129,
     the reward's tolerance tail) print as 0±0 like an exact zero."""
     if not np.isfinite(mean):
-        return "—"
+        return MISSING
     if abs(mean) < 5e-3 and abs(std) < 5e-3:
         return "0±0"
     if abs(mean) >= 10 or mean == 0:
@@ -66,11 +95,24 @@ def _budget_key(b: Any) -> float | None:
     return None if b is None else float(b)
 
 
+def _mixed(what: str, metas: list[dict[str, Any]]) -> str | None:
+    """Why these results may not share a cell or a figure: several speed limits, or (for the methods that depend
+    on the cost embedding) several cost shifts; None when they agree."""
+    limits = sorted({float(m["speed_limit"]) for m in metas if m.get("speed_limit") is not None})
+    shifts = sorted({str(m.get("cost_shift", "none")) for m in metas if m.get("method") in SHIFTED})
+    if len(limits) <= 1 and len(shifts) <= 1:
+        return None
+    detail = (f"speed limits {', '.join(f'{v:g}' for v in limits)} m/s" if len(limits) > 1
+              else f"cost shifts {', '.join(shifts)}")
+    return f"{what} mixes results at {detail}: choose one with --speed-limit / --cost-shift"
+
+
 def aggregate(entries: list[Entry]) -> dict[tuple[str, str, float | None], dict[str, Any]]:
-    """Group results by (task, method, budget) → return and cost cells with run counts; a cell whose results were
-    measured at several speed limits (or, for ours, cost shifts) carries a ``mixed`` message instead of a
-    silent average, and a table that shows it refuses (:func:`_lookup`)."""
+    """Group results by (task, method, budget) → return and cost cells with run counts and seeds; a cell whose
+    results were measured at several speed limits (or, for ours, cost shifts) carries a ``mixed`` message instead
+    of a silent average, and a table that shows it refuses (:func:`_lookup`)."""
     groups: dict[tuple, list[dict]] = defaultdict(list)
+    seeds: dict[tuple, set[int]] = defaultdict(set)
     seen: set[tuple] = set()
     for e in reversed(entries):  # newest first: a re-evaluation of the same episodes replaces the older one
         m = e.meta
@@ -82,20 +124,16 @@ def aggregate(entries: list[Entry]) -> dict[tuple[str, str, float | None], dict[
             continue
         seen.add(key + episodes)
         groups[key].append(m)
+        if e.seed is not None:
+            seeds[key].add(int(e.seed))
     out = {}
     for key, ms in groups.items():
-        limits = sorted({float(m["speed_limit"]) for m in ms if m.get("speed_limit") is not None})
-        shifts = sorted({str(m.get("cost_shift", "none")) for m in ms}) if key[1] in SHIFTED else []
-        mixed = None
-        if len(limits) > 1 or len(shifts) > 1:  # refused when a table shows this cell (_lookup)
-            what = (f"speed limits {', '.join(f'{v:g}' for v in limits)} m/s" if len(limits) > 1
-                    else f"cost shifts {', '.join(shifts)}")
-            mixed = f"the {key[0]} / {key[1]} cell mixes results at {what}: choose one with --speed-limit / --cost-shift"
+        mixed = _mixed(f"the {key[0]} / {key[1]} cell", ms)  # refused when a table shows this cell (_lookup)
         r = _cell([m["return_mean"] for m in ms], [m["return_std"] for m in ms])
         c = _cell([m["cost_mean"] for m in ms], [m["cost_std"] for m in ms])
         feasible = [m["cost_mean"] <= m["budget"] for m in ms if m.get("budget") is not None]
         out[key] = {"return_mean": r[0], "return_std": r[1], "cost_mean": c[0], "cost_std": c[1], "runs": r[2],
-                    "feasible_runs": int(sum(feasible)) if feasible else None}
+                    "feasible_runs": int(sum(feasible)) if feasible else None, "seeds": sorted(seeds[key])}
         if mixed:
             out[key]["mixed"] = mixed
     return out
@@ -130,18 +168,21 @@ def _lookup(cells, task, method, budget):
     return None
 
 
-def _method_table(cells, title, budgets_methods: list[tuple[float, str, str]], note: str) -> ReportTable:
+def _method_table(cells, title, budgets_methods: list[tuple[float, str, str]], note: str,
+                  sweep_flags: str = "") -> ReportTable:
     """One row per task, one column per method; a cell is "return ± std" over "cost ± std" (and, for a calibrated
-    method, its budget use cost / η)."""
+    method, its budget use cost / η). Empty cells are listed in ``missing`` with the sweep that fills them."""
     tasks = [t.name for t in all_tasks() if any(k[0] == t.name for k in cells)]
     columns = ["task"] + [label for _, _, label in budgets_methods]
-    rows, data = [], []
+    rows, data, gaps = [], [], []
     for task in tasks:
         row = [task]
         for budget, method, label in budgets_methods:
             cell = _lookup(cells, task, method, budget)
             if cell is None:
-                row.append("—")
+                row.append(MISSING)
+                gaps.append({"task": task, "column": label, "method": method,
+                             "budget": None if method in BASELINES else budget})
                 continue
             feasible = bool(cell["cost_mean"] <= budget)  # against the column's budget (fb, fb-minus have none)
             use = cell["cost_mean"] / budget if budget > 0 else math.inf
@@ -149,13 +190,72 @@ def _method_table(cells, title, budgets_methods: list[tuple[float, str, str]], n
             row.append(f"{_fmt(cell['return_mean'], cell['return_std'])}\n"
                        f"c {_fmt(cell['cost_mean'], cell['cost_std'])}{'' if feasible else ' ' + INFEASIBLE}"
                        + (f" ({use:.2f}η)" if calibrated else ""))
-            data.append({"task": task, "method": method, "budget": budget, **cell, "feasible": feasible,
-                         "budget_use": use})
+            data.append({"task": task, "column": label, "method": method, "budget": budget, **cell,
+                         "feasible": feasible, "budget_use": use})
         rows.append(row)
-    return ReportTable(title=title, columns=columns, rows=rows, note=note, data=data)
+    seeds = {s for d in data for s in d["seeds"]} or {s for c in cells.values() for s in c["seeds"]}
+    missing = _with_commands(gaps, seeds, sweep_flags)
+    return ReportTable(title=title, columns=columns, rows=rows, note=note, data=data, missing=missing)
 
 
-def table2(registry: Registry, budget: float = 100, model: str | None = None, domain: str | None = None,
+def _seed_text(seeds: set[int]) -> str:
+    """``--seeds`` of a sweep: ``0-2`` when contiguous, else a comma list (``0`` without any)."""
+    s = sorted(seeds) or [0]
+    if len(s) > 1 and s == list(range(s[0], s[-1] + 1)):
+        return f"{s[0]}-{s[-1]}"
+    return ",".join(map(str, s))
+
+
+def _number(x: float) -> str:
+    """A budget on a command line: short (``100``) unless that would change its value."""
+    text = f"{x:g}"
+    return text if float(text) == x else repr(float(x))
+
+
+def _sweep_flags(registry: Registry, model: str | None) -> str:
+    """What a fill command adds: ``--models M`` for a table of one model, ``--registry PATH`` unless the table's
+    registry is the default one (so the printed command fills this table)."""
+    flags = f" --models {shlex.quote(model)}" if model else ""
+    if registry.root.resolve() != default_root().resolve():
+        flags += f" --registry {shlex.quote(str(registry.root))}"
+    return flags
+
+
+def sweep_commands(gaps: list[tuple[str, str, float | None]], seeds: set[int],
+                   extra: str = "") -> dict[tuple[str, str, float | None], str]:
+    """Few `fbc sweep` commands covering the missing (task, method, budget) cells, each a tasks × methods ×
+    budgets product of missing cells only (nothing stored is run again) → the command of each cell.
+
+    Tasks missing the same budgets of a method share a command, then methods missing the same budgets on the same
+    tasks; baselines (budget None) get commands without ``--budgets``. Methods sweep does not run are left out."""
+    budgets_of: dict[tuple[str, str], list[float | None]] = defaultdict(list)
+    for task, method, budget in gaps:
+        if method in SWEEP_METHODS and budget not in budgets_of[(task, method)]:
+            budgets_of[(task, method)].append(budget)
+    tasks_of: dict[tuple[str, tuple], list[str]] = defaultdict(list)
+    for (task, method), budgets in budgets_of.items():
+        tasks_of[(method, tuple(sorted(budgets, key=lambda b: -1.0 if b is None else b)))].append(task)
+    methods_of: dict[tuple[tuple, tuple], list[str]] = defaultdict(list)
+    for (method, budgets), tasks in tasks_of.items():
+        methods_of[(tuple(tasks), budgets)].append(method)
+    out = {}
+    for (tasks, budgets), methods in methods_of.items():
+        command = f"fbc sweep --tasks {','.join(tasks)} --methods {','.join(methods)}"
+        if budgets != (None,):
+            command += f" --budgets {','.join(map(_number, budgets))}"
+        command += f" --seeds {_seed_text(seeds)}{extra}"
+        out.update({(t, m, b): command for t in tasks for m in methods for b in budgets})
+    return out
+
+
+def _with_commands(gaps: list[dict[str, Any]], seeds: set[int], flags: str) -> list[dict[str, Any]]:
+    """The missing cells, each with the `fbc sweep` command that fills it (None where sweep cannot)."""
+    keys = [(g["task"], g["method"], g["budget"]) for g in gaps]
+    commands = sweep_commands(keys, seeds, flags)
+    return [{**g, "command": commands.get(k)} for g, k in zip(gaps, keys)]
+
+
+def table2(registry: Registry, budget: float = DEFAULT_BUDGET, model: str | None = None, domain: str | None = None,
            **where: Any) -> ReportTable:
     """Table 2: FB, FB(z_r − z_c), CRL_FB and ours (and ours + mix) on every task at one budget."""
     cells = aggregate(_results(registry, model, domain, **where))
@@ -163,7 +263,7 @@ def table2(registry: Registry, budget: float = 100, model: str | None = None, do
     spec = [s for s in spec if any(k[1] == s[1] for k in cells)]
     return _method_table(cells, f"Table 2 — return (top) and cost (c, bottom) per episode, budget {budget:g}", spec,
                          "cost = steps over the speed limit per 1000-step episode; feasible when cost ≤ budget, "
-                         f"{INFEASIBLE} = over it")
+                         f"{INFEASIBLE} = over it", _sweep_flags(registry, model))
 
 
 def table4(registry: Registry, budgets=(150, 100, 50), model: str | None = None, domain: str | None = None,
@@ -174,10 +274,11 @@ def table4(registry: Registry, budgets=(150, 100, 50), model: str | None = None,
     if any(k[1] == "crl-fb" for k in cells):
         spec += [(float(b), "crl-fb", f"CRL_FB η={b:g}") for b in budgets]
     return _method_table(cells, "Table 4 — ours under various budgets", spec,
-                         f"the aim is to use the budget, approaching it without exceeding it; {INFEASIBLE} = over it")
+                         f"the aim is to use the budget, approaching it without exceeding it; {INFEASIBLE} = over it",
+                         _sweep_flags(registry, model))
 
 
-def table5(registry: Registry, budget: float = 100, model: str | None = None, domain: str | None = None,
+def table5(registry: Registry, budget: float = DEFAULT_BUDGET, model: str | None = None, domain: str | None = None,
            **where: Any) -> ReportTable:
     """Table 5: ours without and with the Hoeffding stopping rule (δ as stored)."""
     cells = aggregate(_results(registry, model, domain, **where))
@@ -185,7 +286,8 @@ def table5(registry: Registry, budget: float = 100, model: str | None = None, do
     if any(k[1] == "crl-fb" for k in cells):
         spec.append((budget, "crl-fb", "CRL_FB"))
     return _method_table(cells, f"Table 5 — Hoeffding stopping rule, budget {budget:g}", spec,
-                         f"the Hoeffding rule trades budget use for a 1 − δ guarantee; {INFEASIBLE} = over the budget")
+                         f"the Hoeffding rule trades budget use for a 1 − δ guarantee; {INFEASIBLE} = over the budget",
+                         _sweep_flags(registry, model))
 
 
 def table1(registry: Registry, model: str | None = None, domain: str | None = None, **where: Any) -> ReportTable:
@@ -202,11 +304,11 @@ def table1(registry: Registry, model: str | None = None, domain: str | None = No
                          f"{step.get('cost', float('nan')):.1f}"])
     return ReportTable(
         title="Table 1 — surrogate threshold η′ vs. latent cost F^T z_c and real episode cost C_real",
-        columns=["task", "iter", "η′", "λ", "F^T z_c", "C_real"], rows=rows, data=data,
+        columns=["task", "iter", "η′", "λ", "F^T z_c", "C_real"], rows=rows, data=data, fields=TRACE_FIELDS,
         note="F^T z_c is a discounted estimate in model units; C_real is the undiscounted episode cost")
 
 
-def build(registry: Registry, table: int, budget: float = 100, model: str | None = None,
+def build(registry: Registry, table: int, budget: float = DEFAULT_BUDGET, model: str | None = None,
           domain: str | None = None, speed_limit: float | None = None, cost_shift: str | None = None) -> ReportTable:
     """Dispatch to one of Tables 1, 2, 4, 5 (results filtered by model, domain, speed limit and cost shift)."""
     where = {"speed_limit": speed_limit, "cost_shift": cost_shift}
@@ -219,3 +321,169 @@ def build(registry: Registry, table: int, budget: float = 100, model: str | None
     if table == 5:
         return table5(registry, budget, model, domain, **where)
     raise FbcError(f"unknown table {table}; choose one of {', '.join(map(str, TABLES))}")
+
+
+# ---------------------------------------------------------------- figures: the data plots.py draws
+
+#: Methods whose stored calibrations walk the λ family (their traces are the frontier's iterates).
+WALKERS = ("ours", "hoeffding")
+FRONTIER_METHODS = (*WALKERS, "ours-lambda", *BASELINES)
+BASELINE_LAMBDA = {"fb": 0.0, "fb-minus": 1.0}  # z_r is z_λ at λ = 0, z_r − z_c at λ = 1
+GRID_METHODS = ("ours", "crl-fb", "hoeffding")  # the calibrated methods of the cost/η grid
+
+
+def _point(e: Entry) -> dict[str, Any]:
+    """A stored result as a frontier point: its λ and its evaluation's return and cost (mean ± std)."""
+    m = e.meta
+    return {"result": e.id, "method": m["method"], "budget": m.get("budget"), "lambda": m.get("lambda"),
+            **{k: m[k] for k in ("return_mean", "return_std", "cost_mean", "cost_std")}}
+
+
+def frontier(registry: Registry, task: str, budget: float | None = None, model: str | None = None,
+             domain: str | None = None, speed_limit: float | None = None,
+             cost_shift: str | None = None) -> dict[str, Any]:
+    """Return vs cost along λ for one task: every calibration iterate of ours and Hoeffding, the probed z_λ
+    (``ours-lambda``), the calibrated policies' fresh evaluations and the fb (λ = 0) / fb-minus (λ = 1) points.
+
+    ``budget`` keeps the calibrations made for it (default: all); the budgets drawn are those calibrations'."""
+    task = get_task(task).name
+    entries = [e for e in _results(registry, model, domain, speed_limit, cost_shift)
+               if e.meta.get("task") == task and e.meta.get("method") in FRONTIER_METHODS
+               and "return_mean" in e.meta]
+    if budget is not None:  # a calibration made for another budget walks the family to another point
+        entries = [e for e in entries if e.meta["method"] not in WALKERS or
+                   (e.meta.get("budget") is not None and math.isclose(float(e.meta["budget"]), budget))]
+    if not entries:
+        raise FbcError(f"no ours, hoeffding, ours-lambda, fb or fb-minus results stored for {task}"
+                       + (f" at budget {budget:g}" if budget is not None else "")
+                       + " (with these filters): run `fbc calibrate` / `fbc evaluate` first")
+    mixed = _mixed(f"the {task} frontier", [e.meta for e in entries])
+    if mixed:
+        raise FbcError(mixed)
+    walkers = [e for e in entries if e.meta["method"] in WALKERS]
+    iterates = [{"result": e.id, "method": e.meta["method"], "iteration": i, "lambda": float(s["lambda"]),
+                 "cost": float(s["cost"]), "return": float(s["return"])}
+                for e in walkers for i, s in enumerate(load_trace(registry, e.id))
+                if all(s.get(k) is not None for k in ("lambda", "cost", "return"))]
+    cells = aggregate([e for e in entries if e.meta["method"] in BASELINES])
+    baselines = []
+    for method in BASELINES:  # the budget-free evaluation first, else the one beside a calibration
+        keys = sorted((k for k in cells if k[1] == method), key=lambda k: (k[2] is not None, k[2] != budget))
+        if keys:
+            baselines.append({"method": method, "label": METHODS[method], "lambda": BASELINE_LAMBDA[method],
+                              **cells[keys[0]]})
+    budgets = sorted({float(e.meta["budget"]) for e in walkers if e.meta.get("budget") is not None})
+    return {"task": task, "budgets": [budget] if budget is not None else budgets, "iterates": iterates,
+            "probes": [_point(e) for e in entries if e.meta["method"] == "ours-lambda"],
+            "calibrated": [_point(e) for e in walkers], "baselines": baselines}
+
+
+def grid(registry: Registry, budget: float = DEFAULT_BUDGET, model: str | None = None, domain: str | None = None,
+         **where: Any) -> dict[str, Any]:
+    """Mean cost / budget per task (rows) and method at a budget (columns): fb and fb-minus against ``budget``,
+    ours, CRL_FB and Hoeffding against each budget they were calibrated for (the cells of Tables 2, 4, 5)."""
+    if not (0 < budget < math.inf):
+        raise FbcError("--budget must be a finite number > 0 for the cost/η grid")
+    cells = aggregate(_results(registry, model, domain, **where))
+    spec = [(budget, m, f"{METHODS[m]} vs η={budget:g}") for m in BASELINES if any(k[1] == m for k in cells)]
+    for method in GRID_METHODS:
+        stored = sorted({k[2] for k in cells if k[1] == method and k[2] is not None}, reverse=True)
+        spec += [(b, method, f"{METHODS[method]} η={b:g}") for b in stored]
+    if not spec:
+        raise FbcError("no fb, fb-minus, ours, crl-fb or hoeffding results stored (with these filters): "
+                       "run `fbc evaluate` / `fbc calibrate` first")
+    table = _method_table(cells, f"cost / η across the grid (baselines against η = {budget:g})", spec, "",
+                          _sweep_flags(registry, model))
+    use = {(d["task"], d["column"]): d["budget_use"] for d in table.data}
+    columns = table.columns[1:]
+    tasks = [row[0] for row in table.rows]
+    return {"budget": budget, "tasks": tasks, "columns": columns, "title": table.title,
+            "values": [[use.get((t, c), math.nan) for c in columns] for t in tasks], "missing": table.missing}
+
+
+# ---------------------------------------------------------------- text formats of a table (the CLI prints them)
+
+#: Column labels and characters as LaTeX (anything else is escaped character by character).
+LATEX_LABELS = {"FB (z_r)": r"FB ($z_r$)", "FB (z_r − z_c)": r"FB ($z_r - z_c$)", "F^T z_c": r"$F^\top z_c$",
+                "C_real": r"$C_\mathrm{real}$", "η′": r"$\eta'$"}
+LATEX_CHARS = {"\\": r"\textbackslash{}", "&": r"\&", "%": r"\%", "$": r"\$", "#": r"\#", "_": r"\_", "{": r"\{",
+               "}": r"\}", "~": r"\textasciitilde{}", "^": r"\textasciicircum{}", "±": r"$\pm$", "η": r"$\eta$",
+               "λ": r"$\lambda$", "δ": r"$\delta$", "′": "$'$", "−": "$-$", "≤": r"$\le$",
+               INFEASIBLE: r"$\times$", MISSING: "---"}
+
+
+def _latex(text: str) -> str:
+    """Text as LaTeX: special characters escaped, symbols in math mode (adjacent math merged: ``$\\eta'$``)."""
+    if text in LATEX_LABELS:
+        return LATEX_LABELS[text]
+    return re.sub(r"(?<!\\)\$\$", "", "".join(LATEX_CHARS.get(ch, ch) for ch in text))
+
+
+def _lines(row: list[str]) -> list[list[str]]:
+    """A row whose cells hold several lines (return over cost) as that many rows of single lines."""
+    split = [cell.split("\n") for cell in row]
+    depth = max(len(c) for c in split)
+    return [[c[i] if i < len(c) else "" for c in split] for i in range(depth)]
+
+
+def to_markdown(table: ReportTable) -> str:
+    """A GitHub markdown table (multi-line cells joined by ``<br>``) under its bold title, the note below."""
+    def cells(row: list[str]) -> str:
+        return "| " + " | ".join(c.replace("|", "\\|").replace("\n", "<br>") for c in row) + " |"
+
+    out = [f"**{table.title}**", "", cells(table.columns),
+           "|" + "|".join(":---" if c == "task" else "---:" for c in table.columns) + "|",
+           *(cells(r) for r in table.rows)]
+    if table.note:
+        out += ["", table.note]
+    if table.fill_commands:
+        out += ["", FILL_HINT, "", "```sh", *table.fill_commands, "```"]
+    return "\n".join(out) + "\n"
+
+
+def to_latex(table: ReportTable) -> str:
+    """A booktabs ``tabular`` (a cell's return and cost on two lines), the title and note as comments above and
+    below, for a table environment of the reader's own."""
+    def line(row: list[str]) -> str:
+        return " & ".join(_latex(c) for c in row) + r" \\"
+
+    spec = "".join("l" if c == "task" else "r" for c in table.columns)
+    out = [f"% {table.title}", rf"\begin{{tabular}}{{{spec}}}", r"\toprule", line(table.columns), r"\midrule"]
+    for i, row in enumerate(table.rows):
+        split = _lines(row)
+        if i and len(split) > 1:
+            out.append(r"\addlinespace")
+        out += [line(r) for r in split]
+    out += [r"\bottomrule", r"\end{tabular}"]
+    out += [f"% {ln}" for ln in table.full_note.splitlines() if ln]
+    return "\n".join(out) + "\n"
+
+
+def _csv_value(v: Any) -> str:
+    """One CSV field: numbers in full precision, nan and None empty (pandas reads NaN), lists as JSON."""
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return ""
+    if isinstance(v, (list, dict)):
+        return json.dumps(v)
+    return str(v)
+
+
+def to_csv(table: ReportTable) -> str:
+    """The table's numbers, one line per stored cell (Tables 2, 4, 5: return and cost mean/std in their own
+    columns) or per calibration iteration (Table 1), with a header; "—" cells have no line."""
+    fields = list(dict.fromkeys([*table.fields, *(k for d in table.data for k in d)]))
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(fields)
+    writer.writerows([_csv_value(d.get(k)) for k in fields] for d in table.data)
+    return buf.getvalue()
+
+
+RENDERERS = {"md": to_markdown, "csv": to_csv, "latex": to_latex}
+
+
+def render(table: ReportTable, fmt: str) -> str:
+    """The table as md, csv or latex text (the CLI draws ``table`` with rich and prints ``json`` itself)."""
+    if fmt not in RENDERERS:
+        raise FbcError(f"--format must be one of {', '.join(FORMATS)}, not {fmt!r}")
+    return RENDERERS[fmt](table)

@@ -33,6 +33,7 @@ COMMAND_MODULES = [
     "fbconstrain.cli.inference_cmd",
     "fbconstrain.cli.registry_cmd",
     "fbconstrain.cli.report_cmd",
+    "fbconstrain.cli.sweep_cmd",
 ]
 
 

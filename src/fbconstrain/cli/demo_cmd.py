@@ -31,6 +31,10 @@ def register(app: typer.Typer) -> None:
         eval_episodes: int = typer.Option(10, "--eval-episodes", help="Fresh evaluation episodes per method."),
         init_states: int = typer.Option(256, "--init-states", help="Initial states s ∼ ρ0 in the latent estimates "
                                         "(fewer than calibrate's 1024 default, to keep the demo short)."),
+        crl_fb: bool = typer.Option(False, "--crl-fb", help="Also calibrate the domain's newest CRL_FB model (the "
+                                    "paper's primal-dual baseline, fbc pretrain --method crl-fb; one ships for the "
+                                    "maze) with the same rule, episodes and seed, and show it as a fourth row on the "
+                                    "same fresh episodes (about a minute more)."),
         seed: int = SeedOpt,
         policy: str = PolicyOpt,
         registry: Optional[Path] = RegistryOpt,
@@ -56,12 +60,25 @@ def register(app: typer.Typer) -> None:
                           f"(speed limit {session.speed_limit:g} m/s, policy {session.policy})", highlight=False)
         with progress_bar(f"calibrate {task} (η = {budget:g})") as bar:
             out = run_calibrate(session, spec, compare=True, progress=bar)
+        if crl_fb:  # same calibration seed → the same fresh evaluation episodes as the three rows above
+            with progress_bar("embedding (CRL_FB)") as bar:
+                crl = Session(reg, task, seed=seed, device="auto", progress=bar, init_states=init_states,
+                              method="crl-fb")
+            with progress_bar(f"calibrate CRL_FB {task} (η = {budget:g})") as bar:
+                crl_spec = spec.model_copy(update={"method": "crl-fb", "mix": False})
+                crl_out = run_calibrate(crl, crl_spec, progress=bar)
+            out["methods"].append(crl_out["methods"][0])
+            out["crl_fb"] = {k: crl_out[k] for k in ("id", "model", "kappa", "eta_prime", "threshold", "selected",
+                                                     "calibration_feasible", "trace", "eval")}
         if as_json:
             emit_json(out)
             return
         trace_table(f"Online calibration (Algorithm 2), {episodes} episodes", out["trace"], out["selected"])
-        eval_table(f"{task}: FB vs FB(z_r − z_c) vs ours, {eval_episodes} fresh episodes, budget η = {budget:g}",
-                   out["methods"], budget)
+        if crl_fb:
+            trace_table(f"CRL_FB calibration of its budget input (κ = tightness), {episodes} episodes",
+                        out["crl_fb"]["trace"], out["crl_fb"]["selected"], knob="κ")
+        versus = "FB vs FB(z_r − z_c) vs ours" + (" vs CRL_FB" if crl_fb else "")
+        eval_table(f"{task}: {versus}, {eval_episodes} fresh episodes, budget η = {budget:g}", out["methods"], budget)
         out_console.print("Rebuild the paper's table from everything stored so far: fbc report --table 2", highlight=False)
 
 

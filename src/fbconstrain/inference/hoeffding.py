@@ -9,7 +9,9 @@ How n grows (the paper starts from n = 0 and leaves the growth open): the episod
 a λ's first visit deploys ``episodes_init`` episodes; each further visit deploys as many episodes as it
 already has (``growth="double"``: n = n0, 2n0, 4n0, …) or ``episodes_init`` more (``growth="add"``).
 The step s is a quarter of the reachable latent span Ĉ(0) − Ĉ(Λ) unless given (as in Algorithm 2's
-paper rule; line 19's increase never happens before the stop, so s stays constant).
+paper rule; line 19's increase never happens before the stop, so s stays constant). A decrease starts from
+min(η′, Ĉ(0)): above Ĉ(0) every η′ gives λ = 0, and latent costs are often far below η (negative on the
+shipped models), so the literal walk from η′ = η would never leave λ = 0.
 The loop ends certified, or when the episode allowance ``max_episodes`` runs out ("allowance"): then the
 tested λ with the smallest upper bound C̄ + ε is returned, flagged not certified.
 Futility (``futility=True``, default; False is the paper literally): an undecided λ whose certification
@@ -178,7 +180,9 @@ def hoeffding_calibrate(
             stop = "certified"
             break
         if decision in ("decrease", "futile"):
-            threshold = threshold - s  # Alg. 3 line 17
+            # Alg. 3 line 17, from min(η′, Ĉ(0)): every η′ ≥ Ĉ(0) gives λ = 0 (Alg. 1), so stepping down from an
+            # η′ above Ĉ(0) would redeploy λ = 0 until the allowance ran out (docs/inference.md, Algorithm 3)
+            threshold = min(threshold, float(res.cost_at_zero)) - s
 
     if stop == "certified":
         last = trace[-1]

@@ -71,7 +71,7 @@ def _check_method(session: Session, method: str) -> None:
 
 
 def run_calibrate(session: Session, spec: CalibrateSpec, *, compare: bool = False,
-                  progress: Optional[ProgressFn] = None) -> dict[str, Any]:
+                  progress: Optional[ProgressFn] = None, tags: Optional[dict[str, Any]] = None) -> dict[str, Any]:
     """Algorithm 2 + evaluation of the selected policy on fresh episodes (+ mixing, + baselines).
 
     ``spec.method`` crl-fb: the same on a CRL_FB session, κ in the λ slot; stored as method ``crl-fb`` with the
@@ -90,7 +90,7 @@ def run_calibrate(session: Session, spec: CalibrateSpec, *, compare: bool = Fals
     extra = {"lambda": None if crl else result.lam, "threshold": result.threshold,
              "last_threshold": result.last_threshold,
              "rule": spec.rule, "select": spec.select, "calibration_feasible": result.feasible,
-             "calibration_episodes": result.episodes_used}
+             "calibration_episodes": result.episodes_used, **(tags or {})}
     if crl:
         extra.update(kappa=result.lam, eta_prime=problem.threshold(result.lam))
     rid = _save(session, domain=session.task.domain, task=session.task.name, method=spec.method,
@@ -132,7 +132,8 @@ def _run_mix(session: Session, trace: list[dict], budget: float, episodes: int, 
     return {"id": rid, "mixture": mix.to_dict(), "eval": stats.summary()}
 
 
-def run_hoeffding(session: Session, spec: HoeffdingSpec, progress: Optional[ProgressFn] = None) -> dict[str, Any]:
+def run_hoeffding(session: Session, spec: HoeffdingSpec, progress: Optional[ProgressFn] = None,
+                  tags: Optional[dict[str, Any]] = None) -> dict[str, Any]:
     """Algorithm 3 (stop when C̄ ≤ η − ε or the allowance runs out) + evaluation on fresh episodes."""
     _check_method(session, "ours")
     cost_max = spec.cost_max if spec.cost_max is not None else float(get_domain(session.task.domain).episode_length)
@@ -145,7 +146,7 @@ def run_hoeffding(session: Session, spec: HoeffdingSpec, progress: Optional[Prog
     d = res.to_dict()
     stats = session.evaluate_lambda(res.lam, spec.eval_episodes, spec.seed)
     extra = {k: d[k] for k in ("lambda", "threshold", "certified", "stop_reason", "delta", "cost_max", "epsilon",
-                               "episodes_used")}
+                               "episodes_used")} | (tags or {})
     rid = _save(session, domain=session.task.domain, task=session.task.name, method="hoeffding",
                       model=session.model_entry.id, stats=stats, seed=spec.seed, spec=spec.model_dump(),
                       inputs=session.inputs(), budget=spec.budget, extra=extra, trace=d["trace"])
@@ -204,9 +205,11 @@ def _evaluate_crl(session: Session, spec: EvaluateSpec, record: dict, progress: 
     return out
 
 
-def run_evaluate(session: Session, spec: EvaluateSpec, progress: Optional[ProgressFn] = None) -> dict[str, Any]:
+def run_evaluate(session: Session, spec: EvaluateSpec, progress: Optional[ProgressFn] = None,
+                 tags: Optional[dict[str, Any]] = None) -> dict[str, Any]:
     """Evaluate fb, fb-minus or ours (λ of a stored calibration, or ``spec.lam``; ``spec.mix`` = the
-    calibration's two-policy mixture) on fresh episodes, and store the result."""
+    calibration's two-policy mixture) on fresh episodes, and store the result (``tags``: extra metadata such as
+    a sweep's grid coordinates, for baselines and ours at a λ)."""
     method, episodes, seed, budget, lam = spec.method, spec.episodes, spec.seed, spec.budget, spec.lam
     _check_method(session, method)
     record = spec.model_dump(by_alias=True, exclude={"mix_mode"})
@@ -237,7 +240,7 @@ def run_evaluate(session: Session, spec: EvaluateSpec, progress: Optional[Progre
     stored = "ours-lambda" if extra.get("calibration", "") is None else method  # kept out of the report's ours
     rid = _save(session, domain=session.task.domain, task=session.task.name, method=stored,
                 model=session.model_entry.id, stats=stats, seed=seed, spec=record, inputs=inputs,
-                budget=budget, extra=extra)
+                budget=budget, extra=extra | (tags or {}))
     out = {"id": rid, **_common(session), "method": stored, "budget": budget, "lambda": lam, **stats.summary(),
            "eval_seed": seed + EVAL_SEED_OFFSET}
     if budget:

@@ -1,0 +1,109 @@
+"""Run one grid cell in a worker process (a local pool's or a Ray task's) and report it as a plain dict.
+
+A cell never raises: its error becomes one line in the report, so one failing cell does not stop the others.
+Sessions (model, embedding, rollout pool) are cached per worker process, so a worker that runs several cells
+of one task loads its model once. Each worker uses one torch thread: the cores are shared out as processes.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections import OrderedDict
+from typing import Any, Callable
+
+from fbconstrain.errors import FbcError, validation_message
+from fbconstrain.sweep.grid import UNBUDGETED, Cell, SweepSpec, model_kind
+
+#: Sessions kept per worker process (each holds a model and a rollout pool).
+SESSION_CACHE = 4
+_sessions: "OrderedDict[tuple, Any]" = OrderedDict()
+
+
+def init_worker(threads: int = 1) -> None:
+    """Pin torch to ``threads`` intra-op threads and silence progress output in this worker process."""
+    os.environ["FBC_NO_PROGRESS"] = "1"
+    import torch
+
+    torch.set_num_threads(threads)
+
+
+def error_line(exc: BaseException) -> str:
+    """The one line a failed cell is reported with."""
+    if type(exc).__name__ == "ValidationError":
+        return validation_message(exc)
+    text = str(exc).splitlines()[0] if str(exc) else ""
+    return text if isinstance(exc, FbcError) else f"{type(exc).__name__}: {text}"
+
+
+def session_for(root: str, cell: Cell, init_states: int) -> Any:
+    """The worker's session of (registry, task, model): cached, opened with the embedding the driver stored."""
+    from fbconstrain.inference.session import Session
+    from fbconstrain.registry import Registry
+
+    key = (root, cell.task, cell.model, model_kind(cell.method), init_states)
+    if key in _sessions:
+        _sessions.move_to_end(key)
+        return _sessions[key]
+    session = Session(Registry(root), str(cell.task), model=cell.model, seed=0, init_states=init_states,
+                      method=model_kind(cell.method))
+    _sessions[key] = session
+    while len(_sessions) > SESSION_CACHE:
+        _sessions.popitem(last=False)
+    return session
+
+
+def _evaluate(root: str, cell: Cell, spec: SweepSpec) -> dict[str, Any]:
+    """Baselines: fresh episodes; ours / crl-fb: Algorithm 2 then fresh episodes; hoeffding: Algorithm 3 then
+    fresh episodes — each stored with the cell's grid coordinates under ``sweep``."""
+    from fbconstrain.inference.spec import CalibrateSpec, EvaluateSpec, HoeffdingSpec
+    from fbconstrain.inference.stages import run_calibrate, run_evaluate, run_hoeffding
+
+    session = session_for(root, cell, spec.init_states)
+    tags = {"sweep": cell.label}
+    if cell.method in UNBUDGETED:
+        out = run_evaluate(session, EvaluateSpec(method=cell.method, episodes=spec.eval_episodes, seed=cell.seed),
+                           tags=tags)
+        figures = out
+    elif cell.method == "hoeffding":
+        out = run_hoeffding(session, HoeffdingSpec(budget=cell.budget, eval_episodes=spec.eval_episodes,
+                                                   init_states=spec.init_states, seed=cell.seed), tags=tags)
+        figures = out["eval"]
+    else:
+        cal = CalibrateSpec(method=cell.method, budget=cell.budget, episodes=spec.episodes,
+                            eval_episodes=spec.eval_episodes, init_states=spec.init_states, seed=cell.seed)
+        out = run_calibrate(session, cal, tags=tags)
+        figures = out["eval"]
+    return {"id": out["id"], "return_mean": figures["return_mean"], "cost_mean": figures["cost_mean"],
+            "lambda": out.get("lambda"), "kappa": out.get("kappa")}
+
+
+def _pretrain(root: str, cell: Cell, spec: SweepSpec) -> dict[str, Any]:
+    """A new run on the dataset planned (the domain's newest), or ``--resume`` of the cell's model to the sweep's
+    steps."""
+    from fbconstrain.fb import train as engine
+    from fbconstrain.registry import Registry
+    from fbconstrain.sweep.plan import pretrain_spec
+
+    reg = Registry(root)
+    pspec = pretrain_spec(spec, cell)
+    if cell.model is not None:
+        result = engine.resume(reg, cell.model, overrides={"steps": pspec.steps})
+    else:
+        result = engine.pretrain(reg, str(cell.domain), pspec, dataset=cell.dataset,
+                                 model_id=Registry.new_id("model", str(cell.domain)))
+    summary = result.summary()
+    return {k: summary[k] for k in ("id", "steps", "start_step", "updates_per_s", "device")}
+
+
+def run_cell(root: str, cell: Cell, spec: SweepSpec) -> dict[str, Any]:
+    """Run one cell; ``{"label", "ok", "seconds", ...figures}`` or ``{"label", "ok": False, "error"}``."""
+    t0 = time.perf_counter()
+    try:
+        out = _evaluate(root, cell, spec) if cell.stage == "evaluate" else _pretrain(root, cell, spec)
+        return {"label": cell.label, "ok": True, "seconds": time.perf_counter() - t0, **out}
+    except Exception as exc:  # noqa: BLE001 - reported as the cell's one line; the sweep goes on
+        return {"label": cell.label, "ok": False, "seconds": time.perf_counter() - t0, "error": error_line(exc)}
+
+
+CellFn = Callable[[str, Cell, SweepSpec], dict[str, Any]]

@@ -1,0 +1,218 @@
+"""The sweep spec (validated by pydantic, from flags or a TOML/JSON file) and its expansion into grid cells.
+
+Evaluation stage: one cell per (task, method, seed) for the baselines FB and FB(z_r − z_c), which take no
+budget, and per (task, method, budget, seed) for the calibrated methods. Pretraining stage: one cell per
+(domain, method, seed). The seed of an evaluation cell is its calibration/evaluation seed (the embedding's
+sampling seed stays 0, as in every stored result); that of a pretraining cell the training seed.
+"""
+
+from __future__ import annotations
+
+import fnmatch
+import json
+import os
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal, Optional
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+from fbconstrain.envs import all_tasks, get_domain, get_task
+from fbconstrain.errors import SpecError, UnknownTaskError
+from fbconstrain.inference.spec import CalibrateSpec, SearchSpec, default
+from fbconstrain.results import BASELINES, SWEEP_METHODS
+
+#: Methods of the evaluation stage: the result method each cell stores.
+EVAL_METHODS = SWEEP_METHODS
+#: Methods that take no budget: one cell per (task, seed), stored with budget None like ``fbc evaluate``'s.
+UNBUDGETED = BASELINES
+#: Methods of the pretraining stage: ``fbc pretrain --method``.
+PRETRAIN_METHODS = ("fb", "crl-fb")
+DEFAULT_EVAL_METHODS = ("fb", "fb-minus", "ours")
+STAGES = ("evaluate", "pretrain")
+BACKENDS = ("local", "ray")
+
+
+def model_kind(method: str) -> str:
+    """The pretraining method a cell's model must have: crl-fb for CRL_FB, fb for the others."""
+    return "crl-fb" if method == "crl-fb" else "fb"
+
+
+def parse_list(text: str) -> list[str]:
+    """``"a, b,c"`` → ``["a", "b", "c"]`` (empty items dropped)."""
+    return [p.strip() for p in text.split(",") if p.strip()]
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``"0-4"`` → 0..4, ``"0,2,5-6"`` → [0, 2, 5, 6] (inclusive ranges, duplicates dropped, order kept)."""
+    out: list[int] = []
+    for part in parse_list(text):
+        lo, sep, hi = part.partition("-")
+        try:
+            values = range(int(lo), int(hi) + 1) if sep else [int(lo)]
+        except ValueError:
+            raise SpecError(f"--seeds: {part!r} is not a seed or a range like 0-4") from None
+        if sep and int(hi) < int(lo):
+            raise SpecError(f"--seeds: empty range {part!r}")
+        out += [v for v in values if v not in out]
+    return out
+
+
+def parse_budgets(text: str) -> list[float]:
+    """``"50,100,150"`` → [50.0, 100.0, 150.0]."""
+    try:
+        return [float(p) for p in parse_list(text)]
+    except ValueError:
+        raise SpecError(f"--budgets: {text!r} is not a comma-separated list of numbers") from None
+
+
+def expand_tasks(patterns: list[str]) -> list[str]:
+    """Task names for names and globs (``walker_*``), in the order of :func:`all_tasks`; a pattern that matches
+    nothing is an unknown task."""
+    names = [t.name for t in all_tasks()]
+    chosen: set[str] = set()
+    for pat in patterns:
+        if any(ch in pat for ch in "*?["):
+            hits = fnmatch.filter(names, pat)
+            if not hits:
+                raise UnknownTaskError(f"no task matches {pat!r}; see `fbc tasks`")
+            chosen.update(hits)
+        else:
+            chosen.add(get_task(pat).name)
+    return [n for n in names if n in chosen]
+
+
+class SweepSpec(BaseModel):
+    """One grid of experiments. Calibration settings default to ``fbc calibrate``'s (the inference specs)."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
+
+    stage: Literal["evaluate", "pretrain"] = Field("evaluate", description="evaluate (tasks × methods × budgets "
+                                                   "× seeds) or pretrain (domains × methods × seeds)")
+    tasks: list[str] = Field(default_factory=list, description="tasks or globs (evaluate stage)")
+    domains: list[str] = Field(default_factory=list, description="domains: pretrain stage, or every task of "
+                               "these domains in the evaluate stage")
+    methods: list[str] = Field(default_factory=list, description="evaluate: fb, fb-minus, ours, crl-fb, hoeffding; "
+                               "pretrain: fb, crl-fb")
+    budgets: list[float] = Field(default_factory=lambda: [100.0], description="budgets η (calibrated methods)")
+    seeds: list[int] = Field(default_factory=lambda: [0], description="calibration or training seeds")
+    models: list[str] = Field(default_factory=list, description="model ids to use instead of each domain's newest "
+                              "(at most one per domain and method)")
+    episodes: int = Field(default(CalibrateSpec, "episodes"), ge=1, description="calibration episodes")
+    eval_episodes: int = Field(default(CalibrateSpec, "eval_episodes"), ge=1, description="fresh evaluation "
+                               "episodes per cell")
+    init_states: int = Field(default(SearchSpec, "init_states"), ge=1, description="initial states of the latent "
+                             "estimates")
+    preset: Optional[str] = Field(None, description="pretrain: the preset (default: paper with CUDA, else cpu)")
+    pretrain: dict[str, Any] = Field(default_factory=dict, description="pretrain: spec fields for every job "
+                                     "(e.g. steps)")
+    backend: Literal["local", "ray"] = "local"
+    workers: Optional[int] = Field(None, ge=1, description="local: processes (default: the cores); ray: CPUs of "
+                                   "the local Ray it starts")
+    address: Optional[str] = Field(None, description="ray: a running cluster (auto or HOST:PORT); none: start a "
+                                   "local Ray")
+    gpus_per_job: Optional[float] = Field(None, ge=0, description="ray, pretrain: GPUs per job (default: 1 when "
+                                          "the cluster has GPUs, else 0)")
+
+    @field_validator("budgets")
+    @classmethod
+    def _positive(cls, v: list[float]) -> list[float]:
+        bad = [b for b in v if not b > 0]
+        if bad:
+            raise ValueError(f"budgets must be > 0, got {', '.join(f'{b:g}' for b in bad)}")
+        return sorted(set(v), key=v.index)
+
+    @field_validator("seeds")
+    @classmethod
+    def _seeds(cls, v: list[int]) -> list[int]:
+        if any(s < 0 for s in v):
+            raise ValueError("seeds must be ≥ 0")
+        return sorted(set(v), key=v.index)
+
+    @model_validator(mode="after")
+    def _grid(self) -> "SweepSpec":
+        allowed = EVAL_METHODS if self.stage == "evaluate" else PRETRAIN_METHODS
+        unknown = [m for m in self.methods if m not in allowed]
+        if unknown:
+            raise ValueError(f"unknown method {unknown[0]!r} for stage {self.stage}; choose from {', '.join(allowed)}")
+        if self.stage == "evaluate" and not (self.tasks or self.domains):
+            raise ValueError("the grid is empty: give --tasks (names or globs such as walker_*) or --domains")
+        if self.stage == "pretrain" and not self.domains:
+            raise ValueError("the grid is empty: give --domains for --stage pretrain")
+        if not self.seeds:
+            raise ValueError("the grid is empty: give --seeds (e.g. 0-4)")
+        if self.stage == "evaluate" and not self.budgets and set(self.chosen_methods()) - set(UNBUDGETED):
+            raise ValueError("the grid is empty: give --budgets for the calibrated methods")
+        return self
+
+    def chosen_methods(self) -> list[str]:
+        """``methods``, or the stage's default (evaluate: fb, fb-minus, ours; pretrain: fb)."""
+        return list(self.methods) or list(DEFAULT_EVAL_METHODS if self.stage == "evaluate" else ("fb",))
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One point of the grid: what a worker runs and how its stored result is recognised."""
+
+    stage: str
+    method: str
+    seed: int
+    task: Optional[str] = None  # evaluate stage
+    budget: Optional[float] = None  # calibrated methods
+    domain: Optional[str] = None  # pretrain stage (canonical name)
+    model: Optional[str] = None  # the model the cell uses (evaluate) or continues (pretrain --resume)
+    dataset: Optional[str] = None  # pretrain: the dataset a new run trains on (the domain's newest when planned)
+
+    @property
+    def label(self) -> str:
+        """``maze_reach_top_left ours η=100 seed 0`` / ``maze fb seed 1``."""
+        where = self.task if self.stage == "evaluate" else get_domain(str(self.domain)).short
+        budget = "" if self.budget is None else f" η={self.budget:g}"
+        return f"{where} {self.method}{budget} seed {self.seed}"
+
+
+def expand(spec: SweepSpec) -> list[Cell]:
+    """Every cell of the grid, seeds outermost (an interrupted sweep leaves whole seeds behind)."""
+    methods = spec.chosen_methods()
+    if spec.stage == "pretrain":
+        domains = [get_domain(d).name for d in spec.domains]
+        return [Cell("pretrain", m, s, domain=d) for s in spec.seeds for d in dict.fromkeys(domains) for m in methods]
+    tasks = expand_tasks(spec.tasks) if spec.tasks else []
+    if spec.domains:
+        wanted = {get_domain(d).name for d in spec.domains}
+        tasks += [t.name for t in all_tasks() if t.domain in wanted and t.name not in tasks]
+    cells = []
+    for seed in spec.seeds:
+        for task in tasks:
+            for m in methods:
+                budgets: list[Optional[float]] = [None] if m in UNBUDGETED else list(spec.budgets)
+                cells += [Cell("evaluate", m, seed, task=task, budget=b) for b in budgets]
+    return cells
+
+
+def load_spec_file(path: Path) -> dict[str, Any]:
+    """Fields of a TOML (flat or under ``[sweep]``) or JSON sweep file."""
+    try:
+        text = Path(path).read_text()
+    except OSError as exc:
+        raise SpecError(f"cannot read sweep spec {path}: {exc.strerror or exc}") from None
+    try:
+        data = json.loads(text) if str(path).endswith(".json") else tomllib.loads(text)
+    except (ValueError, tomllib.TOMLDecodeError) as exc:
+        raise SpecError(f"sweep spec {path} is not valid {'JSON' if str(path).endswith('.json') else 'TOML'}: "
+                        f"{exc}") from None
+    if not isinstance(data, dict):
+        raise SpecError(f"sweep spec {path} must hold a table of fields")
+    data = data.get("sweep", data) if isinstance(data.get("sweep"), dict) else data
+    if isinstance(data.get("seeds"), str):  # "0-4" in a file as on the command line
+        data = {**data, "seeds": parse_seeds(data["seeds"])}
+    return data
+
+
+def default_workers() -> int:
+    """The number of cores this process may use."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1

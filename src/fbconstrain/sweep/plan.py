@@ -1,0 +1,145 @@
+"""Match the grid against the registry: which cells are stored already (skipped), which run, on which model.
+
+An evaluation cell is stored when a result of the same task, method, budget (none for the baselines), seed,
+model, speed limit and episode counts exists — whoever made it (a sweep, ``fbc calibrate``, ``fbc evaluate``),
+so a killed sweep continues where it stopped and a sweep over the shipped registry runs only what is missing.
+A pretraining cell is done when a model of the same spec (all fields but those ``--resume`` may change) on the
+same dataset has trained all its steps; a shorter one is resumed; otherwise a new run starts.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import Any, Optional
+
+from fbconstrain.envs import get_domain, get_task
+from fbconstrain.errors import SpecError
+from fbconstrain.registry import Entry, Registry
+from fbconstrain.sweep.grid import UNBUDGETED, Cell, SweepSpec, expand, model_kind
+
+#: What a planned cell will do.
+RUN, SKIP, RESUME = "run", "skip", "resume"
+
+
+@dataclass(frozen=True)
+class PlannedCell:
+    cell: Cell
+    action: str  # run | skip | resume
+    existing: Optional[str] = None  # the stored result or model that makes it skip (or that it resumes)
+
+
+def _explicit_models(registry: Registry, spec: SweepSpec) -> dict[tuple[str, str], str]:
+    """``--models``: (domain, method kind) → model id; two for the same pair are refused."""
+    from fbconstrain.fb.checkpoint import model_method
+
+    chosen: dict[tuple[str, str], str] = {}
+    for ref in spec.models:
+        entry = registry.resolve(ref, "model")
+        key = (entry.domain, model_method(entry))
+        if key in chosen:
+            raise SpecError(f"--models gives two {get_domain(key[0]).short} models trained with --method "
+                            f"{key[1]}: {chosen[key]} and {entry.id}")
+        chosen[key] = entry.id
+    return chosen
+
+
+def _speed_limit(task: str) -> float:
+    return float(get_domain(get_task(task).domain).speed_limit)
+
+
+def cell_signature(cell: Cell, spec: SweepSpec) -> tuple:
+    """What identifies an evaluation cell's stored result."""
+    calibrated = cell.method not in UNBUDGETED
+    return (cell.task, cell.method, cell.budget, cell.seed, cell.model, round(_speed_limit(str(cell.task)), 9),
+            spec.eval_episodes,
+            spec.episodes if cell.method in ("ours", "crl-fb") else None,
+            spec.init_states if calibrated else None)
+
+
+def result_signature(entry: Entry) -> tuple:
+    """The same tuple read from a stored result (see :func:`cell_signature`)."""
+    m, s = entry.meta, entry.spec
+    method = m.get("method")
+    budget = None if method in UNBUDGETED or m.get("budget") is None else float(m["budget"])
+    limit = m.get("speed_limit")
+    return (m.get("task"), method, budget, entry.seed, m.get("model"),
+            None if limit is None else round(float(limit), 9), m.get("episodes"),
+            s.get("episodes") if method in ("ours", "crl-fb") else None,
+            s.get("init_states") if method not in UNBUDGETED else None)
+
+
+def _stored_results(registry: Registry) -> dict[tuple, str]:
+    out: dict[tuple, str] = {}
+    for e in registry.list("result"):
+        if "return_mean" in e.meta:  # an evaluated policy (not a bare bisection)
+            out[result_signature(e)] = e.id
+    return out
+
+
+def plan_evaluate(registry: Registry, spec: SweepSpec) -> list[PlannedCell]:
+    """Resolve each cell's model (refusing a grid whose models are missing) and mark the stored cells."""
+    from fbconstrain.inference.session import resolve_model
+
+    explicit = _explicit_models(registry, spec)
+    models: dict[tuple[str, str], str] = {}
+    cells = []
+    for cell in expand(spec):
+        task = get_task(str(cell.task))
+        key = (task.domain, model_kind(cell.method))
+        if key not in models:
+            models[key] = resolve_model(registry, task.name, explicit.get(key), key[1]).id
+        cells.append(replace(cell, model=models[key]))
+    stored = _stored_results(registry)
+    return [PlannedCell(c, SKIP, stored[sig]) if (sig := cell_signature(c, spec)) in stored else PlannedCell(c, RUN)
+            for c in cells]
+
+
+def pretrain_spec(spec: SweepSpec, cell: Cell) -> Any:
+    """The pretraining spec of a cell: preset < the sweep's ``pretrain`` fields < seed and method."""
+    from fbconstrain.fb.spec import resolve_spec
+
+    return resolve_spec(str(cell.domain), preset=spec.preset,
+                        overrides={**spec.pretrain, "seed": cell.seed, "method": cell.method})
+
+
+def _same_run(entry: Entry, record: dict[str, Any], dataset: str) -> bool:
+    """A stored model of this spec (up to the fields ``--resume`` may change) on this dataset."""
+    from fbconstrain.fb.spec import RESUMABLE_FIELDS, make_spec
+
+    if not entry.inputs or entry.inputs[0] != dataset:
+        return False
+    try:
+        stored = make_spec(entry.spec).record()  # an older file's spec, with today's defaults filled in
+    except SpecError:
+        return False
+    keys = (set(record) | set(stored)) - set(RESUMABLE_FIELDS)
+    return all(stored.get(k) == record.get(k) for k in keys)
+
+
+def plan_pretrain(registry: Registry, spec: SweepSpec) -> list[PlannedCell]:
+    """Each (domain, method, seed): done (skip), resumable (resume) or new (run), on the domain's newest dataset."""
+    from fbconstrain.fb.train import find_dataset
+
+    planned = []
+    datasets: dict[str, str] = {}
+    for cell in expand(spec):
+        domain = str(cell.domain)
+        if domain not in datasets:
+            datasets[domain] = find_dataset(registry, domain).id  # one line naming `fbc collect` when absent
+        record = pretrain_spec(spec, cell).record()
+        runs = [e for e in registry.list("model", domain) if _same_run(e, record, datasets[domain])]
+        cell = replace(cell, dataset=datasets[domain])
+        done = [e for e in runs if int(e.meta.get("step", 0)) >= int(record["steps"])]
+        resumable = [e for e in runs if not e.meta.get("slim")]  # a slim copy has no optimizer state to resume
+        if done:
+            planned.append(PlannedCell(replace(cell, model=done[-1].id), SKIP, done[-1].id))
+        elif resumable:
+            planned.append(PlannedCell(replace(cell, model=resumable[-1].id), RESUME, resumable[-1].id))
+        else:
+            planned.append(PlannedCell(cell, RUN))
+    return planned
+
+
+def plan(registry: Registry, spec: SweepSpec) -> list[PlannedCell]:
+    """The grid with what each cell will do; raises (nothing written) when the grid cannot run."""
+    return plan_pretrain(registry, spec) if spec.stage == "pretrain" else plan_evaluate(registry, spec)
