@@ -40,6 +40,7 @@ BASE = {
                   "--eval-episodes", "1", "--samples", "500", "--init-states", "8"],
     "report": ["--table", "2"],
     "registry cp": [MODEL, "fb-copy", "--slim"],
+    "sweep": ["--tasks", TASK, "--methods", "fb", "--dry-run"],
 }
 # Arguments an option needs beside the base ones to be read at all.
 NEEDS = {("evaluate", "--lambda"): ["--method", "ours"]}
@@ -73,6 +74,7 @@ VALID = {
     ("pretrain", "--noise-clip"): {"0"},
     ("pretrain", "--grad-clip"): {"0"},
     ("pretrain", "--sample-rows"): {"0"},
+    ("sweep", "--gpus-per-job"): {"0"},  # pretraining jobs on CPU
 }
 
 
