@@ -7,8 +7,10 @@ gives the same initial states for every method compared — FB, FB(z_r − z_c) 
 
 from __future__ import annotations
 
+import contextlib
+import sys
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import Callable, Iterator
 
 import numpy as np
 
@@ -49,6 +51,25 @@ class EpisodeStats:
         }
 
 
+@contextlib.contextmanager
+def one_torch_thread() -> Iterator[None]:
+    """Run torch on one intra-op thread inside the block (restored after): rollouts pass batches of ≤ 16
+    observations, and with more threads every op wakes the others (measured: system time 9–10 s of a 40 s
+    `fbc calibrate --task walker_run --episodes 30`, 17 s on one thread; paper size 23.5 → 16.5 s for 10
+    episodes), with the same numbers to the last digit (docs/results.md, "Inference speed"). No-op without
+    torch."""
+    torch = sys.modules.get("torch")
+    if torch is None:
+        yield
+        return
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
 class RolloutPool:
     """A pool of environments of one task reused across calls (building a MuJoCo model is not free)."""
 
@@ -76,8 +97,15 @@ class RolloutPool:
         returns = np.zeros(episodes)
         costs = np.zeros(episodes)
         seeds = [episode_seed(seed, i) for i in indices]
+        speeds = np.zeros((episodes, self.domain.episode_length)) if record_speeds else None
+        with one_torch_thread():
+            self._rollouts(policy, episodes, seeds, returns, costs, speeds, progress)
+        return EpisodeStats(returns, costs, self.speed_limit, seeds, speeds)
+
+    def _rollouts(self, policy: Policy, episodes: int, seeds: list[int], returns: np.ndarray, costs: np.ndarray,
+                  speeds: np.ndarray | None, progress: ProgressFn | None) -> None:
+        """Step every batch of episodes in lockstep, filling ``returns``, ``costs`` (and ``speeds``) in place."""
         length = self.domain.episode_length
-        speeds = np.zeros((episodes, length)) if record_speeds else None
         done_steps, total_steps = 0, episodes * length
         for start in range(0, episodes, self.batch):
             idx = list(range(start, min(episodes, start + self.batch)))
@@ -98,7 +126,6 @@ class RolloutPool:
                 done_steps += len(idx)
                 if progress is not None and (t + 1) % 100 == 0:
                     progress(done_steps, total_steps, {})
-        return EpisodeStats(returns, costs, self.speed_limit, seeds, speeds)
 
 
 def latent_policy(model, z_projected, device=None) -> Policy:

@@ -12,6 +12,7 @@ from rich.table import Table
 from fbconstrain.cli.common import (
     JsonOpt, RegistryOpt, emit_json, err_console, handle_errors, out_console, progress_bar,
 )
+from fbconstrain.inference.spec import CalibrateSpec, SearchSpec, default
 from fbconstrain.registry import Registry
 
 
@@ -91,12 +92,15 @@ def register(app: typer.Typer) -> None:
         models: Optional[str] = typer.Option(None, "--models", show_default=False, help="Comma-separated model ids "
                                              "to use instead of each domain's newest (one per domain and method)."),
         episodes: Optional[int] = typer.Option(None, "--episodes", show_default=False, help="Calibration episodes "
-                                               "of ours and crl-fb (default: fbc calibrate's, 30)."),
+                                               f"of ours and crl-fb (default: fbc calibrate's, "
+                                               f"{default(CalibrateSpec, 'episodes')})."),
         eval_episodes: Optional[int] = typer.Option(None, "--eval-episodes", show_default=False, help="Fresh "
-                                                    "evaluation episodes per cell (default: fbc calibrate's, 10)."),
+                                                    "evaluation episodes per cell (default: fbc calibrate's, "
+                                                    f"{default(CalibrateSpec, 'eval_episodes')})."),
         init_states: Optional[int] = typer.Option(None, "--init-states", show_default=False, help="Initial states "
-                                                  "ρ0 of the latent estimates (default: fbc calibrate's, 1024; the "
-                                                  "shipped results used 256)."),
+                                                  "ρ0 of the latent estimates (default: fbc calibrate's, "
+                                                  f"{default(SearchSpec, 'init_states')}; the shipped results used "
+                                                  "256)."),
         preset: Optional[str] = typer.Option(None, "--preset", metavar="<paper|cpu|tiny>", show_default=False,
                                              help="Pretrain: the preset of every job (default: paper with CUDA, "
                                              "else cpu)."),
