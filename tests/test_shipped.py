@@ -22,7 +22,22 @@ SHIPPED_TASKS = [t.name for t in all_tasks() if t.domain in MODELS]
 CRL_TASKS = [t.name for t in all_tasks() if t.domain in CRL_MODELS]
 # Budgets 50 / 100 / 150 (Table 4) and one Algorithm 3 run per task (Table 5) are shipped for every task.
 TABLE5_TASKS = SHIPPED_TASKS
+SHIPPED_BUDGETS = (None, 50.0, 100.0, 150.0)
 SHIPPED_MB = 48  # the whole tracked registry stays small, so `git clone` stays fast
+
+
+@pytest.fixture(scope="module")
+def shipped(tmp_path_factory) -> Path:
+    """A copy of ``checkpoints/`` without the results a user made there (e.g. `fbc demo` of the quick start, at
+    budget 80): the shipped ones are at budgets 50 / 100 / 150 or none (the baselines)."""
+    import shutil
+
+    root = tmp_path_factory.mktemp("shipped") / "checkpoints"
+    shutil.copytree(SHIPPED, root)
+    for e in Registry(root).list("result"):
+        if e.meta.get("budget") not in SHIPPED_BUDGETS:
+            e.path.unlink()
+    return root
 
 
 def _cli(args):
@@ -46,8 +61,8 @@ def test_each_domain_ships_a_small_model_with_its_sample():
     assert sum(p.stat().st_size for p in tracked) < SHIPPED_MB * 1e6
 
 
-def test_shipped_results_are_at_todays_default_speed_limits():
-    results = Registry(SHIPPED).list("result")
+def test_shipped_results_are_at_todays_default_speed_limits(shipped):
+    results = Registry(shipped).list("result")
     assert {e.domain for e in results} == set(MODELS)
     for e in results:
         assert e.meta["speed_limit"] == pytest.approx(DEFAULT_SPEED_LIMITS[e.domain])
@@ -55,8 +70,8 @@ def test_shipped_results_are_at_todays_default_speed_limits():
         assert e.meta["model"] == (CRL_MODELS if crl else MODELS)[e.domain]
 
 
-def test_table2_of_the_shipped_results_covers_every_shipped_task_over_3_seeds():
-    out = _json(["report", "--table", "2", "--budget", "100", "--registry", str(SHIPPED)])
+def test_table2_of_the_shipped_results_covers_every_shipped_task_over_3_seeds(shipped):
+    out = _json(["report", "--table", "2", "--budget", "100", "--registry", str(shipped)])
     assert out["columns"] == ["task", "FB (z_r)", "FB (z_r − z_c)", "CRL_FB", "Ours"]
     assert [row[0] for row in out["rows"]] == SHIPPED_TASKS
     crl = out["columns"].index("CRL_FB")
@@ -71,8 +86,8 @@ def test_table2_of_the_shipped_results_covers_every_shipped_task_over_3_seeds():
         assert d["budget_use"] == pytest.approx(d["cost_mean"] / 100.0)
 
 
-def test_table4_of_the_shipped_results_has_three_budgets_on_every_task():
-    out = _json(["report", "--table", "4", "--registry", str(SHIPPED)])
+def test_table4_of_the_shipped_results_has_three_budgets_on_every_task(shipped):
+    out = _json(["report", "--table", "4", "--registry", str(shipped)])
     assert out["columns"] == ["task", "η=150", "η=100", "η=50", "CRL_FB η=150", "CRL_FB η=100", "CRL_FB η=50"]
     by_budget: dict[tuple[str, float], set[str]] = {}
     for d in out["data"]:
@@ -82,18 +97,18 @@ def test_table4_of_the_shipped_results_has_three_budgets_on_every_task():
                          **{("crl-fb", b): set(CRL_TASKS) for b in (50.0, 100.0, 150.0)}}
 
 
-def test_table5_of_the_shipped_results_sets_hoeffding_beside_ours():
-    out = _json(["report", "--table", "5", "--budget", "100", "--registry", str(SHIPPED)])
+def test_table5_of_the_shipped_results_sets_hoeffding_beside_ours(shipped):
+    out = _json(["report", "--table", "5", "--budget", "100", "--registry", str(shipped)])
     assert out["columns"] == ["task", "w/o Hoeffding", "Hoeffding", "CRL_FB"]
     assert {(d["task"], d["method"]) for d in out["data"]} == ({(t, "ours") for t in SHIPPED_TASKS}
                                                               | {(t, "hoeffding") for t in TABLE5_TASKS}
                                                               | {(t, "crl-fb") for t in CRL_TASKS})
 
 
-def test_table1_lists_the_shipped_calibration_traces():
-    out = _json(["report", "--table", "1", "--registry", str(SHIPPED)])
+def test_table1_lists_the_shipped_calibration_traces(shipped):
+    out = _json(["report", "--table", "1", "--registry", str(shipped)])
     assert {d["task"] for d in out["data"]} == set(SHIPPED_TASKS)
-    budgets = {e.id: e.meta.get("budget") for e in Registry(SHIPPED).list("result")}
+    budgets = {e.id: e.meta.get("budget") for e in Registry(shipped).list("result")}
     shipped = [d for d in out["data"] if budgets[d["result"]] in (50.0, 100.0, 150.0)]  # not a local demo's
     # 30 episodes × 3 seeds × 3 budgets on every task
     assert len(shipped) >= 30 * 3 * 3 * len(SHIPPED_TASKS)
