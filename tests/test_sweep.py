@@ -82,7 +82,7 @@ def test_a_toml_spec_file_is_read_flat_or_under_sweep(tmp_path):
     assert spec.seeds == [0, 1, 2] and len(expand(spec)) == 3 * 4 * 3
     bad = tmp_path / "b.toml"
     bad.write_text("tasks = [")
-    with pytest.raises(FbcError, match="not valid TOML"):
+    with pytest.raises(FbcError, match="cannot parse spec file"):
         load_spec_file(bad)
 
 

@@ -195,8 +195,9 @@ def make_spec(values: Mapping[str, Any]) -> PretrainSpec:
         raise SpecError(f"invalid pretrain spec: {exc}") from None
 
 
-def load_spec_file(path: str | Path) -> dict[str, Any]:
-    """Read a TOML (``.toml``) or JSON spec file into a flat dict; a ``[pretrain]`` table is used if present."""
+def load_spec_file(path: str | Path, table: str = "pretrain") -> dict[str, Any]:
+    """Read a TOML (``.toml``) or JSON spec file into a flat dict; a ``[table]`` table is used if present
+    (``[pretrain]`` for ``fbc pretrain --spec``, ``[sweep]`` for ``fbc sweep --spec``)."""
     p = Path(path)
     if not p.is_file():
         raise SpecError(f"spec file not found: {p}")
@@ -209,8 +210,8 @@ def load_spec_file(path: str | Path) -> dict[str, Any]:
         raise SpecError(f"{p}: cannot parse spec file ({str(exc).splitlines()[0]})") from None
     if not isinstance(data, dict):
         raise SpecError(f"{p}: a spec file must hold a table/object of fields")
-    if isinstance(data.get("pretrain"), dict):
-        data = data["pretrain"]
+    if isinstance(data.get(table), dict):
+        data = data[table]
     return dict(data)
 
 

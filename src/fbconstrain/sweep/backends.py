@@ -75,7 +75,8 @@ def check_address(address: str) -> None:
 
 
 def connect_ray(address: Optional[str], workers: Optional[int]) -> bool:
-    """Connect to the cluster at ``address``, or start a local Ray with ``workers`` CPUs; True if we started it."""
+    """Connect to the cluster at ``address`` (already probed by :func:`check_address` before anything was
+    written), or start a local Ray with ``workers`` CPUs; True if we started it."""
     import logging
 
     import ray
@@ -87,7 +88,6 @@ def connect_ray(address: Optional[str], workers: Optional[int]) -> bool:
     if address is None:
         ray.init(num_cpus=workers, object_store_memory=LOCAL_OBJECT_STORE_BYTES, **common)
         return True
-    check_address(address)
     try:
         ray.init(address=address, **common)
     except (ConnectionError, RuntimeError, ValueError) as exc:

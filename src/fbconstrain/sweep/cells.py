@@ -85,10 +85,13 @@ def _pretrain(root: str, cell: Cell, spec: SweepSpec) -> dict[str, Any]:
     from fbconstrain.registry import Registry
     from fbconstrain.sweep.plan import pretrain_spec
 
+    from fbconstrain.fb.spec import RESUMABLE_FIELDS
+
     reg = Registry(root)
     pspec = pretrain_spec(spec, cell)
-    if cell.model is not None:
-        result = engine.resume(reg, cell.model, overrides={"steps": pspec.steps})
+    if cell.model is not None:  # the sweep's steps, and any other field --resume may change that it sets
+        changes = {k: v for k, v in spec.pretrain.items() if k in RESUMABLE_FIELDS}
+        result = engine.resume(reg, cell.model, overrides={**changes, "steps": pspec.steps})
     else:
         result = engine.pretrain(reg, str(cell.domain), pspec, dataset=cell.dataset,
                                  model_id=Registry.new_id("model", str(cell.domain)))

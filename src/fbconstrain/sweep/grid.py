@@ -9,9 +9,6 @@ sampling seed stays 0, as in every stored result); that of a pretraining cell th
 from __future__ import annotations
 
 import fnmatch
-import json
-import os
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal, Optional
@@ -192,27 +189,10 @@ def expand(spec: SweepSpec) -> list[Cell]:
 
 
 def load_spec_file(path: Path) -> dict[str, Any]:
-    """Fields of a TOML (flat or under ``[sweep]``) or JSON sweep file."""
-    try:
-        text = Path(path).read_text()
-    except OSError as exc:
-        raise SpecError(f"cannot read sweep spec {path}: {exc.strerror or exc}") from None
-    try:
-        data = json.loads(text) if str(path).endswith(".json") else tomllib.loads(text)
-    except (ValueError, tomllib.TOMLDecodeError) as exc:
-        raise SpecError(f"sweep spec {path} is not valid {'JSON' if str(path).endswith('.json') else 'TOML'}: "
-                        f"{exc}") from None
-    if not isinstance(data, dict):
-        raise SpecError(f"sweep spec {path} must hold a table of fields")
-    data = data.get("sweep", data) if isinstance(data.get("sweep"), dict) else data
+    """Fields of a TOML (flat or under ``[sweep]``) or JSON sweep file; ``seeds`` may be a string like "0-4"."""
+    from fbconstrain.fb.spec import load_spec_file as read_spec_file
+
+    data = read_spec_file(path, table="sweep")
     if isinstance(data.get("seeds"), str):  # "0-4" in a file as on the command line
-        data = {**data, "seeds": parse_seeds(data["seeds"])}
+        data["seeds"] = parse_seeds(data["seeds"])
     return data
-
-
-def default_workers() -> int:
-    """The number of cores this process may use."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not Linux
-        return os.cpu_count() or 1

@@ -7,11 +7,12 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, Optional
 
+from fbconstrain.data.collect import available_cores
 from fbconstrain.progress import ProgressFn
 from fbconstrain.registry import Registry
 from fbconstrain.sweep.backends import check_address, require_ray, run_local, run_ray
 from fbconstrain.sweep.cells import CellFn, error_line, run_cell
-from fbconstrain.sweep.grid import Cell, SweepSpec, default_workers, model_kind
+from fbconstrain.sweep.grid import Cell, SweepSpec, model_kind
 from fbconstrain.sweep.plan import SKIP, PlannedCell, plan
 
 
@@ -91,6 +92,6 @@ def run_sweep(registry: Registry, spec: SweepSpec, *, dry_run: bool = False, pro
     if runnable and spec.backend == "ray":
         run_ray(root, runnable, spec, done, fn)
     elif runnable:
-        run_local(root, runnable, spec, spec.workers or default_workers(), done, fn)
+        run_local(root, runnable, spec, spec.workers or available_cores(), done, fn)
     report.wall_s = time.perf_counter() - t0
     return report
