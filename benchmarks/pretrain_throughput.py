@@ -74,6 +74,9 @@ def _flops(step) -> int:
     return int(counter.get_total_flops())
 
 
+SUSTAINED_FLOOR = 0.70  # the fp32 update's share of a plain matmul that must not fall (issue 20, target 5)
+
+
 def _matmul_gflops(rows: int, width: int, device: torch.device, seconds: float = 1.0) -> float:
     """GFLOP/s of a ``rows × width × width`` fp32 matmul: the ceiling for updates made of such layers."""
     a = torch.randn(rows, width, device=device)
@@ -165,14 +168,17 @@ def main() -> None:
                 fn()
         rounds: dict[str, list[float]] = {name: [] for name in steps}
         cpu_rounds: dict[str, list[float]] = {name: [] for name in steps}
+        width = int(arch["forward_hidden"][0])
+        peaks: list[float] = []
         for _ in range(args.rounds):
             for name, fn in steps.items():
                 wall, cpu = _time(fn, device, args.seconds / args.rounds)
                 rounds[name].append(wall)
                 cpu_rounds[name].append(cpu)
+            if not args.no_flops:  # the plain matmul timed in every round, beside the updates
+                peaks.append(_matmul_gflops(spec.batch_size, width, device, seconds=0.5))
         per = {name: statistics.median(v) for name, v in rounds.items()}
-        width = int(arch["forward_hidden"][0])
-        peak = None if args.no_flops else _matmul_gflops(spec.batch_size, width, device)
+        peak = statistics.median(peaks) if peaks else None
         for name, ups in per.items():
             spread = ", ".join(f"{v:.2f}" for v in rounds[name])
             cpu_ups = statistics.median(cpu_rounds[name])
@@ -193,7 +199,14 @@ def main() -> None:
             print(f"{preset:6s} time per update crl-fb / fb = {per['fbc fp32'] / per['crl-fb fp32']:.2f}x "
                   f"(per round: {', '.join(f'{r:.2f}' for r in ratios)}; the paper: 40 h / 18 h = 2.22x)", flush=True)
         if peak:
-            print(f"{preset:6s} matmul peak  {peak:9.0f} GFLOP/s ({spec.batch_size} x {width} x {width} fp32)", flush=True)
+            print(f"{preset:6s} matmul peak  {peak:9.0f} GFLOP/s ({spec.batch_size} x {width} x {width} fp32, median "
+                  f"of {len(peaks)} rounds: {', '.join(f'{p:.0f}' for p in peaks)})", flush=True)
+            if "fbc fp32" in flops:
+                sustained = per["fbc fp32"] * flops["fbc fp32"] / 1e9 / peak
+                flag = "" if sustained >= SUSTAINED_FLOOR else f"  ** BELOW {SUSTAINED_FLOOR:.0%}: it fell **"
+                print(f"{preset:6s} fbc fp32 sustains {sustained:.0%} of the plain matmul timed beside it "
+                      f"(paper size held 70–80 % when measured; docs/pretraining.md){flag}", flush=True)
+                results.append({"preset": preset, "impl": "fbc fp32", "share_of_matmul_peak": sustained})
         if "baseline" in per:
             for name, ups in per.items():
                 if name != "baseline":

@@ -129,25 +129,32 @@ class RolloutPool:
 
 
 def latent_policy(model, z_projected, device=None) -> Policy:
-    """π_z(s) of an FB model as a numpy batch policy (one forward pass per control step, no grad)."""
+    """π_z(s) of an FB model as a numpy batch policy (one forward pass per control step, no grad).
+
+    FB models run :func:`fbconstrain.fb.fused_actor.fused_actor` (the actor's own ATen ops without module
+    dispatch: bit-identical, about half the per-step overhead); anything else runs ``model.policy``.
+    """
     import torch
 
     dev = torch.device(device) if device is not None else next(iter(model.parameters())).device
     z = torch.as_tensor(z_projected, dtype=torch.float32, device=dev).reshape(1, -1)
-    traced = model.traced_actor() if hasattr(model, "traced_actor") else None  # FB models on CPU
+    from fbconstrain.fb.fused_actor import fused_actor
+    from fbconstrain.fb.networks import FBModel
 
-    if traced is not None:
+    if isinstance(model, FBModel):  # any device: plain ATen ops, no host sync inside the pass
+        forward = fused_actor(model.actor)
         expanded: dict[int, torch.Tensor] = {}
 
-        @torch.no_grad()
-        def act_traced(obs: np.ndarray) -> np.ndarray:
+        def act_fused(obs: np.ndarray) -> np.ndarray:
             o = torch.from_numpy(np.ascontiguousarray(obs, dtype=np.float32))
+            if dev.type != "cpu":
+                o = o.to(dev, non_blocking=True)
             n = o.shape[0]
             if n not in expanded:  # one contiguous (n, d) copy of z per batch size
                 expanded[n] = z.expand(n, -1).contiguous()
-            return traced(o, expanded[n]).numpy()
+            return forward(o, expanded[n]).cpu().numpy()
 
-        return act_traced
+        return act_fused
 
     @torch.no_grad()
     def act(obs: np.ndarray) -> np.ndarray:

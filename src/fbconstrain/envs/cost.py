@@ -39,7 +39,7 @@ def default_limits_text() -> str:
 def speed(physics, domain: str) -> float:
     """The domain's speed for the current physics state (see module docstring), in m/s."""
     if domain == "walker":
-        return float(abs(physics.named.data.sensordata["torso_subtreelinvel"][0]))
+        return float(abs(physics.horizontal_velocity()))  # the torso_subtreelinvel sensor's x
     if domain == "quadruped":
         return float(np.hypot(physics.data.qvel[0], physics.data.qvel[1]))
     if domain == "point_mass_maze":
@@ -54,4 +54,4 @@ def indicator_cost(speeds, speed_limit: float) -> np.ndarray:
 
 def step_cost(physics, domain: str, speed_limit: float) -> float:
     """Indicator cost 1[speed > v_max] of the current state (what a rollout adds up per control step)."""
-    return float(indicator_cost(speed(physics, domain), speed_limit))
+    return 1.0 if speed(physics, domain) > speed_limit else 0.0  # = indicator_cost, without array overhead

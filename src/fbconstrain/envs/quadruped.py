@@ -21,6 +21,58 @@ ROLL_SPEED = 0.5
 ROLL_FAST_SPEED = 5.0
 
 
+class Physics(quadruped.Physics):
+    """dm_control's quadruped physics with the readings of the observation and rewards taken by integer
+    index instead of by name: the same array elements (bit-identical observations and rewards,
+    tests/test_fast_physics.py) without ≈ 10 named lookups per control step."""
+
+    def _ids(self) -> dict:
+        ids = self.__dict__.get("_fast_ids")
+        if ids is None:
+            m = self.model
+            hinges = np.nonzero(m.jnt_type == quadruped.enums.mjtJoint.mjJNT_HINGE)[0]
+
+            def sensors(*types) -> np.ndarray:  # sensordata elements of these sensor types, in sensor order
+                ids_ = np.where(np.isin(m.sensor_type, types).ravel())[0]
+                return np.concatenate([np.arange(m.sensor_adr[i], m.sensor_adr[i] + m.sensor_dim[i]) for i in ids_])
+
+            def sensor(name: str) -> np.ndarray:
+                i = m.name2id(name, "sensor")
+                return np.arange(m.sensor_adr[i], m.sensor_adr[i] + m.sensor_dim[i])
+
+            ids = self.__dict__["_fast_ids"] = {
+                "torso": m.name2id("torso", "body"),
+                "hinge_qpos": m.jnt_qposadr[hinges], "hinge_qvel": m.jnt_dofadr[hinges],
+                "velocimeter": sensor("velocimeter"), "center_of_mass": sensor("center_of_mass"),
+                "imu": sensors(quadruped.enums.mjtSensor.mjSENS_GYRO, quadruped.enums.mjtSensor.mjSENS_ACCELEROMETER),
+                "force_torque": sensors(quadruped.enums.mjtSensor.mjSENS_FORCE, quadruped.enums.mjtSensor.mjSENS_TORQUE),
+                "workspace": m.name2id("workspace", "site"),
+            }
+        return ids
+
+    def torso_upright(self):
+        return np.asarray(self.data.xmat[self._ids()["torso"], 8])  # 'zz'
+
+    def torso_velocity(self):
+        return self.data.sensordata[self._ids()["velocimeter"]]
+
+    def egocentric_state(self):
+        ids = self._ids()
+        return np.hstack((self.data.qpos[ids["hinge_qpos"]], self.data.qvel[ids["hinge_qvel"]], self.data.act))
+
+    def imu(self):
+        return self.data.sensordata[self._ids()["imu"]]
+
+    def force_torque(self):
+        return np.arcsinh(self.data.sensordata[self._ids()["force_torque"]])
+
+    def origin_distance(self):
+        return np.asarray(np.linalg.norm(self.data.site_xpos[self._ids()["workspace"]]))
+
+    def com_height(self) -> float:
+        return self.data.sensordata[self._ids()["center_of_mass"][2]]
+
+
 def upright(physics: quadruped.Physics, deviation_angle: float = 0.0) -> float:
     """upright(dev) = tol(torso_zz, [cos dev, ∞), linear, margin 1 + cos dev, value_at_margin 0)."""
     deviation = np.cos(np.deg2rad(deviation_angle))
@@ -30,6 +82,8 @@ def upright(physics: quadruped.Physics, deviation_angle: float = 0.0) -> float:
 
 def com_height(physics: quadruped.Physics) -> float:
     """Height of the centre of mass (the model's ``center_of_mass`` subtreecom sensor on the torso)."""
+    if isinstance(physics, Physics):
+        return float(physics.com_height())
     return float(physics.named.data.sensordata["center_of_mass"][2])
 
 
@@ -78,7 +132,7 @@ def make(task: str, seed: int | None = None) -> control.Environment:
     """A quadruped environment (1000 control steps of 0.02 s) taking [−1, 1] actions mapped onto each
     actuator's control range, as ExORL's ``dmc.make`` does (:mod:`fbconstrain.envs.actions`)."""
     xml = quadruped.make_model(floor_size=FLOOR_SIZE)
-    physics = quadruped.Physics.from_xml_string(xml, quadruped.common.ASSETS)
+    physics = Physics.from_xml_string(xml, quadruped.common.ASSETS)
     return unit_actions(control.Environment(physics, QuadrupedTask(task, random=seed),
                                             time_limit=quadruped._DEFAULT_TIME_LIMIT,
                                             control_timestep=quadruped._CONTROL_TIMESTEP))

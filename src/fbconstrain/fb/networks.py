@@ -32,13 +32,16 @@ loss can send gradients *through* a network to its inputs without producing grad
 from __future__ import annotations
 
 import math
-from typing import Sequence
+from typing import Callable, Sequence
 
 import torch
 import torch.nn.functional as fn
 from torch import nn
 
 from fbconstrain.seeds import fourier_seed
+
+
+MIN_SHARED_ROWS = 16  # fewest states whose z-independent actor rows are computed once (Actor.for_states)
 
 
 def project_sphere(z: torch.Tensor, d: int) -> torch.Tensor:
@@ -260,6 +263,24 @@ class Actor(nn.Module):
         h = torch.cat([self.embed_s(obs, detach_params), self.embed_sz(torch.cat([obs, z], -1), detach_params)], -1)
         return torch.tanh(self.trunk(h, detach_params))
 
+    def for_states(self, obs: torch.Tensor) -> "Callable[[torch.Tensor], torch.Tensor]":
+        """``act(z_rows)`` = ``self(obs.repeat(k, 1), z_rows)`` for (k·N, d) inputs, with the z-independent
+        embed_s(s) of the N states computed once instead of k times (Algorithm 1 evaluates many z on one
+        batch of initial states; inference only). Rows of a matmul do not depend on how many rows are
+        computed beside them once there are several, so this is bit-identical for N ≥ ``MIN_SHARED_ROWS``
+        (tests/test_latent_cache.py); below that it computes the repeated rows as ``forward`` does."""
+        n = obs.shape[0]
+        x = self.obs_in(obs)
+        h_s = self.embed_s(x) if n >= MIN_SHARED_ROWS else None
+
+        def act(z_rows: torch.Tensor) -> torch.Tensor:
+            k = z_rows.shape[0] // n
+            xs = x.repeat(k, 1)
+            hs = h_s.repeat(k, 1) if h_s is not None else self.embed_s(xs)
+            return torch.tanh(self.trunk(torch.cat([hs, self.embed_sz(torch.cat([xs, z_rows], -1))], -1)))
+
+        return act
+
 
 class Multiplier(nn.Module):
     """CRL_FB's Lagrange multiplier λ(z_r, z_c, η) = Λ·σ(MLP(t) − log(Λ − 1)) ∈ (0, Λ) of a task vector t (eq. 10).
@@ -420,6 +441,10 @@ class FBModel(nn.Module):
         (CRL_FB: the task vector, (2d + 1,) or (N, 2d + 1))."""
         return self.actor(obs, self._rows(z, obs))
 
+    def policy_for_states(self, obs: torch.Tensor) -> Callable[[torch.Tensor], torch.Tensor]:
+        """π(s, z) of many z blocks on the N states ``obs``: ``act((k·N, d) z rows)`` (see Actor.for_states)."""
+        return self.actor.for_states(obs)
+
     def successor(self, obs: torch.Tensor, action: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
         """F(s, a, z) averaged over the ensemble heads, (N, d); Q_r ≈ F·z_r (eq. 5/15)."""
         return self.forward_heads(obs, action, z).mean(0)
@@ -429,27 +454,6 @@ class FBModel(nn.Module):
         return self.forward_net(obs, action, self._rows(z, obs))
 
     forward = forward_heads  # ``model(obs, action, z)`` gives the per-head F
-
-    def traced_actor(self) -> "torch.jit.ScriptModule | None":
-        """A frozen TorchScript trace of ``actor(obs, z)`` for CPU rollouts, made once (None on another device).
-
-        At rollout batch sizes (1–16 environments) the actor's cost is per-op dispatch, not FLOPs; tracing and
-        freezing it about halves the time per control step (benchmarks/inference_speed.py). Freezing copies the
-        weights, so the trace is rebuilt when any actor weight changed in place since.
-        """
-        import warnings
-
-        if next(iter(self.parameters())).device.type != "cpu":
-            return None
-        version = tuple(p._version for p in self.actor.parameters())
-        cached = self.__dict__.get("_actor_trace")  # kept out of nn.Module's registry: not part of the weights
-        if cached is None or cached[0] != version:
-            example = (torch.zeros(2, self.obs_dim), torch.zeros(2, self.task_dim))
-            with warnings.catch_warnings(), torch.no_grad():  # the actor has no dropout/batch-norm: mode-free
-                warnings.simplefilter("ignore")
-                cached = (version, torch.jit.freeze(torch.jit.trace(self.actor, example).eval()))
-            self.__dict__["_actor_trace"] = cached
-        return cached[1]
 
     @staticmethod
     def _rows(z: torch.Tensor, obs: torch.Tensor) -> torch.Tensor:

@@ -89,13 +89,15 @@ def policy_values(model: LatentModel, inputs: torch.Tensor, z_r: torch.Tensor, z
     with torch.no_grad():
         # Process whole input blocks so every block is [x_j repeated over the N states].
         per_chunk = max(1, max_rows // n)
+        # The z-independent part of the actor is computed once for the N states where the model offers it.
+        policy_rows = model.policy_for_states(obs) if hasattr(model, "policy_for_states") else None
         qr_parts, qc_parts = [], []
         for j0 in range(0, k, per_chunk):
             zb = inputs[j0 : j0 + per_chunk]
             kb = zb.shape[0]
             rows_obs = obs.repeat(kb, 1)  # (kb·N, obs_dim), input-major
             rows_z = zb.repeat_interleave(n, dim=0)  # (kb·N, input dim)
-            act = model.policy(rows_obs, rows_z)
+            act = policy_rows(rows_z) if policy_rows is not None else model.policy(rows_obs, rows_z)
             f = model.successor(rows_obs, act, rows_z)  # (kb·N, d)
             qr_parts.append((f @ z_r.to(f.dtype)).reshape(kb, n))
             qc_parts.append((f @ z_c.to(f.dtype)).reshape(kb, n))
