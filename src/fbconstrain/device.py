@@ -25,3 +25,22 @@ def resolve_device(name: str) -> "torch.device":
     if name not in DEVICES:
         raise SpecError(f"unknown device {name!r}; choose one of {', '.join(DEVICES)}")
     return torch.device(name)
+
+
+def fast_bf16(device: "torch.device") -> bool:
+    """Whether bf16 matmuls run fast here: a CUDA device with bf16 support, or a CPU with AMX tiles (Intel
+    Sapphire Rapids and later: oneDNN runs bf16 matmuls on AMX, ≈ 2–4× fp32 at paper size, docs/pretraining.md).
+    CPUs without AMX emulate or use AVX-512 BF16 at best, where bf16 autocast was not measured to pay."""
+    import torch
+
+    if device.type == "cuda":
+        return bool(torch.cuda.is_bf16_supported())
+    probe = getattr(torch.cpu, "_is_amx_tile_supported", None)
+    return device.type == "cpu" and probe is not None and bool(probe())
+
+
+def resolve_precision(name: str, device: "torch.device") -> str:
+    """``auto`` → ``bf16`` where :func:`fast_bf16` holds, else ``fp32``; any other name unchanged."""
+    if name != "auto":
+        return name
+    return "bf16" if fast_bf16(device) else "fp32"

@@ -14,6 +14,7 @@ import typer
 
 from fbconstrain.cli.common import JsonOpt, RegistryOpt, SeedOpt, emit_json, err_console, handle_errors, out_console, progress_bar
 from fbconstrain.cli.inference_opts import PolicyOpt, eval_table, trace_table
+from fbconstrain.inference.spec import SearchSpec, default
 from fbconstrain.registry import Registry
 
 DEMO_BUDGET = 80.0  # FB costs ≈ 88–93 on top-left at 0.014 m/s (fb-maze-cpu-v5, docs/results.md): 80 binds
@@ -29,8 +30,8 @@ def register(app: typer.Typer) -> None:
                                      "constraint binds; the paper's budgets are 50, 100, 150)."),
         episodes: int = typer.Option(30, "--episodes", help="Online calibration episodes (paper: 30)."),
         eval_episodes: int = typer.Option(10, "--eval-episodes", help="Fresh evaluation episodes per method."),
-        init_states: int = typer.Option(256, "--init-states", help="Initial states s ∼ ρ0 in the latent estimates "
-                                        "(fewer than calibrate's 1024 default, to keep the demo short)."),
+        init_states: int = typer.Option(default(SearchSpec, "init_states"), "--init-states",
+                                        help="Initial states s ∼ ρ0 in the latent estimates (as fbc calibrate)."),
         crl_fb: bool = typer.Option(False, "--crl-fb", help="Also calibrate the domain's newest CRL_FB model (the "
                                     "paper's primal-dual baseline, fbc pretrain --method crl-fb; one ships for the "
                                     "maze) with the same rule, episodes and seed, and show it as a fourth row on the "

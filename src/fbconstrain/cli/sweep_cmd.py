@@ -99,8 +99,7 @@ def register(app: typer.Typer) -> None:
                                                     f"{default(CalibrateSpec, 'eval_episodes')})."),
         init_states: Optional[int] = typer.Option(None, "--init-states", show_default=False, help="Initial states "
                                                   "ρ0 of the latent estimates (default: fbc calibrate's, "
-                                                  f"{default(SearchSpec, 'init_states')}; the shipped results used "
-                                                  "256)."),
+                                                  f"{default(SearchSpec, 'init_states')}, as the shipped results)."),
         preset: Optional[str] = typer.Option(None, "--preset", metavar="<paper|cpu|tiny>", show_default=False,
                                              help="Pretrain: the preset of every job (default: paper with CUDA, "
                                              "else cpu)."),

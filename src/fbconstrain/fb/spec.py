@@ -113,10 +113,11 @@ class PretrainSpec(BaseModel):
     seed: int = _field("run", 0, "Seed of the initial weights and of batch, z and noise sampling.", ge=0,
                        le=2**32 - 1)
     device: DeviceName = _field("run", "auto", "Torch device: auto (CUDA when present), cpu or cuda.")
-    precision: Literal["fp32", "tf32", "bf16"] = _field(
+    precision: Literal["auto", "fp32", "tf32", "bf16"] = _field(
         "run", "fp32", "fp32: exact; tf32: fp32 matmuls on TF32 tensor cores (CUDA; no effect on CPU); bf16: "
         "autocast the network matmuls to bfloat16, weights, optimiser and losses stay fp32 (about 3x faster at "
-        "paper size on CPUs with AMX)."
+        "paper size on CPUs with AMX); auto: bf16 where it runs fast (a CPU with AMX tiles, a CUDA GPU with "
+        "bf16), else fp32 — the checkpoint stores which."
     )
     compile: bool = _field("run", False, "Wrap the update in torch.compile (measure before using).")
 

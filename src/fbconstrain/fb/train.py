@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from fbconstrain.device import resolve_device
+from fbconstrain.device import resolve_device, resolve_precision
 from fbconstrain.errors import DataError, DomainMismatchError, RegistryError, SpecError, TrainingError
 from fbconstrain.fb.agent import METRIC_NAMES, DeviceData, FBAgent, lr_scale
 from fbconstrain.fb.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
@@ -139,6 +139,8 @@ def train(
     twice a second and at every metric row. Raises :class:`TrainingError` on a non-finite loss.
     """
     device = resolve_device(spec.device)
+    # ``auto`` precision is stored resolved, so that a resumed run and the checkpoint say what was used.
+    spec = spec.model_copy(update={"precision": resolve_precision(spec.precision, device)})
     _check_finite_data(data)
     obs_dim = int(np.asarray(data.obs).shape[1])
     act_dim = int(np.asarray(data.action).shape[1])

@@ -37,7 +37,9 @@ class SearchSpec(_Spec):
     lambda_max: float = Field(100.0, gt=0, description="upper end Λ of the λ search (raw embedding units)")
     tol: float = Field(1e-3, gt=0, description="stop when the λ bracket is narrower than this (ε of Alg. 1)")
     margin: float = Field(0.0, ge=0, description="ε_latent of Alg. 2 line 13: require Ĉ ≤ η′ − margin")
-    init_states: int = Field(1024, ge=1, description="initial states s ∼ ρ0 averaged in Ĉ_latent")
+    # 256, not 1024: a quarter of the latent search's cost for a λ spread over independent draws of the states
+    # of 1.7·ε against 1.0·ε (docs/results.md "Inference speed"); every shipped result was made with 256.
+    init_states: int = Field(256, ge=1, description="initial states s ∼ ρ0 averaged in Ĉ_latent")
     probe_points: int = Field(8, ge=0, le=64, description="geometric probe grid Λ/4^k of the first call")
     points_per_round: int = Field(1, ge=1, le=64, description="interior points per bisection round, evaluated "
                                   "in one batched pass (1: Algorithm 1's midpoint; more: fewer rounds on a GPU)")
