@@ -202,11 +202,16 @@ def main() -> None:
             print(f"{preset:6s} matmul peak  {peak:9.0f} GFLOP/s ({spec.batch_size} x {width} x {width} fp32, median "
                   f"of {len(peaks)} rounds: {', '.join(f'{p:.0f}' for p in peaks)})", flush=True)
             if "fbc fp32" in flops:
-                sustained = per["fbc fp32"] * flops["fbc fp32"] / 1e9 / peak
+                # Round by round (each round's updates against the matmul timed right after them): the shared
+                # machine's speed moves between rounds, and a ratio within one round cancels most of that.
+                shares = [u * flops["fbc fp32"] / 1e9 / p for u, p in zip(rounds["fbc fp32"], peaks)]
+                sustained = statistics.median(shares)
                 flag = "" if sustained >= SUSTAINED_FLOOR else f"  ** BELOW {SUSTAINED_FLOOR:.0%}: it fell **"
-                print(f"{preset:6s} fbc fp32 sustains {sustained:.0%} of the plain matmul timed beside it "
-                      f"(paper size held 70–80 % when measured; docs/pretraining.md){flag}", flush=True)
-                results.append({"preset": preset, "impl": "fbc fp32", "share_of_matmul_peak": sustained})
+                print(f"{preset:6s} fbc fp32 sustains {sustained:.0%} of the plain matmul timed beside it (median "
+                      f"of rounds {', '.join(f'{x:.0%}' for x in shares)}; paper size held 70–80 % when measured, "
+                      f"docs/pretraining.md){flag}", flush=True)
+                results.append({"preset": preset, "impl": "fbc fp32", "share_of_matmul_peak": sustained,
+                                "share_rounds": shares})
         if "baseline" in per:
             for name, ups in per.items():
                 if name != "baseline":

@@ -34,3 +34,17 @@ def test_a_run_stores_the_resolved_precision(tiny_maze_registry, tmp_path, monke
     result = pretrain(Registry(root), "maze", spec)
     entry = Registry(root).resolve(result.id, "model")
     assert result.spec.precision == "fp32" and entry.spec["precision"] == "fp32"
+
+
+def test_a_sweep_plans_cpu_preset_runs_with_the_resolved_precision(monkeypatch):
+    """The `cpu` preset asks for ``auto``; the sweep compares stored runs against the resolved value (which is
+    what a run stores), so a finished run is recognised and skipped."""
+    from fbconstrain.sweep.grid import Cell, SweepSpec
+    from fbconstrain.sweep.plan import pretrain_spec
+
+    spec = SweepSpec(stage="pretrain", domains=["maze"], seeds=[0], preset="cpu")
+    cell = Cell(stage="pretrain", method="fb", seed=0, domain="point_mass_maze")
+    for amx, expected in ((True, "bf16"), (False, "fp32")):
+        monkeypatch.setattr(torch.cpu, "_is_amx_tile_supported", lambda amx=amx: amx, raising=False)
+        monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+        assert pretrain_spec(spec, cell).precision == expected

@@ -73,6 +73,9 @@ def cpu(domain: str | None) -> dict[str, Any]:
         steps=30_000,
         log_every=1000,
         save_every=10_000,
+        # bf16 autocast where it runs fast (AMX tiles / CUDA bf16), else fp32: on the maze recipe's 3 seeds it
+        # learned at least as well as fp32 at ≈ 1.5× the updates per second (docs/pretraining.md, "bf16").
+        precision="auto",
     )
     return out
 

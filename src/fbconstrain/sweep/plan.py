@@ -95,11 +95,14 @@ def plan_evaluate(registry: Registry, spec: SweepSpec) -> list[PlannedCell]:
 
 
 def pretrain_spec(spec: SweepSpec, cell: Cell) -> Any:
-    """The pretraining spec of a cell: preset < the sweep's ``pretrain`` fields < seed and method."""
+    """The pretraining spec of a cell: preset < the sweep's ``pretrain`` fields < seed and method; ``auto``
+    precision resolved on this machine, as the run stores it (so a finished run matches and is skipped)."""
+    from fbconstrain.device import resolve_device, resolve_precision
     from fbconstrain.fb.spec import resolve_spec
 
-    return resolve_spec(str(cell.domain), preset=spec.preset,
-                        overrides={**spec.pretrain, "seed": cell.seed, "method": cell.method})
+    run = resolve_spec(str(cell.domain), preset=spec.preset,
+                       overrides={**spec.pretrain, "seed": cell.seed, "method": cell.method})
+    return run.model_copy(update={"precision": resolve_precision(run.precision, resolve_device(run.device))})
 
 
 def _same_run(entry: Entry, record: dict[str, Any], dataset: str) -> bool:
