@@ -135,7 +135,7 @@ def main() -> None:
     for preset in [p.strip() for p in args.presets.split(",") if p.strip()]:
         spec = resolve_spec(args.domain, preset=preset, overrides={"device": args.device})
         arch = spec.arch(obs_dim, act_dim)
-        variants = [("fbc fp32", {})]
+        variants = [("fbc fp32", {"precision": "fp32"})]  # explicit: the cpu preset asks for ``auto``
         if args.bf16:
             variants.append(("fbc bf16", {"precision": "bf16"}))
         if args.tf32:

@@ -132,7 +132,8 @@ def latent_policy(model, z_projected, device=None) -> Policy:
     """π_z(s) of an FB model as a numpy batch policy (one forward pass per control step, no grad).
 
     FB models run :func:`fbconstrain.fb.fused_actor.fused_actor` (the actor's own ATen ops without module
-    dispatch: bit-identical, about half the per-step overhead); anything else runs ``model.policy``.
+    dispatch, bit-identical; one host copy of the actions per step, which the CPU physics needs); anything
+    else runs ``model.policy``.
     """
     import torch
 

@@ -46,6 +46,7 @@ from typing import Any, Iterator
 
 import torch
 
+from fbconstrain.device import resolve_precision
 from fbconstrain.fb import losses as L
 from fbconstrain.fb.conditioning import conditioning_for
 from fbconstrain.fb.networks import FBModel
@@ -147,7 +148,7 @@ class FBAgent:
             raise ValueError(f"spec method {spec.method!r} does not match the model's ({self.model.method!r})")
         self.conditioning = conditioning_for(spec.method, self.model.d, self._k, spec.gamma, self.device)
         self.metric_names: tuple[str, ...] = METRIC_NAMES + self.conditioning.metric_names
-        self._autocast = spec.precision == "bf16"
+        self._autocast = resolve_precision(spec.precision, self.device) == "bf16"  # ``auto`` as train() stores it
         self._loss_fn = self._losses
         if spec.compile:
             self._loss_fn = torch.compile(self._losses, dynamic=False)

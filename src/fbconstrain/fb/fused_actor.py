@@ -1,11 +1,12 @@
-"""The actor's forward pass for rollouts, without ``nn.Module`` dispatch (docs/design.md B2, "rollout actor").
+"""The actor's forward pass for rollouts, without ``nn.Module`` dispatch (docs/design.md B2).
 
-At rollout batch sizes (1–16 environments) the actor's cost is per-op overhead, not FLOPs. :func:`fused_actor`
-runs the same ATen kernels as :meth:`fbconstrain.fb.networks.Actor.forward`, in the same order, on detached
-views of the same weights — ``addmm(b, x, Wᵀ)`` is what ``F.linear`` dispatches to for a 2-D input — so its
-actions are bit-identical (tests/test_fused_actor.py) at about half the per-step time of the frozen TorchScript
-trace it replaced (benchmarks/inference_speed.py). The views share storage with the parameters, so in-place
-weight updates are seen; build a new one after moving the model to another device.
+:func:`fused_actor` runs the same ATen kernels as :meth:`fbconstrain.fb.networks.Actor.forward`, in the same
+order, on detached views of the same weights — ``addmm(b, x, Wᵀ)`` is what ``F.linear`` dispatches to for a
+2-D input — so its actions are bit-identical (tests/test_fast_rollouts.py). It replaced a frozen TorchScript
+trace as the simpler path (no tracing, freezing or weight-version cache; any device) at the same speed: at
+batch 1 the pass is bound by reading the weights, not by dispatch (benchmarks/inference_speed.py: 122 against
+118 µs alone at cpu size; docs/results.md "Inference speed"). The views share storage with the parameters,
+so in-place weight updates are seen; build a new one after moving the model to another device.
 """
 
 from __future__ import annotations
