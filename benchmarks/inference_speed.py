@@ -58,6 +58,8 @@ from fbconstrain.cli.app import main
 sys.argv = ["fbc"] + sys.argv[1:]
 main()
 """
+# bare_in_process's loop as a script of its own: timed as a whole process, imports included (importing this
+# module instead would add torch's import to the floor).
 BARE = """
 import sys, time, numpy as np
 t0 = time.perf_counter()
@@ -72,7 +74,7 @@ for _ in range(int(sys.argv[1])):
 """
 
 
-def _env(threads: int) -> dict:
+def _env() -> dict:
     env = dict(os.environ, FBC_NO_PROGRESS="1", PYTHONPATH=str(ROOT / "src"))
     env.pop("FBC_HOME", None)
     return env
@@ -279,7 +281,7 @@ def main() -> None:
             pretrain(reg, "walker", resolve_spec("walker", preset="paper",
                                                  overrides={"steps": 1, "device": "cpu", "sample_rows": 2000}))
             registries["paper"] = paper_reg
-        env = _env(args.threads)
+        env = _env()
         whole_commands(registries, env, args.rounds)
         torch.set_num_threads(1)  # as the rollouts run (evaluate.one_torch_thread)
         per_step(registries)

@@ -12,7 +12,8 @@ ratio ours / baseline per preset. Keep runs short: the machines are shared.
 It also counts the floating-point operations of one update of each implementation (PyTorch's
 ``FlopCounterMode``: every matmul, forward and backward), prints the GFLOP/s each one sustains and the
 GFLOP/s of a plain ``batch × width × width`` fp32 matmul (width: the F heads' first layer, 1024 at
-paper size) timed in the same run: the ratio an
+paper size) timed in every round right after the updates, and the fp32 update's share of it round by round
+(flagged below 70 %): the ratio an
 implementation can reach is bounded by (baseline FLOPs / its FLOPs) × (matmul peak / baseline GFLOP/s).
 ``--profile`` adds the share of each update's time spent in matmul kernels (``torch.profiler``): with the
 same kernels at the same speed, no implementation of the same FLOPs can beat the baseline by more than
