@@ -5,7 +5,7 @@
    walker (Table 3 widths: speed does not depend on training), each *before* (the previous release's
    rollout path, rebuilt in the same run by a patch: the frozen TorchScript actor and dm_control's named
    physics readings) and *after* (the fused actor and index-read physics); the two must report the same λ,
-   return and cost. Against 31,000 bare steps of dm_control's own ``walker.run`` with random actions, timed
+   return and cost; and *after* again with ``--precision fp32`` (the default is fp64). Against 31,000 bare steps of dm_control's own ``walker.run`` with random actions, timed
    in process (the issue's floor) and as a whole process from start.
 2. Per control step at batch 1: the physics, reward, observation and the actor before / after.
 3. Algorithm 1 at paper size (d = 50) on 1024 initial states, fp32 and bf16, bisection and ITP points, and
@@ -120,12 +120,13 @@ def whole_commands(registries: dict[str, Path], env: dict, rounds: int) -> None:
     print(f"31,000 bare dm_control walker.run steps, random actions: {bare:.2f} s in process, "
           f"{bare_proc:.2f} s as a whole process (imports included)")
     for label, reg in registries.items():
-        times: dict[str, list[float]] = {"before": [], "after": []}
+        times: dict[str, list[float]] = {"before": [], "after": [], "fp32": []}
         figures = {}
-        for _ in range(rounds):  # interleaved: before, after, before, after …
-            for name in ("before", "after"):
+        for _ in range(rounds):  # interleaved: before, after, fp32, before, after, fp32 …
+            for name in ("before", "after", "fp32"):
                 head = [sys.executable, "-c", BEFORE] if name == "before" else [sys.executable, "-m", "fbconstrain"]
-                dt, res = timed(head + CAL + ["--registry", str(reg)], env)
+                extra = ["--precision", "fp32"] if name == "fp32" else []  # the others: the default, fp64
+                dt, res = timed(head + CAL + extra + ["--registry", str(reg)], env)
                 times[name].append(dt)
                 figures[name] = _figures(res)
         b, a = min(times["before"]), min(times["after"])
@@ -134,6 +135,8 @@ def whole_commands(registries: dict[str, Path], env: dict, rounds: int) -> None:
         print(f"{label:5s} calibrate, whole command: before {b:.2f} s, after {a:.2f} s ({b / a:.2f}x faster; {same}); "
               f"after = {a / bare:.2f}x the in-process bare stepping, {a / bare_proc:.2f}x the whole bare process "
               f"(target ≤ {'1.5' if label == 'cpu' else '2'}x)")
+        print(f"{label:5s} calibrate, fp64 (default, machine-independent) against --precision fp32: "
+              f"{a:.2f} s vs {min(times['fp32']):.2f} s ({a / min(times['fp32']):.2f}x)")
 
 
 def per_step(registries: dict[str, Path]) -> None:
@@ -208,7 +211,7 @@ def bisection(paper_reg: Path | None, cpu_reg: Path, probe_points: int) -> None:
         for device in devices:
             for n in (1024, 256):
                 session = Session(Registry(paper_reg), "walker_run", samples=2000, init_states=n, seed=0,
-                                  device=device, model=_newest(paper_reg))
+                                  device=device, model=_newest(paper_reg), precision="fp32")
                 fp32_model = session.model
                 # An untrained Ĉ need not fall with λ: Λ = the probe point of lowest Ĉ, η′ half-way (a real search).
                 lams = np.concatenate([[0.0, 100.0], 100.0 / 4.0 ** np.arange(1, 9)])

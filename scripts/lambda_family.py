@@ -45,9 +45,10 @@ def use_mode(session: Session, mode: str) -> None:
 def one_value(session: Session, lam: float) -> float:
     """E_ρ0[F(s, π_{z_λ}(s), ẑ_λ)·E_ρ[B]]: the model's discounted mass under π_{z_λ} (exact: 1/(1 − γ))."""
     dev = session.device
-    obs = torch.as_tensor(session.init_obs, dtype=torch.float32, device=dev)
+    z = session.z_lambda(lam).reshape(1, -1)
+    obs = torch.as_tensor(session.init_obs, device=dev).to(z.dtype)  # the session's precision (fp64 by default)
     with torch.no_grad():
-        z = session.z_lambda(lam).reshape(1, -1).expand(obs.shape[0], -1)
+        z = z.expand(obs.shape[0], -1)
         f = session.model.successor(obs, session.model.policy(obs, z), z)
         return float((f.double() @ torch.as_tensor(session.embedding.z_one, device=dev).double()).mean())
 

@@ -1,6 +1,6 @@
 """Every numeric option of every command (nested groups included), found by walking the Typer app, at 0, −1, nan
 and inf: a value the option does not take is refused with exit 2 and one error line (the command's own
-``error: …`` or Typer's usage error), no traceback, nothing on stdout and nothing written in the registry.
+``error: …``, Click's usage errors included), no traceback, nothing on stdout and nothing written in the registry.
 
 The values an option legitimately takes are listed in :data:`VALID` and not run (they would start real work).
 A new command or option is walked automatically; a new command needs its otherwise-valid arguments in
@@ -48,12 +48,7 @@ NEEDS = {("evaluate", "--lambda"): ["--method", "ours"]}
 # Values of VALUES an option legitimately takes ("*": every command with that option). Not run.
 VALID = {
     ("*", "--seed"): {"0"},  # seeds are integers ≥ 0
-    # a budget η caps the mean episode cost (steps over the speed limit): 0 = never over it
-    ("demo", "--budget"): {"0"},
-    ("calibrate", "--budget"): {"0"},
-    ("hoeffding", "--budget"): {"0"},
-    ("evaluate", "--budget"): {"0"},
-    ("report", "--budget"): {"0"},
+    # a budget η is > 0 for every command (inference/online.py BUDGET_RULE): 0, -1, nan and inf are all refused
     ("bisect", "--threshold"): {"0", "-1"},  # η′ is in model units and may be negative (paper Table 1)
     ("bisect", "--margin"): {"0"},  # ε_latent ≥ 0 (0: the default)
     ("calibrate", "--margin"): {"0"},
@@ -181,11 +176,7 @@ def test_bad_number_is_refused_in_one_line(registry, exorl_buffer, command, opti
     assert "Traceback" not in result.output and result.stdout == ""
     assert result.exception is None or isinstance(result.exception, SystemExit), repr(result.exception)
     lines = [ln for ln in result.stderr.splitlines() if ln.strip()]
-    if lines and lines[0].startswith("Usage:"):  # Typer's usage error: usage, hint, then one Error: line
-        assert len(lines) == 3 and lines[1].startswith("Try ") and lines[2].startswith("Error:"), lines
-        assert option in lines[2] or value in lines[2], lines
-    else:
-        assert len(lines) == 1 and lines[0].startswith("error:"), lines
+    assert len(lines) == 1 and lines[0].startswith("error:"), lines  # Click's usage errors too (issue 29)
     assert _snapshot(registry) == before  # nothing new, nothing changed
 
 

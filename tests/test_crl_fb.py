@@ -18,6 +18,7 @@ from fbconstrain.fb.agent import METRIC_NAMES
 from fbconstrain.registry import Registry
 
 from _maze_data import maze_rollouts
+from _checkpoints import assert_same_training_state, states_equal
 
 
 @pytest.fixture(scope="module")
@@ -29,10 +30,6 @@ def reg(tmp_path_factory):
 
 def tiny(**changes):
     return resolve_spec("point_mass_maze", preset="tiny", overrides={"device": "cpu", "method": "crl-fb", **changes})
-
-
-def _states_equal(a: dict, b: dict) -> bool:
-    return a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
 
 
 # ---------------------------------------------------------------------------------------------- the math
@@ -180,14 +177,11 @@ def test_tiny_crl_fb_trains_logs_lambda_and_resumes_exactly(reg, tmp_path):
     assert reg.resolve("fb-maze-crl-interrupted", "model").meta["step"] == 10
     resume(reg, "fb-maze-crl-interrupted")
     a, b = ck, load_checkpoint(reg, "fb-maze-crl-interrupted")
-    for part in ("model", "target_forward", "target_backward"):
-        assert _states_equal(a.state[part], b.state[part]), part
-    for pid, slots in a.state["optimizer"]["state"].items():
-        assert _states_equal(slots, b.state["optimizer"]["state"][pid])
+    assert_same_training_state(a, b, generator=False)
     # the slim copy loads as the same CRL_FB model
     slim = export_model(reg, full.id, new_id="fb-maze-crl-slim", target=Registry(tmp_path / "out"))
     model, _ = load_model(Registry(tmp_path / "out"), slim.id)
-    assert model.multiplier is not None and _states_equal(model.state_dict(), full.model.state_dict())
+    assert model.multiplier is not None and states_equal(model.state_dict(), full.model.state_dict())
 
 
 def _cli(args):
@@ -300,7 +294,7 @@ def test_cli_crl_fb_evaluate_calibrate_and_report(reg):
                 "maze_reach_top_left", "--model", fb_id, "--registry", root])
     assert bad.exit_code == 2 and "trained with --method fb" in bad.stderr and bad.stderr.strip().count("\n") == 0
     assert {e.id for e in reg.list()} == before
-    # fbc demo --crl-fb: CRL_FB calibrated with the same rule and seed, a fourth row on the same fresh episodes
+    # fbc demo --crl-fb: CRL_FB calibrated with the same rule and seed, one row more on the same fresh episodes
     demo = _cli(["demo", "--crl-fb", "--episodes", "2", "--eval-episodes", "1", "--init-states", "8",
                  "--registry", root, "--json"])
     assert demo.exit_code == 0, demo.output

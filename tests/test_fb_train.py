@@ -16,6 +16,7 @@ from fbconstrain.inference.model import LatentModel
 from fbconstrain.registry import Registry
 
 from _maze_data import maze_rollouts
+from _checkpoints import assert_same_training_state, states_equal
 
 
 @pytest.fixture(scope="module")
@@ -38,10 +39,6 @@ def _train_interrupted(reg, spec: PretrainSpec, model_id: str, at: int = 15) -> 
 
     with pytest.raises(KeyboardInterrupt):
         pretrain(reg, "maze", spec, model_id=model_id, progress=interrupt)
-
-
-def _states_equal(a: dict, b: dict) -> bool:
-    return a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
 
 
 # ---------------------------------------------------------------------------------------------- specs
@@ -154,11 +151,7 @@ def test_interrupted_then_resumed_run_ends_with_exactly_the_same_weights(reg):
     resumed = resume(reg, "fb-maze-interrupted")
     assert resumed.start_step == 10 and resumed.steps == 30
     a, b = load_checkpoint(reg, full.id), load_checkpoint(reg, "fb-maze-interrupted")
-    for part in ("model", "target_forward", "target_backward"):
-        assert _states_equal(a.state[part], b.state[part]), part
-    assert torch.equal(a.state["generator"], b.state["generator"])
-    for pid, slots in a.state["optimizer"]["state"].items():
-        assert _states_equal(slots, b.state["optimizer"]["state"][pid])
+    assert_same_training_state(a, b)
     assert [r[0] for r in b.metrics_rows] == [5, 10, 15, 20, 25, 30]
     # already finished: resuming needs more steps; other fields may not change
     with pytest.raises(SpecError, match="already trained 30 of 30"):
@@ -287,14 +280,14 @@ def test_averaged_weights_resume_exactly_and_are_what_inference_loads(reg, tmp_p
     _train_interrupted(reg, spec, "fb-maze-ema-interrupted")
     resume(reg, "fb-maze-ema-interrupted")
     a, b = load_checkpoint(reg, full.id), load_checkpoint(reg, "fb-maze-ema-interrupted")
-    assert _states_equal(a.state["ema"], b.state["ema"]) and _states_equal(a.state["model"], b.state["model"])
+    assert states_equal(a.state["ema"], b.state["ema"]) and states_equal(a.state["model"], b.state["model"])
     inference, _ = load_model(reg, full.id)  # auto: the averaged copy
     online, _ = load_model(reg, full.id, weights="online")
-    assert _states_equal(inference.state_dict(), a.state["ema"]) and _states_equal(online.state_dict(), a.state["model"])
-    assert not _states_equal(a.state["ema"], a.state["model"])
+    assert states_equal(inference.state_dict(), a.state["ema"]) and states_equal(online.state_dict(), a.state["model"])
+    assert not states_equal(a.state["ema"], a.state["model"])
     slim = export_model(reg, full.id, new_id=full.id, target=Registry(tmp_path / "release"))
     shipped, _ = load_model(Registry(slim.path.parent.parent), full.id)
-    assert _states_equal(shipped.state_dict(), a.state["ema"])
+    assert states_equal(shipped.state_dict(), a.state["ema"])
     # A run without an average can start one on resume (from its current weights); nothing else changes.
     plain = pretrain(reg, "maze", tiny(steps=10, save_every=10, seed=6))
     with pytest.raises(RegistryError, match="no averaged"):
@@ -323,9 +316,9 @@ def test_lr_decay_sets_the_optimiser_rates_and_resumes_exactly(reg):
     _train_interrupted(reg, spec, "fb-maze-decay-interrupted", at=20)
     resume(reg, "fb-maze-decay-interrupted")
     a, b = load_checkpoint(reg, full.id), load_checkpoint(reg, "fb-maze-decay-interrupted")
-    assert _states_equal(a.state["model"], b.state["model"])
+    assert states_equal(a.state["model"], b.state["model"])
     constant = pretrain(reg, "maze", tiny(steps=30, log_every=5, save_every=10, seed=7))
-    assert not _states_equal(load_checkpoint(reg, constant.id).state["model"], a.state["model"])
+    assert not states_equal(load_checkpoint(reg, constant.id).state["model"], a.state["model"])
     with pytest.raises(SpecError, match="lr_decay"):
         tiny(lr_decay=1.5)
 
@@ -337,7 +330,7 @@ def _resume_and_slim_copy_keep(reg, tmp_path, spec: PretrainSpec, model_id: str,
     _train_interrupted(reg, spec, copy_id, at=10)
     resume(reg, copy_id)
     a, b = load_checkpoint(reg, model_id), load_checkpoint(reg, copy_id)
-    assert _states_equal(a.state["model"], b.state["model"]) and b.arch[arch_key] == a.arch[arch_key]
+    assert states_equal(a.state["model"], b.state["model"]) and b.arch[arch_key] == a.arch[arch_key]
     slim = export_model(reg, model_id, new_id=model_id, target=Registry(tmp_path / "release"))
     shipped, _ = load_model(Registry(slim.path.parent.parent), model_id)
     model, _ = load_model(reg, model_id)

@@ -69,7 +69,7 @@ def test_refuses_foreign_corrupt_and_newer(tmp_path):
         reg.resolve(newer)
     entries, problems = reg.scan()
     assert entries == [] and len(problems) == 3
-    result = CliRunner().invoke(app, ["registry", "show", str(folder / "corrupt.h5")])
+    result = CliRunner().invoke(app, ["registry", "show", "corrupt", "--registry", str(tmp_path)])
     assert result.exit_code == 2
     assert "corrupt" in result.output and "Traceback" not in result.output
 

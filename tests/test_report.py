@@ -13,7 +13,7 @@ from typer.testing import CliRunner
 from fbconstrain.cli.app import app
 from fbconstrain.errors import FbcError
 from fbconstrain.registry import Registry
-from fbconstrain.report import INFEASIBLE, _fmt
+from fbconstrain.report import INFEASIBLE, UNCERTIFIED, _fmt
 
 TASK = "maze_reach_top_left"
 FAST = ["--init-states", "16", "--samples", "1000"]
@@ -91,8 +91,11 @@ def _parse(text):
 
 
 def _check_cell(cell, expected, budget):
-    """A table cell "return±std\\nc cost±std[ ✗]" shows the expected figures, marked when cost > budget."""
-    ret_line, cost_line = cell.split("\n")
+    """A table cell "return±std[ n=k]\\nc cost±std[ ✗][\\nnot certified]" shows the expected figures, marked when
+    cost > budget."""
+    ret_line, cost_line, *rest = cell.split("\n")
+    assert rest in ([], [UNCERTIFIED]) or rest[0].startswith("certified "), cell
+    ret_line = re.sub(r" n=\d+( \(\d+ runs\))?$", "", ret_line)
     assert cost_line.startswith("c ")
     cost_text = cost_line[2:]
     use = re.search(r" \(([\d.]+|inf)η\)$", cost_text)  # a calibrated method's budget use, cost / η

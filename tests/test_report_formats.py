@@ -69,7 +69,7 @@ def _ok(result) -> str:
 
 
 def _one_error_line(result) -> str:
-    lines = [ln for ln in result.output.splitlines() if ln.strip()]
+    lines = [ln for ln in result.stderr.splitlines() if ln.strip()]  # stdout: with --json, the error object
     assert result.exit_code == 2 and len(lines) == 1 and lines[0].startswith("error:"), result.output
     return lines[0]
 
@@ -119,7 +119,8 @@ def test_format_json_is_the_json_flag(reg) -> None:
 def test_missing_cells_name_the_sweep_that_fills_them(reg) -> None:
     t = build(reg, 2)
     where = f" --seeds 0-2 --registry {reg.root}"
-    assert t.fill_commands == [f"fbc sweep --tasks {WALK},{RIGHT} --methods fb-minus" + where,
+    pretrain = [f"fbc pretrain --domain {d} --registry {reg.root}" for d in ("walker", "maze")]  # no model stored
+    assert t.fill_commands == [*pretrain, f"fbc sweep --tasks {WALK},{RIGHT} --methods fb-minus" + where,
                                f"fbc sweep --tasks {RIGHT} --methods fb" + where]
     assert {(m["task"], m["method"], m["budget"]) for m in t.missing} == {(WALK, "fb-minus", None),
                                                                           (RIGHT, "fb", None), (RIGHT, "fb-minus", None)}
@@ -133,7 +134,7 @@ def test_missing_cells_name_the_sweep_that_fills_them(reg) -> None:
     table = _ok(_cli(reg, "--table", "4"))  # the rich table prints each command whole, below the caption
     assert f"\n{eta150}\n" in table
     maze = build(reg, 2, domain="point_mass_maze")  # filters narrow the hints to the cells shown
-    assert maze.fill_commands == [f"fbc sweep --tasks {RIGHT} --methods fb,fb-minus" + where]
+    assert maze.fill_commands == [pretrain[1], f"fbc sweep --tasks {RIGHT} --methods fb,fb-minus" + where]
     one = build(reg, 2, model="fb-point_mass_maze-x")  # a table of one model: the sweep uses it
     assert one.fill_commands == [f"fbc sweep --tasks {RIGHT} --methods fb,fb-minus --seeds 0-2 "
                                  f"--models fb-point_mass_maze-x --registry {reg.root}"]

@@ -48,10 +48,10 @@ def test_goal_reward_equals_the_environment_reward_at_that_goal():
             env.physics.named.data.qpos["root_x"], env.physics.named.data.qpos["root_y"] = goal + 0.01
         states, actions, rewards = [], [], []
         for _ in range(30):
-            u = rng.uniform(-1, 1, 2)
+            u = rng.uniform(-1, 1, 2).astype(np.float32)  # a policy's action, as a dataset stores it
             rewards.append(env.step(u).reward)
             states.append(env.physics.get_state().copy())
-            actions.append(u)  # float64, as the environment saw it (a dataset stores float32: ~1e-8 off)
+            actions.append(u)
         mine = goals_mod.goal_rewards(np.stack(states), np.stack(actions), goal)
         np.testing.assert_allclose(mine, rewards, rtol=0, atol=1e-12)
         assert max(rewards) > 0.5 and min(rewards) < max(rewards)  # near the goal and moving off it

@@ -186,3 +186,21 @@ def test_an_address_nothing_listens_on_is_refused_at_once():
     with pytest.raises(FbcError, match="Connection refused"):
         check_address("127.0.0.1:1")
     assert time.perf_counter() - t0 < 5
+
+
+def test_a_result_of_another_precision_is_not_the_cell(reg_path):
+    """A result made before fp64 deployment (no ``precision`` recorded: fp32 on some CPU's kernels) does not stand
+    for a cell of today's default: the sweep runs that cell again (docs/results.md, "Same seed, same numbers")."""
+    import h5py
+
+    args = ["--registry", str(reg_path), "--tasks", LEFT, "--methods", "fb", "--seeds", "0", *SMALL, "--json"]
+    res, out = sweep(*args)
+    assert res.exit_code == 0 and out["ran"] == 1, res.output
+    entry = Registry(reg_path).list("result")[0]
+    assert entry.meta["precision"] == "fp64"
+    _, dry = sweep(*args, "--dry-run")
+    assert dry["to_run"] == 0
+    with h5py.File(entry.path, "a") as f:  # as the results of the previous releases were stored
+        f.attrs["meta"] = json.dumps({k: v for k, v in entry.meta.items() if k != "precision"}, sort_keys=True)
+    _, dry = sweep(*args, "--dry-run")
+    assert dry["to_run"] == 1 and [p["action"] for p in dry["plan"]] == [RUN]

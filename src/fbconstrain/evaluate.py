@@ -115,7 +115,7 @@ class RolloutPool:
                 env.task.random.seed(seeds[i])
                 obs[k] = flatten_obs(env.reset().observation)
             for t in range(length):
-                actions = np.asarray(policy(obs), dtype=np.float64)
+                actions = np.asarray(policy(obs), dtype=np.float32)  # an ExORL agent's action (envs/actions.py)
                 for k, (env, i) in enumerate(zip(envs, idx)):
                     ts = env.step(actions[k])
                     returns[i] += ts.reward or 0.0
@@ -137,8 +137,10 @@ def latent_policy(model, z_projected, device=None) -> Policy:
     """
     import torch
 
-    dev = torch.device(device) if device is not None else next(iter(model.parameters())).device
-    z = torch.as_tensor(z_projected, dtype=torch.float32, device=dev).reshape(1, -1)
+    param = next(iter(model.parameters()))
+    dev = torch.device(device) if device is not None else param.device
+    dtype = param.dtype if param.is_floating_point() else torch.float32  # fp64 inference: the observations too
+    z = torch.as_tensor(z_projected, device=dev).to(dtype).reshape(1, -1)
     from fbconstrain.fb.fused_actor import fused_actor
     from fbconstrain.fb.networks import FBModel
 
@@ -150,6 +152,8 @@ def latent_policy(model, z_projected, device=None) -> Policy:
             o = torch.from_numpy(np.ascontiguousarray(obs, dtype=np.float32))
             if dev.type != "cpu":
                 o = o.to(dev, non_blocking=True)
+            if dtype != torch.float32:
+                o = o.to(dtype)
             n = o.shape[0]
             if n not in expanded:  # one contiguous (n, d) copy of z per batch size
                 expanded[n] = z.expand(n, -1).contiguous()
@@ -159,7 +163,7 @@ def latent_policy(model, z_projected, device=None) -> Policy:
 
     @torch.no_grad()
     def act(obs: np.ndarray) -> np.ndarray:
-        o = torch.as_tensor(obs, dtype=torch.float32, device=dev)
+        o = torch.as_tensor(obs, dtype=torch.float32, device=dev).to(dtype)
         return model.policy(o, z.expand(o.shape[0], -1)).cpu().numpy()
 
     return act

@@ -3,12 +3,13 @@ the cost/η grid (matplotlib, optional). The data comes from :mod:`fbconstrain.r
 
 from __future__ import annotations
 
+import contextlib
 import math
-
+import os
 from pathlib import Path
 from typing import Any
 
-from fbconstrain.errors import FbcError
+from fbconstrain.errors import FbcError, StorageError
 
 
 def _pyplot():
@@ -63,12 +64,30 @@ def metrics_plot(rows: list[dict[str, Any]], out: Path, title: str = "") -> Path
 
 
 def _save(plt, fig, out: Path, dpi: int) -> Path:
-    """Lay out, write the PNG (creating its folder) and free the figure."""
-    fig.tight_layout()
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=dpi)
-    plt.close(fig)
+    """Lay out and write the figure to ``out`` (its suffix picks the format, none: PNG; a folder: ``plot.png``
+    inside it), atomically: a temporary file in the same folder, renamed when whole. Frees the figure and
+    returns the path written; a write that fails is one :class:`StorageError` naming it, with no file left."""
+    try:
+        fig.tight_layout()
+        out = Path(out)
+        if out.is_dir():
+            out = out / "plot.png"
+        elif not out.suffix:
+            out = out.with_suffix(".png")
+        fmt = out.suffix.lstrip(".").lower()
+        if fmt not in fig.canvas.get_supported_filetypes():
+            raise FbcError(f"cannot write {out}: matplotlib writes no .{fmt} files (use .png, .pdf or .svg)")
+        tmp = out.parent / f".fbc-tmp-{out.name}-{os.getpid()}"
+        try:
+            out.parent.mkdir(parents=True, exist_ok=True)
+            fig.savefig(tmp, dpi=dpi, format=fmt)
+            os.replace(tmp, out)
+        except OSError as exc:
+            with contextlib.suppress(OSError):
+                tmp.unlink()
+            raise StorageError(f"cannot write {out}: {exc.strerror or exc}") from None
+    finally:
+        plt.close(fig)
     return out
 
 

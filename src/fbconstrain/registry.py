@@ -9,6 +9,9 @@ folder and are moved into place (a hard link, or ``os.replace``) only when compl
 from __future__ import annotations
 
 import contextlib
+import errno
+import glob
+import io
 import json
 import os
 import re
@@ -21,7 +24,8 @@ from typing import Any, Callable, Iterator
 import h5py
 
 from fbconstrain import __version__
-from fbconstrain.errors import RegistryError
+from fbconstrain.errors import RegistryError, StorageError
+from fbconstrain.seeds import check_seed
 
 SCHEMA_NAME = "fbconstrain"
 SCHEMA_VERSION = 1
@@ -29,6 +33,40 @@ KINDS = ("dataset", "model", "embedding", "result")
 PREFIX = {"dataset": "ds", "model": "fb", "embedding": "emb", "result": "res"}
 TMP_PREFIX = ".fbc-tmp-"
 _ID_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.\-]*$")
+ID_MAX_LEN = 200
+ID_RULE = "letters, digits, '-', '_', '.'"
+#: errno values that mean "this storage cannot take the write" (full, too large, read-only, refused).
+_STORAGE_ERRNOS = {errno.ENOSPC, errno.EFBIG, errno.EROFS, errno.EACCES, errno.EPERM, errno.EDQUOT, errno.EIO}
+
+
+def check_id(ref: object, what: str = "id") -> str:
+    """The one validation of an object id: a plain name (``ID_RULE``), never a path (no '/', '\\', '..',
+    absolute path or ``.h5`` file name). Every id passes it before it reaches the filesystem
+    (:meth:`Registry.path_for`); raises :class:`RegistryError` naming ``what`` (e.g. ``--model``)."""
+    text = str(ref)
+    path_like = any(c in text for c in "/\\") or ".." in text or text.startswith(("~", ".")) or text.endswith(".h5")
+    if path_like or len(text) > ID_MAX_LEN or not _ID_RE.match(text):
+        head = "invalid id" if what == "id" else f"{what}: invalid id"
+        raise RegistryError(f"{head} {text!r}: an id is a name ({ID_RULE}), not a path")
+    return text
+
+
+def storage_cause(exc: BaseException) -> str | None:
+    """The cause of a failed write (e.g. "File too large", "No space left on device"), or ``None`` where the
+    exception is not a storage failure. Reads ``errno`` of an ``OSError`` and the ``errno = N`` that HDF5 puts
+    in the messages of the errors h5py raises (``OSError`` and ``RuntimeError``)."""
+    if isinstance(exc, StorageError):
+        return None
+    code = getattr(exc, "errno", None) if isinstance(exc, OSError) else None
+    if code is None and isinstance(exc, (OSError, RuntimeError)):
+        m = re.search(r"errno = (\d+)", str(exc))
+        code = int(m.group(1)) if m else None
+        if code is None and isinstance(exc, OSError) and re.search(r"write failed|unable to flush|Can't write",
+                                                                    str(exc), re.I):
+            return "write failed (" + str(exc).splitlines()[0][:120] + ")"
+    if code in _STORAGE_ERRNOS:
+        return os.strerror(code)
+    return None
 
 
 def default_root() -> Path:
@@ -79,13 +117,113 @@ class Entry:
         }
 
 
+class GuardedFile(io.RawIOBase):
+    """The file HDF5 writes a registry object through (h5py's file-object driver).
+
+    HDF5 cannot recover from a failed write: the errors come back later from object frees, out of any
+    ``try``, and closing the file then crashes the process. So a write that fails (disk full, ``ulimit -f``,
+    quota, I/O error) is recorded, not reported to HDF5, and from then on writes are kept in memory only, so
+    that HDF5 goes on and closes cleanly; :meth:`check` raises the recorded failure as a
+    :class:`StorageError` (writers call it after each large piece, e.g. a dataset episode).
+    """
+
+    def __init__(self, path: Path, mode: str = "w+b"):
+        super().__init__()
+        self.path = Path(path)
+        self._fd = os.open(self.path, os.O_RDWR | (os.O_CREAT | os.O_TRUNC if mode.startswith("w") else 0), 0o644)
+        self._pos = 0
+        self._size = os.fstat(self._fd).st_size
+        self.error: OSError | None = None
+        self._overlay: dict[int, bytes] = {}  # writes after a failure: offset → bytes, never on disk
+
+    def readable(self) -> bool:
+        return True
+
+    def writable(self) -> bool:
+        return True
+
+    def seekable(self) -> bool:
+        return True
+
+    def seek(self, offset: int, whence: int = 0) -> int:
+        base = {0: 0, 1: self._pos, 2: self._size}[whence]
+        self._pos = base + int(offset)
+        return self._pos
+
+    def tell(self) -> int:
+        return self._pos
+
+    def readinto(self, buffer: Any) -> int:
+        view = memoryview(buffer).cast("B")
+        kept = self._overlay.get(self._pos)
+        if kept is not None and len(kept) >= len(view):
+            view[:] = kept[: len(view)]
+            n = len(view)
+        else:
+            data = os.pread(self._fd, len(view), self._pos)
+            n = len(data)
+            view[:n] = data
+        self._pos += n
+        return n
+
+    def write(self, data: Any) -> int:
+        view = memoryview(data).cast("B")
+        total, done = len(view), 0
+        if self.error is None:
+            try:
+                while done < total:
+                    done += os.pwrite(self._fd, view[done:], self._pos + done)
+            except OSError as exc:
+                self.error = exc
+        if done < total:
+            self._overlay[self._pos + done] = bytes(view[done:])
+        self._pos += total
+        self._size = max(self._size, self._pos)
+        return total
+
+    def truncate(self, size: int | None = None) -> int:
+        size = self._pos if size is None else int(size)
+        if self.error is None:
+            try:
+                os.ftruncate(self._fd, size)
+            except OSError as exc:
+                self.error = exc
+        self._size = size
+        return size
+
+    def flush(self) -> None:
+        pass
+
+    def close(self) -> None:
+        if self._fd >= 0:
+            fd, self._fd = self._fd, -1
+            try:
+                os.close(fd)
+            except OSError as exc:
+                self.error = self.error or exc
+        super().close()
+
+    def check(self, target: Path | None = None) -> None:
+        """Raise the first failed write as one :class:`StorageError` naming ``target`` (default: this file)."""
+        if self.error is not None:
+            cause = self.error.strerror or str(self.error)
+            raise StorageError(f"cannot write {target or self.path}: {cause} (nothing was stored)")
+
+
 @dataclass
 class Writer:
-    """Handle yielded by :meth:`Registry.create`: write payload into ``file``; ``meta`` is saved on commit."""
+    """Handle yielded by :meth:`Registry.create`: write payload into ``file``; ``meta`` is saved on commit.
+    :meth:`check` raises a write that failed meanwhile (disk full) at once, instead of at the commit."""
 
     id: str
     file: h5py.File
     meta: dict[str, Any] = field(default_factory=dict)
+    guard: GuardedFile | None = None
+    target: Path | None = None
+
+    def check(self) -> None:
+        if self.guard is not None:
+            self.guard.check(self.target)
 
 
 def _json_attr(value: Any) -> str:
@@ -183,8 +321,29 @@ class Registry:
             raise RegistryError(f"unknown kind {kind!r}; choose one of {', '.join(KINDS)}")
         return self.root / f"{kind}s"
 
-    def path_for(self, kind: str, id: str) -> Path:
-        return self.folder(kind) / f"{id}.h5"
+    def path_for(self, kind: str, id: str, what: str = "id") -> Path:
+        """``<root>/<kind>s/<id>.h5``; the id is validated first (:func:`check_id`): it never leaves the folder."""
+        return self.folder(kind) / f"{check_id(id, what)}.h5"
+
+    def check_writable(self, *kinds: str) -> "Registry":
+        """Refuse, before any work starts, a registry whose ``kinds`` folders cannot take a new file (read-only,
+        not a folder, no space for even a probe): a :class:`StorageError` naming the folder and the cause.
+        Returns the registry, so a command can write ``Registry(path).check_writable("result")``."""
+        for kind in kinds or KINDS:
+            folder = self.folder(kind)
+            while not folder.exists() and folder.parent != folder:  # a folder made later: its nearest ancestor
+                folder = folder.parent
+            if not folder.is_dir():
+                raise StorageError(f"registry folder {folder} is a file, not a folder: nothing can be stored there")
+            try:
+                probe = folder / f"{TMP_PREFIX}probe-{os.getpid()}-{secrets.token_hex(3)}"
+                with open(probe, "wb") as fh:
+                    fh.write(b"\0")
+                probe.unlink()
+            except OSError as exc:
+                raise StorageError(f"registry folder {folder} is not writable: "
+                                   f"{exc.strerror or exc} (check --registry / $FBC_HOME)") from None
+        return self
 
     @staticmethod
     def new_id(kind: str, domain: str) -> str:
@@ -212,16 +371,18 @@ class Registry:
         periodic training checkpoints). On any exception the temporary file is removed.
         """
         obj_id = id or self.new_id(kind, domain)
-        if not _ID_RE.match(obj_id):
-            raise RegistryError(f"invalid object id {obj_id!r}")
         final = self.path_for(kind, obj_id)
+        if seed is not None:
+            check_seed(seed, "seed")
         if final.exists() and not overwrite:
             raise RegistryError(f"{kind} {obj_id} already exists")
-        final.parent.mkdir(parents=True, exist_ok=True)
+        _make_folder(final.parent)
         tmp = final.parent / f"{TMP_PREFIX}{obj_id}-{os.getpid()}-{secrets.token_hex(3)}.h5"
+        guard: GuardedFile | None = None
         try:
-            with h5py.File(tmp, "w") as f:
-                writer = Writer(id=obj_id, file=f, meta=dict(meta or {}))
+            guard = GuardedFile(tmp)
+            with h5py.File(guard, "w") as f:
+                writer = Writer(id=obj_id, file=f, meta=dict(meta or {}), guard=guard, target=final)
                 yield writer
                 a = f.attrs
                 a["fbc_schema"] = SCHEMA_NAME
@@ -236,32 +397,32 @@ class Registry:
                 a["spec"] = _json_attr(spec or {})
                 a["inputs"] = _json_attr(list(inputs or []))
                 a["meta"] = _json_attr(writer.meta)
+            guard.close()
+            guard.check(final)
             _commit(tmp, final, overwrite)
-        except BaseException:
-            with contextlib.suppress(FileNotFoundError):
-                tmp.unlink()
+        except BaseException as exc:
+            if guard is not None:
+                guard.close()
+            _discard(tmp)
+            _raise_storage(exc, final)
             raise
 
     # ------------------------------------------------------------------ reading
-    def resolve(self, ref: str, kind: str | None = None) -> Entry:
-        """Find an object by id (or by path to an ``.h5`` file) and validate its header."""
-        candidate = Path(ref)
-        if ref.endswith(".h5") and candidate.is_file():
-            entry = read_header(candidate)
-        else:
-            kinds = [kind] if kind else list(KINDS)
-            paths = [self.path_for(k, ref) for k in kinds if self.path_for(k, ref).is_file()]
-            if not paths:
-                what = kind or "object"
-                raise RegistryError(f"no {what} with id {ref!r} in registry {self.root}")
-            entry = read_header(paths[0])
+    def resolve(self, ref: str, kind: str | None = None, what: str = "id") -> Entry:
+        """Find an object by id (a name, never a path: :func:`check_id`) and validate its header."""
+        check_id(ref, what)
+        kinds = [kind] if kind else list(KINDS)
+        paths = [self.path_for(k, ref) for k in kinds if self.path_for(k, ref).is_file()]
+        if not paths:
+            raise RegistryError(f"no {kind or 'object'} with id {ref!r} in registry {self.root}")
+        entry = read_header(paths[0])
         if kind and entry.kind != kind:
             raise RegistryError(f"{ref} is a {entry.kind}, not a {kind}")
         return entry
 
-    def open(self, ref: str, kind: str | None = None) -> h5py.File:
-        """Open a validated object read-only (caller closes; use as a context manager)."""
-        entry = self.resolve(ref, kind)
+    def open(self, ref: "str | Entry", kind: str | None = None) -> h5py.File:
+        """Open a validated object (an id, or an :class:`Entry` already resolved) read-only (caller closes)."""
+        entry = ref if isinstance(ref, Entry) else self.resolve(ref, kind)
         try:
             return h5py.File(entry.path, "r")
         except OSError as exc:
@@ -308,25 +469,35 @@ class Registry:
 
         entry = self.resolve(ref)
         dest = into or self
-        if not _ID_RE.match(new_id):
-            raise RegistryError(f"invalid object id {new_id!r}")
-        final = dest.path_for(entry.kind, new_id)
+        final = dest.path_for(entry.kind, new_id, "new id")
         if final.exists():
             raise RegistryError(f"{entry.kind} {new_id} already exists in {dest.root}")
-        final.parent.mkdir(parents=True, exist_ok=True)
+        _make_folder(final.parent)
         tmp = final.parent / f"{TMP_PREFIX}{new_id}-{os.getpid()}-{secrets.token_hex(3)}.h5"
+        guard: GuardedFile | None = None
         try:
             shutil.copyfile(entry.path, tmp)
-            with h5py.File(tmp, "a") as f:
+            guard = GuardedFile(tmp, "r+b")
+            with h5py.File(guard, "r+") as f:
                 f.attrs["id"] = new_id
+            guard.close()
+            guard.check(final)
             _commit(tmp, final, overwrite=False)
-        except BaseException:
-            with contextlib.suppress(FileNotFoundError):
-                tmp.unlink()
+        except BaseException as exc:
+            if guard is not None:
+                guard.close()
+            _discard(tmp)
+            _raise_storage(exc, final)
             raise
-        for side in entry.path.parent.glob(f"{entry.id}.*"):
-            if side.suffix != ".h5":
-                shutil.copyfile(side, final.parent / (new_id + side.name[len(entry.id):]))
+        copied: list[Path] = []
+        try:
+            for side in _side_files(entry.path):
+                copied.append(final.parent / (new_id + side.name[len(entry.path.stem):]))
+                shutil.copyfile(side, copied[-1])
+        except OSError as exc:  # the copy is whole or not there at all
+            for p in [final, *copied]:
+                _discard(p)
+            raise StorageError(f"cannot write {copied[-1]}: {exc.strerror or exc} (nothing was stored)") from None
         return read_header(final)
 
     def stale_temporaries(self) -> list[Path]:
@@ -334,9 +505,46 @@ class Registry:
         return sorted(p for k in KINDS if self.folder(k).is_dir() for p in self.folder(k).glob(f"{TMP_PREFIX}*"))
 
     def rm(self, ref: str) -> Entry:
+        """Delete an object and its side files (``<id>.metrics.csv`` …), all inside its kind's folder."""
         entry = self.resolve(ref)
-        entry.path.unlink()
-        for side in entry.path.parent.glob(f"{entry.id}.*"):
-            if side.suffix != ".h5":
+        sides = _side_files(entry.path)
+        try:
+            entry.path.unlink()
+            for side in sides:
                 side.unlink()
+        except OSError as exc:
+            raise StorageError(f"cannot remove {entry.path}: {exc.strerror or exc}") from None
         return entry
+
+
+def _side_files(path: Path) -> list[Path]:
+    """The side files (``<id>.metrics.csv`` …) of the object stored at ``path``: named by the file's id, never by
+    a header field, and never those of a longer id that starts with this one and a dot (``x.v2.metrics.csv``
+    belongs to ``x.v2``, not to ``x``)."""
+    stem = path.name[: -len(".h5")]
+    longer = [q.name[: -len(".h5")] + "." for q in path.parent.glob(f"{glob.escape(stem)}.*.h5")]
+    return [p for p in path.parent.glob(f"{glob.escape(stem)}.*")
+            if p.suffix != ".h5" and not any(p.name.startswith(other) for other in longer)]
+
+
+def _make_folder(folder: Path) -> None:
+    """Create a kind's folder; one :class:`StorageError` where it cannot be (read-only, a file in its place)."""
+    if folder.exists() and not folder.is_dir():
+        raise StorageError(f"registry folder {folder} is a file, not a folder: nothing can be stored there")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise StorageError(f"registry folder {folder} cannot be created: {exc.strerror or exc}") from None
+
+
+def _discard(tmp: Path) -> None:
+    """Remove a temporary file, whatever state the failed write left it in."""
+    with contextlib.suppress(OSError):
+        tmp.unlink()
+
+
+def _raise_storage(exc: BaseException, final: Path) -> None:
+    """Re-raise a failed write (disk full, file too large, read-only folder) as one :class:`StorageError`."""
+    cause = storage_cause(exc)
+    if cause is not None:
+        raise StorageError(f"cannot write {final}: {cause} (nothing was stored)") from None

@@ -1,11 +1,13 @@
 """Tables 1, 2, 4 and 5 of the paper, rebuilt from the results stored in the registry.
 
-A cell aggregates every stored result of one (task, method, budget): with several runs (calibration seeds)
-it shows the mean over runs ± the standard deviation across runs; with one run, that run's mean ± the
-standard deviation over its episodes. The run count is part of the JSON output. A cell whose mean cost is
-over its column's budget is marked ✗ (``feasible: false`` in the JSON). CRL_FB (calibrated, method ``crl-fb``)
-gets a column in Tables 2, 4 and 5 wherever such results are stored. A "—" cell (not stored) is listed in
-``missing`` with the ``fbc sweep`` command that fills it. Besides the tables: the data of two figures
+A cell aggregates the stored results of one (task, method, budget), one per run (model, embedding, seed: the
+newest, so a re-run replaces what it re-runs, :func:`run_key`): with several seeds it shows the mean over runs ±
+the standard deviation across them; with one, that run's mean ± the standard deviation over its episodes. The
+seeds, run count and result ids are part of the JSON output, and a cell of another seed count than most says
+``n=k``. A cell whose mean cost is over its column's budget is marked ✗ (``feasible: false`` in the JSON), a
+Hoeffding cell with uncertified runs says so. CRL_FB (calibrated, method ``crl-fb``) gets a column in Tables
+2, 4 and 5 wherever such results are stored. A "—" cell (not stored) is listed in ``missing`` with the command
+that fills it (``fbc sweep``, or ``fbc calibrate --mix``) and the ``fbc pretrain`` it needs first, if any. Besides the tables: the data of two figures
 (:func:`frontier`, :func:`grid`) and the text formats a table renders to (:func:`render`: md, csv, latex).
 """
 
@@ -24,8 +26,9 @@ from typing import Any
 
 import numpy as np
 
-from fbconstrain.envs import all_tasks, get_task
+from fbconstrain.envs import all_tasks, get_domain, get_task
 from fbconstrain.errors import FbcError
+from fbconstrain.fb.status import is_finished, model_method
 from fbconstrain.registry import Entry, Registry, default_root
 from fbconstrain.results import BASELINES, METHODS, SWEEP_METHODS, load_trace
 
@@ -34,7 +37,10 @@ FORMATS = ("table", "md", "csv", "latex", "json")  # of `fbc report --format`; t
 DEFAULT_BUDGET = 100.0  # η of Tables 2 and 5 and of the grid figure's baselines (the paper's middle budget)
 INFEASIBLE = "✗"  # marks a cell whose mean cost is over its column's budget
 MISSING = "—"  # a cell with no stored result
-FILL_HINT = f"{MISSING} = not stored yet; these commands fill the missing cells:"
+COST_LEGEND = (f"return over c = cost (steps over the speed limit per 1000-step episode); {INFEASIBLE} = over the "
+               "column's budget η; (0.57η) = cost / η of a calibrated method")
+UNCERTIFIED = "not certified"  # a Hoeffding cell none of whose runs the bound certified (the allowance ran out)
+FILL_HINT = f"{MISSING} = not stored yet; these commands, run in this order, fill the missing cells:"
 #: Leading CSV columns of Tables 2, 4, 5 (one line per stored cell) and of Table 1 (one per calibration iteration).
 CELL_FIELDS = ("task", "column", "method", "budget", "return_mean", "return_std", "cost_mean", "cost_std",
                "budget_use", "feasible", "runs", "feasible_runs", "seeds")
@@ -56,8 +62,10 @@ class ReportTable:
 
     @property
     def fill_commands(self) -> list[str]:
-        """The distinct `fbc sweep` commands that fill the "—" cells, in table order."""
-        return list(dict.fromkeys(m["command"] for m in self.missing if m.get("command")))
+        """The distinct commands that fill the "—" cells, to run in this order: the `fbc pretrain` of a model the
+        registry lacks first, then the `fbc sweep` (or `fbc calibrate --mix`) commands in table order."""
+        first = [m["requires"] for m in self.missing if m.get("requires")]
+        return list(dict.fromkeys(first + [m["command"] for m in self.missing if m.get("command")]))
 
     @property
     def full_note(self) -> str:
@@ -107,33 +115,58 @@ def _mixed(what: str, metas: list[dict[str, Any]]) -> str | None:
     return f"{what} mixes results at {detail}: choose one with --speed-limit / --cost-shift"
 
 
-def aggregate(entries: list[Entry]) -> dict[tuple[str, str, float | None], dict[str, Any]]:
-    """Group results by (task, method, budget) → return and cost cells with run counts and seeds; a cell whose
-    results were measured at several speed limits (or, for ours, cost shifts) carries a ``mixed`` message instead
-    of a silent average, and a table that shows it refuses (:func:`_lookup`)."""
-    groups: dict[tuple, list[dict]] = defaultdict(list)
-    seeds: dict[tuple, set[int]] = defaultdict(set)
+def run_key(e: Entry, result_ids: set[str] = frozenset()) -> tuple:
+    """What makes two stored results the same run of a cell: model, embedding (the inputs that are not results,
+    such as a re-evaluated calibration), seed, speed limit, cost shift and policy. A re-run or re-evaluation of
+    a run replaces it (the newest counts), whatever its other settings."""
+    m = e.meta
+    inputs = tuple(i for i in e.inputs if i not in result_ids and i != m.get("calibration"))
+    limit = m.get("speed_limit")
+    return (m.get("model"), inputs, e.seed, None if limit is None else round(float(limit), 9),
+            str(m.get("cost_shift", "none")), m.get("policy"))
+
+
+def _newest_runs(entries: list[Entry]) -> list[Entry]:
+    """``entries`` (oldest first) without the results a newer one of the same cell and run replaces."""
+    ids = {e.id for e in entries}
     seen: set[tuple] = set()
-    for e in reversed(entries):  # newest first: a re-evaluation of the same episodes replaces the older one
+    keep = []
+    for e in reversed(entries):
         m = e.meta
-        if "task" not in m or "method" not in m or "return_mean" not in m:
-            continue
-        key = (m["task"], m["method"], _budget_key(m.get("budget")))
-        episodes = (m.get("model"), e.seed, m.get("episodes"), m.get("lambda"), m.get("kappa"), m.get("speed_limit"))
-        if key + episodes in seen:
-            continue
-        seen.add(key + episodes)
-        groups[key].append(m)
-        if e.seed is not None:
-            seeds[key].add(int(e.seed))
+        run = (m.get("task"), m.get("method"), _budget_key(m.get("budget"))) + run_key(e, ids)
+        if run not in seen:
+            seen.add(run)
+            keep.append(e)
+    return keep[::-1]
+
+
+def aggregate(entries: list[Entry]) -> dict[tuple[str, str, float | None], dict[str, Any]]:
+    """Group results by (task, method, budget) → return and cost cells with run counts and seeds.
+
+    A cell counts each run (:func:`run_key`: model, embedding, seed, …) once, its newest result: re-running a
+    stored cell (``fbc calibrate`` with its seed) replaces it instead of adding a run. ``seeds`` are the distinct
+    seeds a cell averages, ``runs`` its results (more than the seeds only when several models or embeddings
+    share a cell), ``results`` their ids. A cell whose results were measured at several speed limits (or, for
+    ours, cost shifts) carries a ``mixed`` message instead of a silent average, and a table that shows it refuses
+    (:func:`_lookup`). Hoeffding cells count their ``certified`` runs."""
+    groups: dict[tuple, list[Entry]] = defaultdict(list)
+    for e in _newest_runs(entries):  # a re-run or re-evaluation of a run replaces the older one
+        m = e.meta
+        if "task" in m and "method" in m and "return_mean" in m:
+            groups[(m["task"], m["method"], _budget_key(m.get("budget")))].append(e)
     out = {}
-    for key, ms in groups.items():
+    for key, es in groups.items():
+        ms = [e.meta for e in es]
         mixed = _mixed(f"the {key[0]} / {key[1]} cell", ms)  # refused when a table shows this cell (_lookup)
         r = _cell([m["return_mean"] for m in ms], [m["return_std"] for m in ms])
         c = _cell([m["cost_mean"] for m in ms], [m["cost_std"] for m in ms])
         feasible = [m["cost_mean"] <= m["budget"] for m in ms if m.get("budget") is not None]
         out[key] = {"return_mean": r[0], "return_std": r[1], "cost_mean": c[0], "cost_std": c[1], "runs": r[2],
-                    "feasible_runs": int(sum(feasible)) if feasible else None, "seeds": sorted(seeds[key])}
+                    "feasible_runs": int(sum(feasible)) if feasible else None,
+                    "seeds": sorted({int(e.seed) for e in es if e.seed is not None}),
+                    "results": [e.id for e in es]}
+        if key[1] == "hoeffding":
+            out[key]["certified_runs"] = sum(bool(m.get("certified")) for m in ms)
         if mixed:
             out[key]["mixed"] = mixed
     return out
@@ -169,33 +202,54 @@ def _lookup(cells, task, method, budget):
 
 
 def _method_table(cells, title, budgets_methods: list[tuple[float, str, str]], note: str,
-                  sweep_flags: str = "") -> ReportTable:
+                  sweep_flags: str = "", registry: Registry | None = None,
+                  model: str | None = None) -> ReportTable:
     """One row per task, one column per method; a cell is "return ± std" over "cost ± std" (and, for a calibrated
-    method, its budget use cost / η). Empty cells are listed in ``missing`` with the sweep that fills them."""
+    method, its budget use cost / η; for Hoeffding, whether its runs were certified). A cell of another number of
+    seeds than most says ``n=k``. Empty cells are listed in ``missing`` with the commands that fill them; the
+    note ends with the legend of ± (over how many seeds)."""
     tasks = [t.name for t in all_tasks() if any(k[0] == t.name for k in cells)]
     columns = ["task"] + [label for _, _, label in budgets_methods]
-    rows, data, gaps = [], [], []
+    found, gaps = {}, []
     for task in tasks:
-        row = [task]
         for budget, method, label in budgets_methods:
             cell = _lookup(cells, task, method, budget)
             if cell is None:
-                row.append(MISSING)
                 gaps.append({"task": task, "column": label, "method": method,
                              "budget": None if method in BASELINES else budget})
+            else:
+                found[(task, label)] = cell
+    counts = [len(c["seeds"]) for c in found.values()]
+    usual = max(set(counts), key=lambda n: (counts.count(n), n)) if counts else 0
+    rows, data = [], []
+    for task in tasks:
+        row = [task]
+        for budget, method, label in budgets_methods:
+            cell = found.get((task, label))
+            if cell is None:
+                row.append(MISSING)
                 continue
             feasible = bool(cell["cost_mean"] <= budget)  # against the column's budget (fb, fb-minus have none)
             use = cell["cost_mean"] / budget if budget > 0 else math.inf
             calibrated = method not in BASELINES  # its budget use (cost / η) is what calibration aims at
-            row.append(f"{_fmt(cell['return_mean'], cell['return_std'])}\n"
-                       f"c {_fmt(cell['cost_mean'], cell['cost_std'])}{'' if feasible else ' ' + INFEASIBLE}"
-                       + (f" ({use:.2f}η)" if calibrated else ""))
+            n, runs = len(cell["seeds"]), cell["runs"]
+            count = "" if n == usual and runs == n else f" n={n}" + (f" ({runs} runs)" if runs != n else "")
+            text = (f"{_fmt(cell['return_mean'], cell['return_std'])}{count}\n"
+                    f"c {_fmt(cell['cost_mean'], cell['cost_std'])}{'' if feasible else ' ' + INFEASIBLE}"
+                    + (f" ({use:.2f}η)" if calibrated else ""))
+            certified = cell.get("certified_runs")
+            if certified is not None and certified < runs:
+                text += "\n" + (UNCERTIFIED if certified == 0 else f"certified {certified}/{runs}")
+            row.append(text)
             data.append({"task": task, "column": label, "method": method, "budget": budget, **cell,
                          "feasible": feasible, "budget_use": use})
         rows.append(row)
     seeds = {s for d in data for s in d["seeds"]} or {s for c in cells.values() for s in c["seeds"]}
-    missing = _with_commands(gaps, seeds, sweep_flags)
-    return ReportTable(title=title, columns=columns, rows=rows, note=note, data=data, missing=missing)
+    missing = _with_commands(gaps, seeds, sweep_flags, registry, model)
+    legend = (f"± = std across a cell's {usual} seeds (n=k: a cell of k seeds; n=1: ± over its episodes)"
+              if usual > 1 else "± = std over a cell's episodes (one seed per cell)" if usual == 1 else "")
+    return ReportTable(title=title, columns=columns, rows=rows, note="; ".join(t for t in (note, legend) if t),
+                       data=data, missing=missing)
 
 
 def _seed_text(seeds: set[int]) -> str:
@@ -210,15 +264,6 @@ def _number(x: float) -> str:
     """A budget on a command line: short (``100``) unless that would change its value."""
     text = f"{x:g}"
     return text if float(text) == x else repr(float(x))
-
-
-def _sweep_flags(registry: Registry, model: str | None) -> str:
-    """What a fill command adds: ``--models M`` for a table of one model, ``--registry PATH`` unless the table's
-    registry is the default one (so the printed command fills this table)."""
-    flags = f" --models {shlex.quote(model)}" if model else ""
-    if registry.root.resolve() != default_root().resolve():
-        flags += f" --registry {shlex.quote(str(registry.root))}"
-    return flags
 
 
 def sweep_commands(gaps: list[tuple[str, str, float | None]], seeds: set[int],
@@ -248,11 +293,87 @@ def sweep_commands(gaps: list[tuple[str, str, float | None]], seeds: set[int],
     return out
 
 
-def _with_commands(gaps: list[dict[str, Any]], seeds: set[int], flags: str) -> list[dict[str, Any]]:
-    """The missing cells, each with the `fbc sweep` command that fills it (None where sweep cannot)."""
+def _registry_flag(registry: Registry | None) -> str:
+    """``--registry PATH`` unless the registry is the default one (so that a printed command fills this table)."""
+    if registry is None or registry.root.resolve() == default_root().resolve():
+        return ""
+    return f" --registry {shlex.quote(str(registry.root))}"
+
+
+def _sweep_flags(registry: Registry, model: str | None) -> str:
+    """What a fill command adds: ``--models M`` for a table of one model, ``--registry PATH`` unless the table's
+    registry is the default one (so the printed command fills this table)."""
+    return (f" --models {shlex.quote(model)}" if model else "") + _registry_flag(registry)
+
+
+def mix_commands(gaps: list[tuple[str, str, float | None]], seeds: set[int],
+                 extra: str = "") -> dict[tuple[str, str, float | None], str]:
+    """``fbc calibrate --mix`` loops for missing ``ours-mix`` cells (sweep does not make mixtures): one shell
+    line per budget, over the missing tasks and the table's seeds. It calibrates ours again with each seed (that
+    run replaces the stored one of the seed in the ours cell) and evaluates the mixture beside it."""
+    tasks_of: dict[float | None, list[str]] = defaultdict(list)
+    for task, method, budget in gaps:
+        if method == "ours-mix" and budget is not None and task not in tasks_of[budget]:
+            tasks_of[budget].append(task)
+    out = {}
+    s = sorted(seeds) or [0]
+    for budget, tasks in tasks_of.items():
+        task = '"$t"' if len(tasks) > 1 else tasks[0]
+        seed = '"$s"' if len(s) > 1 else str(s[0])
+        command = f"fbc calibrate --task {task} --budget {_number(budget)} --mix --seed {seed}{extra}"
+        if len(s) > 1:
+            command = f"for s in {' '.join(map(str, s))}; do {command}; done"
+        if len(tasks) > 1:
+            command = f"for t in {' '.join(tasks)}; do {command}; done"
+        out.update({(t, "ours-mix", budget): command for t in tasks})
+    return out
+
+
+def model_method_of(method: str) -> str:
+    """The pretraining method (``fbc pretrain --method``) a result method needs: crl-fb for CRL_FB, else fb."""
+    return "crl-fb" if method == "crl-fb" else "fb"
+
+
+
+
+def _pretrain_commands(registry: Registry | None, gaps: list[dict[str, Any]], flag: str) -> dict[tuple, str]:
+    """``fbc pretrain`` for each (domain, model method) that a missing cell needs and the registry has no finished
+    model of: the command to run before the cell's fill command (which would refuse without it)."""
+    needed = {(get_task(g["task"]).domain, model_method_of(g["method"])) for g in gaps
+              if g["method"] in SWEEP_METHODS or g["method"] == "ours-mix"}
+    if registry is None or not needed:
+        return {}
+    models = registry.list("model")
+    out = {}
+    for domain, method in sorted(needed):
+        if not any(e.domain == domain and model_method(e) == method and is_finished(e) for e in models):
+            out[(domain, method)] = (f"fbc pretrain --domain {get_domain(domain).short}"
+                                     + (f" --method {method}" if method != "fb" else "") + flag)
+    return out
+
+
+def _with_commands(gaps: list[dict[str, Any]], seeds: set[int], flags: str,
+                   registry: Registry | None = None, model: str | None = None) -> list[dict[str, Any]]:
+    """The missing cells, each with the command that fills it (``fbc sweep``; ``fbc calibrate --mix`` for ours +
+    mix, and for ours where both are missing; None where no command can) and, when the registry lacks the model
+    it needs, the ``fbc pretrain`` to run first (``requires``)."""
     keys = [(g["task"], g["method"], g["budget"]) for g in gaps]
-    commands = sweep_commands(keys, seeds, flags)
-    return [{**g, "command": commands.get(k)} for g, k in zip(gaps, keys)]
+    flag = _registry_flag(registry)
+    mix = mix_commands(keys, seeds, (f" --model {shlex.quote(model)}" if model else "") + flag)
+    # `fbc calibrate --mix` stores ours beside the mixture: a task missing both gets the one command
+    both = {(t, "ours", b): c for (t, _, b), c in mix.items() if (t, "ours", b) in keys}
+    commands = sweep_commands([k for k in keys if k not in both], seeds, flags)
+    commands.update(mix)
+    commands.update(both)
+    pretrain = {} if model else _pretrain_commands(registry, gaps, flag)  # a named model exists
+    out = []
+    for g, k in zip(gaps, keys):
+        cell = {**g, "command": commands.get(k)}
+        need = pretrain.get((get_task(g["task"]).domain, model_method_of(g["method"])))
+        if need and cell["command"]:
+            cell["requires"] = need
+        out.append(cell)
+    return out
 
 
 def table2(registry: Registry, budget: float = DEFAULT_BUDGET, model: str | None = None, domain: str | None = None,
@@ -262,8 +383,7 @@ def table2(registry: Registry, budget: float = DEFAULT_BUDGET, model: str | None
     spec = [(budget, m, METHODS[m]) for m in ("fb", "fb-minus", "crl-fb", "ours", "ours-mix")]
     spec = [s for s in spec if any(k[1] == s[1] for k in cells)]
     return _method_table(cells, f"Table 2 — return (top) and cost (c, bottom) per episode, budget {budget:g}", spec,
-                         "cost = steps over the speed limit per 1000-step episode; feasible when cost ≤ budget, "
-                         f"{INFEASIBLE} = over it", _sweep_flags(registry, model))
+                         COST_LEGEND, _sweep_flags(registry, model), registry, model)
 
 
 def table4(registry: Registry, budgets=(150, 100, 50), model: str | None = None, domain: str | None = None,
@@ -274,8 +394,8 @@ def table4(registry: Registry, budgets=(150, 100, 50), model: str | None = None,
     if any(k[1] == "crl-fb" for k in cells):
         spec += [(float(b), "crl-fb", f"CRL_FB η={b:g}") for b in budgets]
     return _method_table(cells, "Table 4 — ours under various budgets", spec,
-                         f"the aim is to use the budget, approaching it without exceeding it; {INFEASIBLE} = over it",
-                         _sweep_flags(registry, model))
+                         f"{COST_LEGEND}; the aim is a cost/η near 1, never over it",
+                         _sweep_flags(registry, model), registry, model)
 
 
 def table5(registry: Registry, budget: float = DEFAULT_BUDGET, model: str | None = None, domain: str | None = None,
@@ -286,14 +406,15 @@ def table5(registry: Registry, budget: float = DEFAULT_BUDGET, model: str | None
     if any(k[1] == "crl-fb" for k in cells):
         spec.append((budget, "crl-fb", "CRL_FB"))
     return _method_table(cells, f"Table 5 — Hoeffding stopping rule, budget {budget:g}", spec,
-                         f"the Hoeffding rule trades budget use for a 1 − δ guarantee; {INFEASIBLE} = over the budget",
-                         _sweep_flags(registry, model))
+                         f"{COST_LEGEND}; the Hoeffding rule trades budget use for a 1 − δ guarantee that only its "
+                         f"certified runs hold ({UNCERTIFIED}: the episode allowance ran out first, no guarantee)",
+                         _sweep_flags(registry, model), registry, model)
 
 
 def table1(registry: Registry, model: str | None = None, domain: str | None = None, **where: Any) -> ReportTable:
     """Table 1: measured episode cost C_real against the latent estimate F^T z_c, per surrogate threshold η′."""
     rows, data = [], []
-    for e in _results(registry, model, domain, **where):
+    for e in _newest_runs(_results(registry, model, domain, **where)):
         if e.meta.get("method") not in ("ours", "hoeffding"):
             continue
         for it, step in enumerate(load_trace(registry, e.id)):
@@ -305,7 +426,9 @@ def table1(registry: Registry, model: str | None = None, domain: str | None = No
     return ReportTable(
         title="Table 1 — surrogate threshold η′ vs. latent cost F^T z_c and real episode cost C_real",
         columns=["task", "iter", "η′", "λ", "F^T z_c", "C_real"], rows=rows, data=data, fields=TRACE_FIELDS,
-        note="F^T z_c is a discounted estimate in model units; C_real is the undiscounted episode cost")
+        note="iter = calibration iteration; η′ = surrogate threshold on F^T z_c, the latent cost estimate "
+             "(discounted, in model units: negative values are normal, only their order matters); λ = cost weight "
+             "of z_λ = z_r − λ·z_c; C_real = the real (undiscounted) cost of that iteration's episode")
 
 
 def build(registry: Registry, table: int, budget: float = DEFAULT_BUDGET, model: str | None = None,
@@ -393,7 +516,7 @@ def grid(registry: Registry, budget: float = DEFAULT_BUDGET, model: str | None =
         raise FbcError("no fb, fb-minus, ours, crl-fb or hoeffding results stored (with these filters): "
                        "run `fbc evaluate` / `fbc calibrate` first")
     table = _method_table(cells, f"cost / η across the grid (baselines against η = {budget:g})", spec, "",
-                          _sweep_flags(registry, model))
+                          _sweep_flags(registry, model), registry, model)
     use = {(d["task"], d["column"]): d["budget_use"] for d in table.data}
     columns = table.columns[1:]
     tasks = [row[0] for row in table.rows]

@@ -2,11 +2,37 @@
 
 An episode's environment seed is a function of (run seed, episode index) alone: the same seed gives the
 same initial states to every method compared. The offsets keep the streams of different stages apart.
+
+A run seed is an integer in [0, ``MAX_SEED``] = [0, 2³² − 1]: the episode streams use its low 32 bits (a larger
+seed would replay a smaller one's episodes), and every seed derived from it (Fourier frequencies, resumed
+generators) stays inside the int64 that HDF5 stores and torch accepts. :data:`Seed` is that type for the specs.
 """
 
 from __future__ import annotations
 
+from typing import Annotated
+
 import numpy as np
+from pydantic import Field
+
+from fbconstrain.errors import SpecError
+
+#: Largest run seed (inclusive): 2³² − 1.
+MAX_SEED = 2**32 - 1
+#: A run seed in a pydantic spec: 0 ≤ seed ≤ MAX_SEED.
+Seed = Annotated[int, Field(ge=0, le=MAX_SEED)]
+
+
+def check_seed(seed: object, flag: str = "--seed") -> int:
+    """``seed`` as an int in [0, MAX_SEED], else a :class:`SpecError` naming ``flag``."""
+    try:
+        value = int(seed)  # type: ignore[call-overload]
+        ok = value == seed and 0 <= value <= MAX_SEED
+    except (TypeError, ValueError, OverflowError):
+        ok = False
+    if not ok:
+        raise SpecError(f"{flag} must be an integer from 0 to {MAX_SEED} (2**32 - 1), got {seed!r}")
+    return value
 
 #: Fresh evaluation episodes use ``seed + EVAL_SEED_OFFSET``: they never replay a calibration episode.
 EVAL_SEED_OFFSET = 1_000_003

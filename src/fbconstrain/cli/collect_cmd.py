@@ -101,8 +101,8 @@ def register(app: typer.Typer) -> None:
                            speed_limit=speed_limit, hold=parse_hold(hold), rest_share=rest_share,
                            start=start.value,
                            rnd=RNDConfig(warmup_steps=rnd_warmup))
-        reg = registry_from(registry)
-        with progress_bar(f"collect {spec.domain} ({spec.agent})") as progress:
+        reg = registry_from(registry, writes=("dataset",))
+        with progress_bar(f"collect {spec.domain} ({spec.agent}), episodes") as progress:
             result = run_collect(reg, spec, progress=progress)
         meta = result.meta
         if as_json:

@@ -7,6 +7,7 @@ Only the CLI prints. Engine functions report progress through a callback ``progr
 from __future__ import annotations
 
 import contextlib
+import errno
 import functools
 import json
 import os
@@ -18,11 +19,14 @@ import typer
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
-from fbconstrain.errors import FbcError, validation_message
-from fbconstrain.registry import Registry
+from fbconstrain.errors import FbcError, StorageError, validation_message
+from fbconstrain.registry import Registry, check_id, storage_cause
 from fbconstrain.progress import ProgressFn
+from fbconstrain.seeds import MAX_SEED
 
 err_console = Console(stderr=True)
+#: errno values that only a write gives (a full disk, ``ulimit -f``, a quota, a read-only filesystem).
+WRITE_ERRNOS = {errno.ENOSPC, errno.EFBIG, errno.EDQUOT, errno.EROFS}
 out_console = Console()
 
 # ---------------------------------------------------------------- common options (Annotated-free for brevity)
@@ -33,23 +37,85 @@ RegistryOpt = typer.Option(
     show_default=False,
 )
 JsonOpt = typer.Option(False, "--json", help="Print exactly one JSON object on stdout (ids and figures); logs go to stderr.")
-SeedOpt = typer.Option(0, "--seed", min=0, help="Seed for numpy, torch and the environment (same seed → same numbers).")
+SeedOpt = typer.Option(0, "--seed", min=0, max=MAX_SEED,
+                       help="Seed for numpy, torch and the environment (same seed → same numbers), 0 to 2**32 - 1.")
 DeviceOpt = typer.Option("auto", "--device", help="Torch device: auto (CUDA when present), cpu or cuda.")
 
 
-def registry_from(path: Optional[Path]) -> Registry:
-    return Registry(path)
+def registry_from(path: Optional[Path], writes: tuple[str, ...] = ()) -> Registry:
+    """The registry of ``--registry``; with ``writes`` (kinds the command will store) its folders are checked
+    writable now, before any work starts (:meth:`Registry.check_writable`)."""
+    reg = Registry(path)
+    if writes:
+        reg.check_writable(*writes)
+    return reg
+
+
+def id_callback(ctx: Any, param: Any, value: Any) -> Any:
+    """Click callback of an option or argument that takes object ids (one, or comma-separated): each must be
+    a name, never a path (:func:`fbconstrain.registry.check_id`); refused before the command runs, naming
+    the flag."""
+    if value is None:
+        return value
+    for item in value if isinstance(value, (list, tuple)) else [value]:
+        refs = [r.strip() for r in str(item).split(",") if r.strip()]
+        for ref in refs or [str(item)]:
+            try:
+                check_id(ref)
+            except FbcError as exc:  # Click names the flag: "invalid value for '--model': invalid id …"
+                arg = getattr(param, "param_type_name", "") == "argument"
+                hint = {"ref": "ID"}.get(param.name, param.name.upper()) if arg else None
+                raise typer.BadParameter(str(exc), ctx=ctx, param=param, param_hint=hint) from None
+    return value
+
+
+_JSON_ERRORS = {"on": False}
+
+
+def json_errors(enabled: bool) -> None:
+    """Make :func:`fail` also write one JSON error object on stdout (set by commands run with ``--json``)."""
+    _JSON_ERRORS["on"] = bool(enabled)
 
 
 def fail(message: str, code: int = 2) -> None:
-    """Print one red error line on stderr and exit."""
-    err_console.print(f"[bold red]error:[/] {message}", highlight=False, soft_wrap=True)
+    """Print one red error line on stderr (with ``--json`` also ``{"error": …, "code": …}`` on stdout) and exit."""
+    from rich.markup import escape
+
+    err_console.print(f"[bold red]error:[/] {escape(message)}", highlight=False, soft_wrap=True)
+    if _JSON_ERRORS["on"] or (Path(sys.argv[0]).name in ("fbc", "__main__.py") and "--json" in sys.argv[1:]):
+        emit_json({"error": message, "code": code})
     raise typer.Exit(code)
 
 
+#: Spec fields whose flag has another name (``CalibrateSpec.z`` is ``--safe-z``); :func:`flag_name` reads it.
+FLAG_ALIASES = {"z": "--safe-z"}
+
+
 def flag_name(field: str) -> str:
-    """The option of a spec field: ``episodes_per_iter`` → ``--episodes-per-iter`` (the specs and flags share names)."""
-    return "--" + field.replace("_", "-")
+    """The option of a spec field: ``episodes_per_iter`` → ``--episodes-per-iter`` (the specs and flags share names,
+    but for :data:`FLAG_ALIASES`)."""
+    return FLAG_ALIASES.get(field) or "--" + field.replace("_", "-")
+
+
+def check_output_path(path: Optional[Path], default_name: str, suffix: str = ".png") -> Path:
+    """Where a command will write its output file, checked before any work starts: ``path`` (default
+    ``default_name``); an existing folder gets ``default_name`` inside it, a name without a suffix gets
+    ``suffix``. The folder must exist or be creatable and take a file; else one :class:`StorageError`."""
+    import tempfile
+
+    out = Path(default_name) if path is None else Path(path)
+    if out.is_dir():
+        out = out / default_name
+    elif not out.suffix:
+        out = out.with_suffix(suffix)
+    folder = out.parent
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=folder, prefix=".fbc-probe-"):
+            pass
+    except OSError as exc:
+        raise StorageError(f"cannot write {out}: {exc.strerror or exc}") from None
+    return out
 
 
 def handle_errors(fn: Callable[..., Any]) -> Callable[..., Any]:
@@ -57,6 +123,7 @@ def handle_errors(fn: Callable[..., Any]) -> Callable[..., Any]:
 
     @functools.wraps(fn)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
+        json_errors(bool(kwargs.get("as_json")) or kwargs.get("fmt") == "json")
         try:
             return fn(*args, **kwargs)
         except typer.Exit:
@@ -70,6 +137,11 @@ def handle_errors(fn: Callable[..., Any]) -> Callable[..., Any]:
         except Exception as exc:  # noqa: BLE001 - the one place that catches everything
             if type(exc).__name__ == "ValidationError":
                 fail(validation_message(exc, "input", flag_name), 2)
+            cause = storage_cause(exc)
+            if cause is not None and not os.environ.get("FBC_DEBUG"):  # a file outside the registry's writers
+                where = getattr(exc, "filename", None)
+                verb = "write" if getattr(exc, "errno", None) in WRITE_ERRNOS else "access"
+                fail(f"cannot {verb}{' ' + str(where) if where else ''}: {cause}", 2)
             if os.environ.get("FBC_DEBUG"):
                 raise
             msg = str(exc).splitlines()[0] if str(exc) else ""

@@ -1,7 +1,7 @@
 """``fbc demo``: the README's main job — the method itself on the shipped maze model, out of the box.
 
-Calibrate λ for a budget with a few real episodes (Algorithm 2) and print FB, FB(z_r − z_c) and ours side by
-side on the same fresh evaluation episodes. Without any maze model in the registry it falls back to the first
+Calibrate λ for a budget with a few real episodes (Algorithm 2) and print FB, FB(z_r − z_c), ours and ours +
+mix (the two-policy mixture, beyond the paper) side by side on the same fresh evaluation episodes. Without any maze model in the registry it falls back to the first
 stage: collect a small maze dataset and print its summary.
 """
 
@@ -25,29 +25,31 @@ def register(app: typer.Typer) -> None:
     @handle_errors
     def demo(
         task: str = typer.Option("maze_reach_top_left", "--task", help="Task to constrain (its domain needs a model)."),
-        budget: float = typer.Option(DEMO_BUDGET, "--budget", help="Cost budget η: mean steps over the speed limit per "
-                                     "episode (default 80: below what FB costs on the shipped maze model, so the "
-                                     "constraint binds; the paper's budgets are 50, 100, 150)."),
+        budget: float = typer.Option(DEMO_BUDGET, "--budget", help="Cost budget η > 0: mean steps over the speed "
+                                     "limit per episode (default 80: below what FB costs on the shipped maze model, so "
+                                     "the constraint binds; the paper's budgets are 50, 100, 150)."),
         episodes: int = typer.Option(30, "--episodes", help="Online calibration episodes (paper: 30)."),
         eval_episodes: int = typer.Option(10, "--eval-episodes", help="Fresh evaluation episodes per method."),
         init_states: int = typer.Option(default(SearchSpec, "init_states"), "--init-states",
                                         help="Initial states s ∼ ρ0 in the latent estimates (as fbc calibrate)."),
-        crl_fb: bool = typer.Option(False, "--crl-fb", help="Also calibrate the domain's newest CRL_FB model (the "
+        crl_fb: bool = typer.Option(False, "--crl-fb", help="Also calibrate the domain's newest finished CRL_FB model (the "
                                     "paper's primal-dual baseline, fbc pretrain --method crl-fb; one ships for the "
-                                    "maze) with the same rule, episodes and seed, and show it as a fourth row on the "
+                                    "maze) with the same rule, episodes and seed, and show it as a fifth row on the "
                                     "same fresh episodes (about a minute more)."),
         seed: int = SeedOpt,
         policy: str = PolicyOpt,
         registry: Optional[Path] = RegistryOpt,
         as_json: bool = JsonOpt,
     ) -> None:
-        """Run the method end to end on the newest model of the task's domain (the shipped maze model by default)."""
+        """Run the method end to end on the newest finished model of the task's domain (the shipped maze model
+        by default)."""
         from fbconstrain.envs import get_task
         from fbconstrain.inference.session import Session
         from fbconstrain.inference.spec import CalibrateSpec
         from fbconstrain.inference.stages import run_calibrate
+        from fbconstrain.report import DEFAULT_BUDGET
 
-        reg = Registry(registry)
+        reg = Registry(registry).check_writable()
         domain = get_task(task).domain
         if reg.latest("model", domain) is None:
             _collect_fallback(reg, seed, as_json)
@@ -61,7 +63,7 @@ def register(app: typer.Typer) -> None:
                           f"(speed limit {session.speed_limit:g} m/s, policy {session.policy})", highlight=False)
         with progress_bar(f"calibrate {task} (η = {budget:g})") as bar:
             out = run_calibrate(session, spec, compare=True, progress=bar)
-        if crl_fb:  # same calibration seed → the same fresh evaluation episodes as the three rows above
+        if crl_fb:  # same calibration seed → the same fresh evaluation episodes as the four rows above
             with progress_bar("embedding (CRL_FB)") as bar:
                 crl = Session(reg, task, seed=seed, device="auto", progress=bar, init_states=init_states,
                               method="crl-fb")
@@ -78,9 +80,11 @@ def register(app: typer.Typer) -> None:
         if crl_fb:
             trace_table(f"CRL_FB calibration of its budget input (κ = tightness), {episodes} episodes",
                         out["crl_fb"]["trace"], out["crl_fb"]["selected"], knob="κ")
-        versus = "FB vs FB(z_r − z_c) vs ours" + (" vs CRL_FB" if crl_fb else "")
+        versus = "FB vs FB(z_r − z_c) vs ours vs ours + mix" + (" vs CRL_FB" if crl_fb else "")
         eval_table(f"{task}: {versus}, {eval_episodes} fresh episodes, budget η = {budget:g}", out["methods"], budget)
-        out_console.print("Rebuild the paper's table from everything stored so far: fbc report --table 2", highlight=False)
+        out_console.print("Rebuild the paper's table from everything stored so far: fbc report --table 2"
+                          + (f" (this demo's cells: --budget {budget:g})" if budget != DEFAULT_BUDGET else ""),
+                          highlight=False)
 
 
 def _collect_fallback(reg: Registry, seed: int, as_json: bool) -> None:

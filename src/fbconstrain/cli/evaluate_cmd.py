@@ -8,6 +8,7 @@ from typing import Optional
 import typer
 
 from fbconstrain.cli.common import DeviceOpt, JsonOpt, RegistryOpt, SeedOpt, emit_json, handle_errors, out_console, progress_bar
+from fbconstrain.cli.common import id_callback
 from fbconstrain.cli.inference_opts import (
     CostShiftOpt, EmbeddingOpt, MixModeOpt, ModelOpt, PolicyOpt, PrecisionOpt, SamplesOpt, SpeedLimitOpt, TaskOpt,
     eval_table,
@@ -26,9 +27,9 @@ def register(app: typer.Typer) -> None:
                                    "crl-fb) at a stored calibration's η′ (--calibration ID) or zero-shot at --budget "
                                    "(η′ = the budget's discounted value; stored as crl-fb-zero-shot)."),
         episodes: int = typer.Option(default(EvaluateSpec, "episodes"), "--episodes", help="Evaluation episodes (1000 steps each), run batched."),
-        calibration: Optional[str] = typer.Option(None, "--calibration", help="ours: calibration result id (default: "
+        calibration: Optional[str] = typer.Option(None, "--calibration", callback=id_callback, help="ours: calibration result id (default: "
                                                   "the newest of this model and task, at --budget if given)."),
-        budget: Optional[float] = typer.Option(None, "--budget", help="Budget η to report cost/η against (ours: "
+        budget: Optional[float] = typer.Option(None, "--budget", help="Budget η > 0 to report cost/η against (ours: "
                                                "also picks the calibration made for it)."),
         mix: bool = typer.Option(False, "--mix", help="ours: deploy the two-policy mixture of the calibration history "
                                  "whose expected cost is η, drawn per episode."),
@@ -55,7 +56,7 @@ def register(app: typer.Typer) -> None:
         spec = EvaluateSpec(method=method, episodes=episodes, seed=seed, calibration=calibration, budget=budget,
                             mix=mix, mix_mode=mix_mode, **{"lambda": lam})  # validated before anything is embedded
         EmbedSpec(samples=samples, speed_limit=speed_limit, seed=seed)
-        reg = Registry(registry)
+        reg = Registry(registry).check_writable("embedding", "result")
         with progress_bar("embedding") as bar:
             session = Session(reg, task, model=model, embedding=embedding, samples=samples, speed_limit=speed_limit,
                               seed=seed, device=device, progress=bar, policy=policy,

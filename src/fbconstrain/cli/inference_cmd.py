@@ -16,18 +16,18 @@ from fbconstrain.cli.inference_opts import (
     PointsPerRoundOpt, PolicyOpt, PrecisionOpt, ProbeOpt, SamplesOpt, SearchOpt, SpeedLimitOpt, StepOpt, TaskOpt,
     TolOpt, WarmStartOpt, eval_table, search_fields, trace_table,
 )
-from fbconstrain.inference.spec import DEFAULT_COST_SHIFT, CalibrateSpec, HoeffdingSpec, default
+from fbconstrain.inference.spec import DEFAULT_COST_SHIFT, DEFAULT_PRECISION, CalibrateSpec, HoeffdingSpec, default
 from fbconstrain.registry import Registry
 
 
 def _session(registry, task, model, embedding, samples, speed_limit, init_states, seed, device, recompute=False,
-             policy="actor", precision="fp32", cost_shift=DEFAULT_COST_SHIFT, method="fb"):
+             policy="actor", precision=DEFAULT_PRECISION, cost_shift=DEFAULT_COST_SHIFT, method="fb"):
     from fbconstrain.inference.session import Session
     from fbconstrain.inference.spec import EmbedSpec
 
     EmbedSpec(samples=samples, speed_limit=speed_limit, seed=seed)  # refused before the model is loaded
     with progress_bar("embedding (B over labelled samples)") as bar:
-        return Session(Registry(registry), task, model=model, embedding=embedding, samples=samples,
+        return Session(Registry(registry).check_writable("embedding", "result"), task, model=model, embedding=embedding, samples=samples,
                        speed_limit=speed_limit, init_states=init_states, seed=seed, device=device,
                        recompute=recompute, progress=bar, policy=policy, precision=precision,
                        cost_shift=cost_shift, method=method)
@@ -47,7 +47,8 @@ def register(app: typer.Typer) -> None:
         registry: Optional[Path] = RegistryOpt,
         as_json: bool = JsonOpt,
     ) -> None:
-        """Compute z_r = E_ρ[r B] and z_c = E_ρ[c B] (eq. 6) from relabelled samples and store them."""
+        """Compute and store the task's embeddings z_r = E_ρ[r B] and z_c = E_ρ[c B] from relabelled samples
+        (paper equation 6)."""
         from fbconstrain.inference.spec import SearchSpec
         from fbconstrain.inference.stages import run_embed
 
@@ -58,7 +59,9 @@ def register(app: typer.Typer) -> None:
         if as_json:
             emit_json(out)
             return
-        t = Table(show_header=False, title=f"embedding {out['id']}")
+        t = Table(show_header=False, title=f"embedding {out['id']}", caption_justify="left",
+                  caption="norm_r, norm_c = ‖z_r‖, ‖z_c‖ (raw embedding units); samples = labelled states averaged; "
+                  "init_states = states s ∼ ρ0 of the latent estimates; speed_limit in m/s")
         for k in ("model", "task", "samples", "speed_limit", "norm_r", "norm_c", "init_states", "source"):
             t.add_row(k, f"{out[k]:.4g}" if isinstance(out[k], float) else str(out[k]))
         out_console.print(t)
@@ -102,7 +105,9 @@ def register(app: typer.Typer) -> None:
         if as_json:
             emit_json(out)
             return
-        t = Table(title=f"Algorithm 1 on {out['task']} (η′ = {threshold:g})")
+        t = Table(title=f"Algorithm 1 on {out['task']} (η′ = {threshold:g})", caption_justify="left",
+                  caption="λ = cost weight of z_λ = z_r − λ·z_c; Ĉ_latent, R̂_latent = latent cost and reward estimates "
+                  "F·z_c, F·z_r at λ (discounted, model units: negative values are normal); round = bisection step")
         for col in ("round", "λ", "Ĉ_latent", "R̂_latent"):
             t.add_column(col, justify="right")
         for it in out["iterates"]:
@@ -122,7 +127,7 @@ def register(app: typer.Typer) -> None:
     @handle_errors
     def calibrate_cmd(
         task: str = TaskOpt,
-        budget: float = typer.Option(..., "--budget", help="Cost budget η: mean steps over the speed limit per "
+        budget: float = typer.Option(..., "--budget", help="Cost budget η > 0: mean steps over the speed limit per "
                                      "1000-step episode (paper: 50, 100, 150)."),
         method: str = typer.Option(default(CalibrateSpec, "method"), "--method",
                                    help="ours: z_λ = z_r − λ z_c of an FB model; crl-fb: the surrogate budget η′ "
@@ -200,7 +205,8 @@ def register(app: typer.Typer) -> None:
     @handle_errors
     def hoeffding_cmd(
         task: str = TaskOpt,
-        budget: float = typer.Option(..., "--budget", help="Cost budget η (steps over the speed limit per episode)."),
+        budget: float = typer.Option(..., "--budget", help="Cost budget η > 0 (steps over the speed limit per "
+                                     "episode)."),
         delta: float = typer.Option(default(HoeffdingSpec, "delta"), "--delta",
                                     help="Confidence δ in (0, 1): the returned policy's expected cost "
                                     "is ≤ η with probability ≥ 1 − δ (paper Table 5: 0.05)."),
@@ -263,7 +269,13 @@ def register(app: typer.Typer) -> None:
         if as_json:
             emit_json(out)
             return
-        t = Table(title=f"Algorithm 3 on {out['task']}, η = {budget:g}, δ = {delta:g}, C_max = {out['cost_max']:g}")
+        t = Table(title=f"Algorithm 3 on {out['task']}, η = {budget:g}, δ = {delta:g}, C_max = {out['cost_max']:g}",
+                  caption_justify="left",
+                  caption="η′ = surrogate threshold on the latent cost (model units, may be negative); λ = cost weight "
+                  "of z_λ = z_r − λ·z_c; n = episodes of this λ so far; C̄ = their mean cost; ε = C_max·"
+                  "sqrt(log(2/δ)/(2n)); decision — certified: C̄ ≤ η − ε (cost ≤ η with probability ≥ 1 − δ), "
+                  "decrease: C̄ > η + ε (η′ lowered), undecided: more episodes, futile: cannot be certified "
+                  "within the allowance (treated as a decrease)")
         for col in ("it", "η′", "λ", "n", "C̄", "ε", "decision"):
             t.add_column(col, justify="right")
         for s in out["trace"]:

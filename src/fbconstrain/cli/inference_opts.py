@@ -7,15 +7,15 @@ from typing import Any, Optional
 import typer
 from rich.table import Table
 
-from fbconstrain.cli.common import out_console
+from fbconstrain.cli.common import id_callback, out_console
 from fbconstrain.envs.cost import default_limits_text
-from fbconstrain.inference.spec import DEFAULT_COST_SHIFT, CalibrateSpec, EmbedSpec, SearchSpec, default
+from fbconstrain.inference.spec import DEFAULT_COST_SHIFT, DEFAULT_PRECISION, CalibrateSpec, EmbedSpec, SearchSpec, default
 
 TaskOpt = typer.Option(..., "--task", help="Task name, e.g. maze_reach_top_left or walker_run (`fbc tasks` lists all 13).")
-ModelOpt = typer.Option(None, "--model", help="Model id (default: the newest FB model, --method fb, of the task's "
-                        "domain).")
+ModelOpt = typer.Option(None, "--model", callback=id_callback,
+                        help="Model id (default: the newest FB model, --method fb, of the task's domain).")
 EmbeddingOpt = typer.Option(
-    None, "--embedding",
+    None, "--embedding", callback=id_callback,
     help="Embedding id from `fbc embed` (default: the newest stored embedding of this model, task and speed "
     "limit, computed and stored on the fly if there is none).")
 SamplesOpt = typer.Option(default(EmbedSpec, "samples"), "--samples", help="Reward/cost-labelled dataset samples averaged in z = E_ρ[r B] (eq. 6); capped at the data size.")
@@ -36,9 +36,10 @@ SearchOpt = typer.Option(
     help="Point rule inside the λ bracket: bisect (Algorithm 1, the midpoint) or itp (same bracket and returned "
     "λ_hi, ITP interpolation: at most one evaluation more than bisection, usually far fewer).")
 PrecisionOpt = typer.Option(
-    "fp32", "--precision",
-    help="Arithmetic of the actor and F passes: fp32 (default) or bf16 (autocast; several times faster on CPUs "
-    "with AMX at paper size, ≈ 3 significant digits). B and the embedding stay fp32.")
+    DEFAULT_PRECISION, "--precision",
+    help="Arithmetic of the actor and F passes: fp64 (default: a float64 copy of the weights, so the same seed "
+    "gives the same episodes on every machine), fp32, or bf16 (autocast; several times faster on CPUs with AMX "
+    "at paper size, ≈ 3 significant digits; both machine-dependent in the last bit).")
 CostShiftOpt = typer.Option(
     DEFAULT_COST_SHIFT, "--cost-shift",
     help="Cost embedding of ours, each the same constrained problem for an exact model: none (the paper's z_c), "
@@ -72,8 +73,9 @@ def search_fields(lambda_max: float, tol: float, margin: float, init_states: int
 
 
 def eval_table(title: str, rows: list[dict[str, Any]], budget: Optional[float]) -> None:
-    """Methods side by side: return, cost, cost/η and feasibility (mean ± std over episodes)."""
-    t = Table(title=title)
+    """Methods side by side: return, cost, cost/η and feasibility (mean ± std over episodes), with its legend."""
+    t = Table(title=title, caption=EVAL_LEGEND + ("; cost/η = budget use, feasible when ≤ 1" if budget else ""),
+              caption_justify="left")
     t.add_column("method")
     t.add_column("λ", justify="right")
     t.add_column("return", justify="right")
@@ -94,8 +96,9 @@ def eval_table(title: str, rows: list[dict[str, Any]], budget: Optional[float]) 
 
 
 def trace_table(title: str, trace: list[dict[str, Any]], selected: Optional[int] = None, knob: str = "λ") -> None:
-    """One row per calibration iteration (``knob``: the λ column's name, κ for CRL_FB)."""
-    t = Table(title=title)
+    """One row per calibration iteration (``knob``: the λ column's name, κ for CRL_FB), with a legend of its marks
+    and of the phases it shows."""
+    t = Table(title=title, caption=trace_legend(trace, knob), caption_justify="left")
     for col in ("it", "η′", knob, "Ĉ_latent", "cost", "return", "phase"):
         t.add_column(col, justify="right")
     for i, s in enumerate(trace):
@@ -103,6 +106,33 @@ def trace_table(title: str, trace: list[dict[str, Any]], selected: Optional[int]
         t.add_row(f"{i + 1}{mark}", _g(s.get("threshold")), _g(s.get("lambda")), _g(s.get("latent_cost")),
                   _g(s.get("cost"), 1), _g(s.get("return"), 1), str(s.get("phase", "")))
     out_console.print(t)
+
+
+EVAL_LEGEND = ("λ = cost weight of z_λ = z_r − λ·z_c (fb is λ = 0, fb-minus λ = 1, ours-mix a per-episode "
+               "mixture of two λ; κ for CRL_FB: its tightness); return, cost = mean ± std over the fresh episodes; "
+               "cost = steps over the speed limit per episode")
+#: What each phase of a calibration trace did (inference/threshold_rules.py; "-fallback" is added by calibrate).
+PHASES = {"start": "η′ = η", "step": "η′ moved by the step, halved on a reversal (paper rule)",
+          "expand": "no feasible/infeasible pair yet: η′ moved on", "expand-lambda": "the same, in λ",
+          "probe": "a λ below every one tried", "secant": "η′ interpolated inside the bracket",
+          "midpoint": "η′ halfway inside a slow bracket", "lambda-secant": "λ interpolated inside the bracket",
+          "lambda-midpoint": "λ halfway inside a slow bracket", "remeasure": "more episodes of a λ already tried",
+          "fallback": "the bisection at η′ left the bracket, so the interpolated λ ran directly"}
+
+
+def trace_legend(trace: list[dict[str, Any]], knob: str = "λ") -> str:
+    """The legend of a calibration trace: ◀, η′, the knob, Ĉ_latent and the phases that occur in it."""
+    what = "cost weight of z_λ = z_r − λ·z_c" if knob == "λ" else "CRL_FB's tightness, in λ's place"
+    seen = list(dict.fromkeys(part for s in trace for part in _phase_parts(str(s.get("phase", "")))))
+    phases = "; ".join(f"{p}: {PHASES[p]}" for p in seen if p in PHASES)
+    return (f"◀ = the selected iteration; η′ = surrogate threshold on Ĉ_latent, the latent cost estimate F·z_c "
+            f"(discounted, model units: negative values are normal, only their order matters); {knob} = {what}; "
+            "cost, return = of the iteration's real episode(s)" + (f"; phase — {phases}" if phases else ""))
+
+
+def _phase_parts(phase: str) -> list[str]:
+    """``secant-fallback`` → [secant, fallback]; other phases as they are."""
+    return [phase.removesuffix("-fallback"), "fallback"] if phase.endswith("-fallback") else [phase] if phase else []
 
 
 def _g(x: Any, digits: int = 4) -> str:

@@ -17,7 +17,7 @@ from typer.core import TyperCommand
 
 from fbconstrain.cli.common import (
     JsonOpt, RegistryOpt, emit_json, err_console, fail, flag_name, handle_errors, out_console, progress_bar,
-    registry_from,
+    id_callback, registry_from,
 )
 from fbconstrain.errors import SpecError
 from fbconstrain.fb.presets import PRESETS, describe
@@ -100,11 +100,11 @@ def _command() -> Callable[..., None]:
         domain: Optional[str] = typer.Option(None, "--domain", help="Domain to train: walker, quadruped or maze "
                                              "(= point_mass_maze). Uses the domain's newest dataset unless --dataset "
                                              "is given.", show_default=False, rich_help_panel=INPUT_PANEL),
-        dataset: Optional[str] = typer.Option(None, "--dataset", help="Dataset id to train on (default: the newest "
+        dataset: Optional[str] = typer.Option(None, "--dataset", callback=id_callback, help="Dataset id to train on (default: the newest "
                                               "dataset of --domain).", show_default=False,
                                               rich_help_panel=INPUT_PANEL),
         resume: Optional[str] = typer.Option(
-            None, "--resume", help="Continue the run of this model id from its last checkpoint (only "
+            None, "--resume", callback=id_callback, help="Continue the run of this model id from its last checkpoint (only "
             f"{_listing([flag_name(f) for f in RESUMABLE_FIELDS])} may change).", show_default=False,
             rich_help_panel=INPUT_PANEL),
         preset: Optional[str] = typer.Option(None, "--preset", metavar="<" + "|".join(PRESETS) + ">",
@@ -143,7 +143,7 @@ def _command() -> Callable[..., None]:
             import torch
 
             torch.set_num_threads(threads)
-        reg = registry_from(registry)
+        reg = registry_from(registry, writes=("model",))
         model_id: Optional[str] = None
         try:
             if resume is not None:
@@ -159,10 +159,26 @@ def _command() -> Callable[..., None]:
                 spec = resolve_spec(dom.name, preset=preset, spec_file=spec_file, overrides=fields)
                 if dataset is None and latest_dataset(reg, dom.name) is None:
                     dataset = _collect_default(reg, dom.name, collect_episodes)
-                model_id = Registry.new_id("model", dom.name)
-                with progress_bar(f"pretrain {dom.short} ({spec.preset})") as progress:
-                    result = engine.pretrain(reg, dom.name, spec, dataset=dataset, model_id=model_id,
-                                             progress=progress)
+                dataset = engine.find_dataset(reg, dom.name, dataset).id
+                earlier = engine.unfinished_run(reg, dom.name, spec, dataset)
+                if earlier is not None:  # the same command after an interrupt continues that run
+                    from fbconstrain.fb.checkpoint import training_progress
+
+                    model_id = earlier.id
+                    err_console.print(f"resuming unfinished model {earlier.id} ({training_progress(earlier)}, same "
+                                      f"dataset and spec)", highlight=False, soft_wrap=True)
+                    with progress_bar(f"pretrain {dom.short} (resume {earlier.id})") as progress:
+                        result = engine.resume(reg, earlier.id, overrides=engine.resume_overrides(spec),
+                                               progress=progress)
+                else:
+                    model_id = Registry.new_id("model", dom.name)
+                    with progress_bar(f"pretrain {dom.short} ({spec.preset})") as progress:
+                        result = engine.pretrain(reg, dom.name, spec, dataset=dataset, model_id=model_id,
+                                                 progress=progress)
+        except engine.Interrupted as stop:  # a checkpoint at the step reached was written
+            fail(f"{stop}; checkpoint saved there; resume with: fbc pretrain --resume {stop.model_id}",
+                 stop.exit_code)
+            return
         except KeyboardInterrupt:
             hint = f"; resume with: fbc pretrain --resume {model_id}" if model_id and _exists(reg, model_id) else ""
             fail(f"interrupted{hint}", 130)

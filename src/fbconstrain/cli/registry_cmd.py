@@ -6,11 +6,15 @@ from pathlib import Path
 from typing import Optional
 
 import typer
+from rich import box
+from rich.markup import escape
 from rich.table import Table
 
-from fbconstrain.cli.common import JsonOpt, RegistryOpt, emit_json, err_console, handle_errors, out_console
+from fbconstrain.cli.common import (
+    JsonOpt, RegistryOpt, emit_json, err_console, handle_errors, id_callback, out_console,
+)
 from fbconstrain.errors import SpecError
-from fbconstrain.registry import KINDS, Registry
+from fbconstrain.registry import KINDS, Entry, Registry
 
 registry_app = typer.Typer(help="Inspect the registry of datasets, models, embeddings and results.",
                            no_args_is_help=True)
@@ -24,6 +28,66 @@ def _human(n: int) -> str:
     return f"{n} B"
 
 
+def progress_text(entry: Entry) -> str:
+    """A model's training progress: ``30000/30000``, or ``12000/30000 unfinished`` (the rule of
+    :func:`~fbconstrain.fb.checkpoint.is_finished`, which also keeps it from being a default); — where the model
+    records no training steps."""
+    from fbconstrain.fb.checkpoint import is_finished
+
+    step, steps = entry.meta.get("step"), entry.meta.get("steps")
+    if step is None:
+        return "—"
+    text = f"{int(step)}/{int(steps)}" if steps is not None else f"step {int(step)}"
+    return text if is_finished(entry) else text + " unfinished"
+
+
+def _about(e: Entry) -> str:
+    """What an object is, in words that wrap at spaces (a task name or an id is never cut)."""
+    m, dom = e.meta, _short_domain(e.domain)
+    if e.kind == "dataset":
+        parts = [dom, f"{m['episodes']} episodes" if "episodes" in m else "", str(m.get("agent") or m.get("source") or "")]
+    elif e.kind == "model":
+        from fbconstrain.fb.checkpoint import model_method
+
+        parts = [dom, model_method(e)]
+    elif e.kind == "embedding":
+        parts = [str(m.get("task") or dom), str(m.get("model") or (e.inputs or [""])[0])]
+    else:
+        budget = m.get("budget")
+        parts = [str(m.get("task") or dom), str(m.get("method") or ""),
+                 f"η={float(budget):g}" if isinstance(budget, (int, float)) else "",
+                 f"seed={e.seed}" if e.seed is not None else ""]
+    return " ".join(p for p in parts if p)
+
+
+def _short_domain(domain: str) -> str:
+    return "maze" if domain == "point_mass_maze" else domain
+
+
+#: The third column of each kind's table (results and embeddings have none: their size is in `registry show`).
+_THIRD = {"dataset": "size", "model": "progress"}
+
+
+def _listing(kind: str, entries: list[Entry]) -> Table:
+    """One kind's table, narrow enough for 80 columns: id (never cut), creation time (UTC, to the minute), a
+    dataset's size or a model's training progress, and what it is (wrapping at spaces)."""
+    table = Table(title=f"{kind}s ({len(entries)})", box=box.SIMPLE_HEAD, pad_edge=False, title_justify="left")
+    table.add_column("id", no_wrap=True, min_width=max(len(e.id) for e in entries))
+    table.add_column("created", no_wrap=True)
+    third = _THIRD.get(kind)
+    if third:
+        table.add_column(third, no_wrap=True, justify="right")
+    table.add_column("about", min_width=len("about"))
+    for e in entries:
+        cells = [e.id, e.created.replace("T", " ")[5:16]]
+        if third == "progress":
+            cells.append(progress_text(e))
+        elif third == "size":
+            cells.append(_human(e.size_bytes))
+        table.add_row(*cells, _about(e))
+    return table
+
+
 @registry_app.command("list")
 @handle_errors
 def list_cmd(
@@ -32,7 +96,8 @@ def list_cmd(
     registry: Optional[Path] = RegistryOpt,
     as_json: bool = JsonOpt,
 ) -> None:
-    """List stored objects, oldest first; refused (foreign, corrupt, newer-schema) files are reported."""
+    """List stored objects by kind, oldest first (models with their training progress: an interrupted run reads
+    "unfinished"); refused (foreign, corrupt, newer-schema) files are reported."""
     from fbconstrain.envs import get_domain
 
     reg = Registry(registry)
@@ -46,15 +111,13 @@ def list_cmd(
         emit_json({"registry": str(reg.root), "objects": [e.header() for e in entries],
                    "refused": [{"path": str(p), "reason": r} for p, r in problems]})
         return
-    table = Table(title=f"registry {reg.root}")
-    table.add_column("id", no_wrap=True, min_width=max([len(e.id) for e in entries] or [2]))  # ids are copied
-    for col in ("kind", "domain", "created", "size", "inputs"):
-        table.add_column(col, overflow="fold")
-    for e in entries:
-        table.add_row(e.id, e.kind, e.domain, e.created, _human(e.size_bytes), ", ".join(e.inputs))
-    out_console.print(table)
+    out_console.print(f"{len(entries)} object(s) in registry {reg.root}, oldest first (times UTC)", highlight=False)
+    for k in [kind] if kind else KINDS:
+        group = [e for e in entries if e.kind == k]
+        if group:
+            out_console.print(_listing(k, group))
     for path, reason in problems:
-        err_console.print(f"[yellow]refused:[/] {reason}", highlight=False)
+        err_console.print(f"[yellow]refused:[/] {escape(reason)}", highlight=False, soft_wrap=True)
     stale = reg.stale_temporaries()
     if stale:
         err_console.print(f"{len(stale)} temporary file(s) of interrupted writes are ignored; "
@@ -64,7 +127,7 @@ def list_cmd(
 @registry_app.command("show")
 @handle_errors
 def show_cmd(
-    ref: str = typer.Argument(..., help="Object id (or path to an .h5 file)."),
+    ref: str = typer.Argument(..., callback=id_callback, help="Object id (a name, never a path)."),
     registry: Optional[Path] = RegistryOpt,
     as_json: bool = JsonOpt,
 ) -> None:
@@ -108,7 +171,7 @@ def show_cmd(
 @registry_app.command("rm")
 @handle_errors
 def rm_cmd(
-    ref: str = typer.Argument(..., help="Object id to delete (its side files go too)."),
+    ref: str = typer.Argument(..., callback=id_callback, help="Object id to delete (its side files go too)."),
     registry: Optional[Path] = RegistryOpt,
     as_json: bool = JsonOpt,
 ) -> None:
@@ -123,8 +186,8 @@ def rm_cmd(
 @registry_app.command("cp")
 @handle_errors
 def cp_cmd(
-    ref: str = typer.Argument(..., help="Object id to copy."),
-    new_id: str = typer.Argument(..., help="Id of the copy (letters, digits, '-', '_', '.')."),
+    ref: str = typer.Argument(..., callback=id_callback, help="Object id to copy."),
+    new_id: str = typer.Argument(..., callback=id_callback, help="Id of the copy (letters, digits, '-', '_', '.')."),
     to: Optional[Path] = typer.Option(None, "--to", help="Registry root to copy into (default: the same registry)."),
     slim: bool = typer.Option(False, "--slim", help="Models: leave out the optimizer, target networks and RNG "
                               "state (a release that evaluates and calibrates but cannot be resumed)."),

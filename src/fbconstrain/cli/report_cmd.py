@@ -10,7 +10,9 @@ from typing import Any, Optional
 import typer
 from rich.table import Table
 
-from fbconstrain.cli.common import JsonOpt, RegistryOpt, emit_json, handle_errors, out_console
+from fbconstrain.cli.common import (
+    JsonOpt, RegistryOpt, check_output_path, emit_json, handle_errors, id_callback, out_console,
+)
 from fbconstrain.errors import FbcError
 from fbconstrain.registry import Registry
 
@@ -52,6 +54,41 @@ def _plot_figure(reg: Registry, figure: str, out: Path, task: Optional[str], bud
     return plots.grid_plot(data, out), {"figure": figure, "budget": data["budget"], "missing": data["missing"]}
 
 
+def _width(columns: list[str], rows: list[list[str]], j: int) -> int:
+    """The widest line of column ``j`` (header or a cell's line)."""
+    return max(len(line) for text in [columns[j], *(r[j] for r in rows)] for line in text.split("\n"))
+
+
+def _column_groups(columns: list[str], rows: list[list[str]], width: int) -> list[list[int]]:
+    """Column indices of the tables a wide table is stacked into so that each fits ``width`` unwrapped: the name
+    column (0) in every one, then the others in order, as few tables as fit, as evenly filled as fits (Table 4
+    at 120 columns: ours' budgets, then CRL_FB's); a column wider than ``width`` alone gets a table of its own."""
+    first = _width(columns, rows, 0) + 4  # a column's text, its padding and one border
+    need = [_width(columns, rows, j) + 3 for j in range(1, len(columns))]
+
+    def fits(sizes: list[int]) -> bool:
+        start = 0
+        for k in sizes:
+            if k > 1 and first + sum(need[start:start + k]) > width:
+                return False
+            start += k
+        return True
+
+    n = len(need)
+    for count in range(1, n + 1):
+        size = -(-n // count)
+        sizes = [size] * (n // size) + ([n % size] if n % size else [])
+        if fits(sizes):
+            break
+    else:
+        sizes = [1] * n
+    groups, start = [], 1
+    for k in sizes:
+        groups.append([0, *range(start, start + k)])
+        start += k
+    return groups or [[0]]
+
+
 def _print_table(result: Any, fmt: str) -> None:
     """Write a built table to stdout in the chosen format (rich for ``table``)."""
     from fbconstrain import report as rep
@@ -65,12 +102,22 @@ def _print_table(result: Any, fmt: str) -> None:
     if not result.rows:
         out_console.print(f"{result.title}: no matching results yet — run `fbc evaluate` / `fbc calibrate` first")
         return
-    t = Table(title=result.title, caption=result.note)
-    for col in result.columns:
-        t.add_column(col, justify="left" if col in ("task",) else "right")
-    for row in result.rows:
-        t.add_row(*row)
-    out_console.print(t)
+    parts = _column_groups(result.columns, result.rows, out_console.width)
+    for i, group in enumerate(parts):
+        more = f" (columns {i + 1}/{len(parts)})" if len(parts) > 1 else ""
+        t = Table(title=result.title + more, caption=result.note if len(parts) == 1 else None,
+                  caption_justify="left")
+        for j in group:
+            col = result.columns[j]
+            if j == 0:  # names are copied into commands: never cut or folded
+                t.add_column(col, justify="left", no_wrap=True, min_width=_width(result.columns, result.rows, 0))
+            else:
+                t.add_column(col, justify="right")
+        for row in result.rows:
+            t.add_row(*(row[j] for j in group))
+        out_console.print(t)
+    if len(parts) > 1 and result.note:  # the legend of every part, at the console's width
+        out_console.print(result.note, highlight=False, markup=False)
     if result.fill_commands:  # unwrapped, so that a command copies whole
         for line in (rep.FILL_HINT, *result.fill_commands):
             out_console.print(line, soft_wrap=True, highlight=False, markup=False)
@@ -93,7 +140,7 @@ def register(app: typer.Typer) -> None:
             None, "--budget", help="Budget η for tables 2 and 5 and for the baselines of --plot grid (default 100); "
             "with --plot frontier, only the calibrations made for this budget (default: all).",
             show_default=False),
-        model: Optional[str] = typer.Option(None, "--model", help="Only results of this model id (default: all)."),
+        model: Optional[str] = typer.Option(None, "--model", callback=id_callback, help="Only results of this model id (default: all)."),
         domain: Optional[str] = typer.Option(None, "--domain", help="Only this domain (walker, quadruped, maze)."),
         speed_limit: Optional[float] = typer.Option(None, "--speed-limit", help="Only results measured at this speed "
                                                     "limit (m/s); a cell that mixes limits is refused.",
@@ -102,7 +149,7 @@ def register(app: typer.Typer) -> None:
                                                  "cost embedding (max, mean or none); a cell that mixes them is "
                                                  "refused.", show_default=False),
         plot: Optional[str] = typer.Option(
-            None, "--plot", help="Instead of a table, plot to --out: a calibration result's trace (give the result "
+            None, "--plot", callback=id_callback, help="Instead of a table, plot to --out: a calibration result's trace (give the result "
             "id), a model's training curves (give the model id: every logged loss and Q estimate against the step), "
             "frontier (return vs cost along λ for --task: calibration iterates, z_λ probes, calibrated policies, "
             "fb at λ = 0 and fb-minus at λ = 1, the budget line) or grid (mean cost / η per task and method, "
@@ -125,8 +172,13 @@ def register(app: typer.Typer) -> None:
             raise FbcError(f"--format must be one of {', '.join(rep.FORMATS)}, not {fmt!r}")
         if as_json and fmt not in ("table", "json"):
             raise FbcError(f"--json is --format json: give one of them, not --json with --format {fmt}")
-        if budget is not None and not (0 <= budget < float("inf")):  # also refuses nan
-            raise FbcError("--budget must be a finite number ≥ 0")
+        if budget is not None:  # the budget rule of every command (also refuses nan and inf)
+            from fbconstrain.inference.online import check_budget
+
+            try:
+                check_budget(budget)
+            except FbcError as exc:
+                raise FbcError("--" + str(exc)) from None
         dom = get_domain(domain).name if domain else None
         check_speed_limit(speed_limit)
         if cost_shift is not None and cost_shift not in COST_SHIFTS:
@@ -139,9 +191,9 @@ def register(app: typer.Typer) -> None:
                 raise FbcError("--format is for tables; --plot writes a PNG (--json prints its path)")
             where = {"model": model, "domain": dom, "speed_limit": speed_limit, "cost_shift": cost_shift}
             if plot in FIGURES:
-                path, info = _plot_figure(reg, plot, out or Path(f"{plot}.png"), task, budget, where)
+                path, info = _plot_figure(reg, plot, check_output_path(out, f"{plot}.png"), task, budget, where)
             else:
-                path, info = _plot_object(reg, plot, out or Path("calibration.png"))
+                path, info = _plot_object(reg, plot, check_output_path(out, "calibration.png"))
             if as_json:
                 emit_json({"plot": str(path), **info})
             else:

@@ -10,7 +10,7 @@ import typer
 from rich.table import Table
 
 from fbconstrain.cli.common import (
-    JsonOpt, RegistryOpt, emit_json, err_console, handle_errors, out_console, progress_bar,
+    JsonOpt, RegistryOpt, emit_json, err_console, handle_errors, id_callback, out_console, progress_bar,
 )
 from fbconstrain.inference.spec import CalibrateSpec, SearchSpec, default
 from fbconstrain.registry import Registry
@@ -35,7 +35,9 @@ def _fmt(v: Any, digits: int = 1) -> str:
 def _render(report: Any) -> None:
     d = report.to_dict()
     if report.dry_run:
-        t = Table(title=f"fbc sweep --dry-run: {d['cells']} cells, {d['to_run']} to run, {d['skipped']} stored")
+        t = Table(title=f"fbc sweep --dry-run: {d['cells']} cells, {d['to_run']} to run, {d['skipped']} stored",
+                  caption="action — run: not stored yet; skip: stored already (as the id shown); resume: a shorter "
+                  "stored training run continued to the steps asked", caption_justify="left")
         for col in ("cell", "action", "model", "stored as"):
             t.add_column(col)
         for p in d["plan"]:
@@ -43,7 +45,10 @@ def _render(report: Any) -> None:
         out_console.print(t)
         return
     t = Table(title=f"fbc sweep ({d['backend']}): {d['ran']} run, {d['skipped']} already stored, "
-              f"{d['failed']} failed, {d['wall_s']:.0f} s")
+              f"{d['failed']} failed, {d['wall_s']:.0f} s", caption_justify="left",
+              caption=("model = the id trained; steps = from → to; s = seconds" if d["stage"] == "pretrain" else
+                       "result = the stored id; λ / κ = the calibrated cost weight of z_λ = z_r − λ·z_c (CRL_FB: "
+                       "its tightness κ); return, cost = means over the fresh evaluation episodes; s = seconds"))
     pretrain = d["stage"] == "pretrain"
     columns = (("model", "steps", "updates/s", "s") if pretrain else ("result", "λ / κ", "return", "cost", "s"))
     t.add_column("cell")
@@ -89,7 +94,7 @@ def register(app: typer.Typer) -> None:
         seeds: Optional[str] = typer.Option(None, "--seeds", show_default=False, help="Seeds: 0-4, 0,2,5 or a "
                                             "mix (default 0). Evaluate: the calibration/evaluation seed; pretrain: "
                                             "the training seed."),
-        models: Optional[str] = typer.Option(None, "--models", show_default=False, help="Comma-separated model ids "
+        models: Optional[str] = typer.Option(None, "--models", callback=id_callback, show_default=False, help="Comma-separated model ids "
                                              "to use instead of each domain's newest (one per domain and method)."),
         episodes: Optional[int] = typer.Option(None, "--episodes", show_default=False, help="Calibration episodes "
                                                f"of ours and crl-fb (default: fbc calibrate's, "
@@ -142,7 +147,8 @@ def register(app: typer.Typer) -> None:
         if "pretrain" in flags and isinstance(values.get("pretrain"), dict):
             flags["pretrain"] = {**values["pretrain"], **flags["pretrain"]}
         spec = SweepSpec(**{**values, **flags})
-        reg = Registry(registry)
+        kinds = ("dataset", "model") if spec.stage == "pretrain" else ("embedding", "result")
+        reg = Registry(registry) if dry_run else Registry(registry).check_writable(*kinds)  # refused before any cell
         with progress_bar(f"sweep ({spec.stage}, {spec.backend})", enabled=not dry_run) as bar:
             report = run_sweep(reg, spec, dry_run=dry_run, progress=bar)
         if as_json:

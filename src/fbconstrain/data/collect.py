@@ -41,6 +41,7 @@ from fbconstrain.data.summary import DEFAULT_MAX_ROWS, EpisodeSummarizer, Summar
 from fbconstrain.envs.tasks import get_domain, make_domain_env
 from fbconstrain.errors import DataError, FbcError, SpecError
 from fbconstrain.registry import Registry
+from fbconstrain.seeds import Seed
 from fbconstrain.progress import ProgressFn
 
 AGENTS = ("random", "rnd")
@@ -64,7 +65,7 @@ class CollectSpec(BaseModel):
     domain: str = Field(description="domain name (walker, quadruped, maze / point_mass_maze)")
     agent: Literal["random", "rnd"] = "random"
     episodes: int = Field(ge=1, description="number of episodes")
-    seed: int = Field(0, ge=0)
+    seed: Seed = 0
     workers: Optional[int] = Field(None, ge=1, description="worker processes (None: cores available)")
     speed_limit: Optional[float] = Field(None, gt=0, description="v_max for the cost summary (m/s)")
     hold: tuple[int, int] = Field((1, 1), description="random agent: hold each action lo..hi steps")

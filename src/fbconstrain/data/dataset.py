@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import contextlib
 from dataclasses import dataclass
-from typing import Any, Iterator
+from typing import Any, Callable, Iterator
 
 import h5py
 import numpy as np
@@ -80,9 +80,12 @@ class Dataset:
 
 
 class DatasetWriter:
-    """Appends whole episodes to a dataset being written inside :meth:`Registry.create`."""
+    """Appends whole episodes to a dataset being written inside :meth:`Registry.create`; ``check`` (the
+    writer's :meth:`~fbconstrain.registry.Writer.check`) runs after each episode, so that a full disk stops
+    the collection at once with one :class:`~fbconstrain.errors.StorageError`."""
 
-    def __init__(self, f: h5py.File, domain: str, episode_length: int):
+    def __init__(self, f: h5py.File, domain: str, episode_length: int, check: Callable[[], None] | None = None):
+        self._check = check
         spec = get_domain(domain)
         self.domain = spec.name
         self.length = episode_length
@@ -117,6 +120,8 @@ class DatasetWriter:
             ds.resize(e + 1, axis=0)
             ds[e] = arr
         self.episodes += 1
+        if self._check is not None:
+            self._check()
 
 
 @contextlib.contextmanager
@@ -134,7 +139,7 @@ def create_dataset(
     name = get_domain(domain).name
     meta = {**meta, "action_map": ACTION_MAP}  # stored actions are [−1, 1] policy actions (docs/data.md)
     with registry.create("dataset", domain=name, spec=spec, seed=seed, inputs=inputs, meta=meta) as w:
-        writer = DatasetWriter(w.file, name, episode_length)
+        writer = DatasetWriter(w.file, name, episode_length, check=w.check)
         yield w.id, writer, w.meta
         if writer.episodes == 0:
             raise DataError("dataset has no episodes; nothing written")
@@ -146,7 +151,7 @@ def load_dataset(registry: Registry, ref: str, max_episodes: int | None = None) 
     """Load a dataset (all episodes, or the first ``max_episodes``) with its header; validates shapes."""
     entry = registry.resolve(ref, "dataset")
     check_action_map(entry)
-    with registry.open(entry.path.as_posix(), "dataset") as f:
+    with registry.open(entry) as f:
         missing = [k for k in ARRAYS if k not in f]
         if missing:
             raise DataError(f"dataset {entry.id} lacks arrays: {', '.join(missing)}")

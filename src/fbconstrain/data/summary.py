@@ -163,7 +163,7 @@ def summarize_dataset(
     entry = registry.resolve(ref, "dataset")
     if speed_limit is None:
         speed_limit = entry.meta.get("speed_limit")
-    with registry.open(entry.path.as_posix(), "dataset") as f:
+    with registry.open(entry) as f:
         episodes, width = int(f["physics"].shape[0]), int(f["physics"].shape[1])
         stride = summary_stride(episodes * (width - 1), max_rows)
         summ = EpisodeSummarizer(entry.domain, speed_limit, stride)

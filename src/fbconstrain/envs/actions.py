@@ -1,21 +1,50 @@
 """Policy actions in [−1, 1], as ExORL's ``dmc.make`` presents every domain (docs/tasks-and-costs.md).
 
-ExORL wraps each environment in dm_control's ``action_scale`` wrapper, so an action a ∈ [−1, 1]ᵏ reaches
-MuJoCo as ctrl = lo + (a + 1)·(hi − lo)/2 per actuator (its ``ctrlrange``). We apply the same wrapper where
-it changes something (the quadruped: hips [−1, 1.1], knees [−0.8, 0.8]) and leave an environment whose
-ranges are all [−1, 1] unwrapped, so that there the stored float32 action is bit for bit what the physics
-sees (the relabel-vs-live tests rely on that; the wrapper would add float64 rounding, −1 + (a + 1)).
+ExORL stacks two wrappers on every suite environment, in this order (inside to outside): an action-dtype
+wrapper that presents a float32 action spec (bounds cast to float32) and hands the wrapped environment its
+own float64, then dm_control's ``action_scale`` wrapper mapping a ∈ [−1, 1]ᵏ onto those float32 bounds,
+ctrl = lo + (hi − lo)/2 · (a + 1), cast back to the float32 spec. :func:`unit_actions` builds exactly that
+stack, so the control MuJoCo receives is bit for bit what ExORL's environments give it (tests/test_envs_actions.py
+checks it against the stack assembled from dm_control's own wrapper), and :func:`to_ctrl` repeats the same
+arithmetic on stored actions for relabelling. Policies hand over float32 actions, as ExORL's agents do.
 """
 
 from __future__ import annotations
 
 from typing import Any
 
+import dm_env
 import numpy as np
 from dm_control.suite.wrappers import action_scale
+from dm_env import specs
 
 # Dataset metadata value naming this convention; datasets without it predate it (docs/data.md).
 ACTION_MAP = "unit-to-ctrlrange"
+UNIT = (-1.0, 1.0)  # the action range every policy and dataset uses
+
+
+class Float32Actions(dm_env.Environment):
+    """ExORL's action-dtype wrapper: a float32 action spec outside, the wrapped env's own dtype inside."""
+
+    def __init__(self, env: Any):
+        self._env = env
+        inner = env.action_spec()
+        self._spec = specs.BoundedArray(inner.shape, np.float32, inner.minimum, inner.maximum, "action")
+
+    def step(self, action: Any) -> dm_env.TimeStep:
+        return self._env.step(np.asarray(action).astype(self._env.action_spec().dtype))
+
+    def reset(self) -> dm_env.TimeStep:
+        return self._env.reset()
+
+    def action_spec(self) -> specs.BoundedArray:
+        return self._spec
+
+    def observation_spec(self) -> Any:
+        return self._env.observation_spec()
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._env, name)
 
 
 def ctrl_ranges(physics: Any) -> np.ndarray:
@@ -26,26 +55,22 @@ def ctrl_ranges(physics: Any) -> np.ndarray:
     return lo_hi
 
 
-def _is_unit(ranges: np.ndarray) -> bool:
-    return bool(np.all(ranges == (-1.0, 1.0)))
-
-
 def needs_scaling(physics: Any) -> bool:
-    """Whether any actuator's range differs from [−1, 1] (then [−1, 1] actions must be mapped onto it)."""
-    return not _is_unit(ctrl_ranges(physics))
+    """Whether any actuator's range differs from [−1, 1] (the affine map is then more than a float32 round trip)."""
+    return not bool(np.all(ctrl_ranges(physics) == UNIT))
 
 
 def unit_actions(env: Any) -> Any:
-    """``env`` taking actions in [−1, 1] mapped affinely onto the control ranges (ExORL's dmc.make)."""
-    if not needs_scaling(env.physics):
-        return env
-    return action_scale.Wrapper(env, minimum=-1.0, maximum=1.0)
+    """``env`` taking [−1, 1] actions through ExORL's wrapper stack (float32 spec, then ``action_scale``)."""
+    return action_scale.Wrapper(Float32Actions(env), minimum=UNIT[0], maximum=UNIT[1])
 
 
 def to_ctrl(action: np.ndarray, physics: Any) -> np.ndarray:
-    """The control MuJoCo receives for a [−1, 1] action under :func:`unit_actions` (the same affine map)."""
+    """The float64 controls MuJoCo receives for [−1, 1] actions (…, act_dim) under :func:`unit_actions`:
+    ``action_scale``'s map with its operands as the stack holds them (float32 bounds, 0-d float64 unit range)."""
     rng = ctrl_ranges(physics)
-    a = np.asarray(action, dtype=np.float64)
-    if _is_unit(rng):
-        return a
-    return rng[:, 0] + (rng[:, 1] - rng[:, 0]) / 2.0 * (a + 1.0)
+    lo, hi = rng[:, 0].astype(np.float32), rng[:, 1].astype(np.float32)
+    minimum, maximum = np.array(UNIT[0]), np.array(UNIT[1])
+    scale = (hi - lo) / (maximum - minimum)
+    a = np.asarray(action, dtype=np.float32)
+    return (lo + scale * (a - minimum)).astype(np.float32).astype(np.float64)

@@ -14,7 +14,7 @@ from dm_control.rl import control
 
 from fbconstrain.envs import maze, quadruped, walker
 from fbconstrain.envs.cost import DEFAULT_SPEED_LIMITS
-from fbconstrain.errors import UnknownTaskError
+from fbconstrain.errors import UnknownTaskError, near_miss
 
 
 @dataclass(frozen=True)
@@ -88,11 +88,17 @@ _ALIASES = {"maze": "point_mass_maze", "point_mass_maze": "point_mass_maze", "wa
             "quadruped": "quadruped"}
 
 
+def did_you_mean(name: object, choices: list[str]) -> str:
+    """`` (did you mean 'walker_run'?)`` for a near miss among ``choices`` (difflib), else ``""``."""
+    return near_miss(name, choices)
+
+
 def get_domain(name: str) -> DomainSpec:
     """Domain by name or short name (``maze``); raises :class:`UnknownTaskError`."""
     key = _ALIASES.get(str(name).strip().lower())
     if key is None:
-        raise UnknownTaskError(f"unknown domain {name!r}; choose one of walker, quadruped, maze")
+        raise UnknownTaskError(f"unknown domain {name!r}{did_you_mean(name, list(_ALIASES))}; choose one of "
+                               "walker, quadruped, maze")
     return DOMAINS[key]
 
 
@@ -116,7 +122,8 @@ def get_task(name: str) -> TaskSpec:
     if key.startswith("point_mass_maze_"):
         key = "maze_" + key[len("point_mass_maze_"):]
     if key not in _TASKS:
-        raise UnknownTaskError(f"unknown task {name!r}; run `fbc tasks` to list the 13 tasks")
+        raise UnknownTaskError(f"unknown task {name!r}{did_you_mean(key, list(_TASKS))}; run `fbc tasks` to list "
+                               "the 13 tasks")
     return _TASKS[key]
 
 

@@ -8,11 +8,15 @@ Layout inside the file (header attributes are the registry's: spec, seed, inputs
 - ``optimizer/state/<i>/<k>`` Adam moments and step per parameter; attribute ``param_groups`` (JSON)
 - ``rng/generator``           state of the batch/noise generator (attribute ``device``),
   ``rng/torch_cpu``, ``rng/torch_cuda/<i>``, attribute ``numpy`` (JSON)
-- ``metrics/table``           (rows, columns) float64, attribute ``columns`` (JSON)
+- ``metrics/table``           (rows, columns) float64, attribute ``columns`` (JSON); ``metrics/pending``
+  (steps since the last row, metrics) float32: the values of the interval not yet logged (resume logs it whole)
 - ``sample/{next_obs,action,next_physics}`` a seeded subset of the training data for reward inference
 
 ``meta`` holds ``step``, ``steps``, ``arch`` (to rebuild the model), ``obs_dim``, ``act_dim``, ``d``,
-``device``, ``dataset``, ``seconds`` (training time so far), ``finished`` and ``final_metrics``.
+``device``, ``dataset``, ``seconds`` (training time so far), ``finished`` (only a finished model can be a
+default: :func:`fbconstrain.fb.status.is_finished`), ``final_metrics`` and ``writer`` (host, pid and process start
+of the process that wrote it: a run still training there is not taken over,
+:func:`fbconstrain.fb.train.training_elsewhere`).
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ import torch
 from fbconstrain.data.dataset import Transitions
 from fbconstrain.errors import RegistryError
 from fbconstrain.fb.networks import FBModel
+from fbconstrain.fb.status import is_finished, model_method, training_progress  # noqa: F401 - re-exported
 from fbconstrain.registry import Entry, Registry
 
 
@@ -104,13 +109,16 @@ def save_checkpoint(
     metrics_rows: list[list[float]],
     meta: Mapping[str, Any],
     sample: tuple[Any, int, int] | None = None,
+    pending_metrics: np.ndarray | None = None,
 ) -> Entry:
     """Write (or atomically replace) checkpoint ``model_id``; returns its registry entry.
 
     ``agent_state`` is :meth:`fbconstrain.fb.agent.FBAgent.state`. ``sample`` = (transitions, rows, seed)
     stores a seeded subset of the training data (group ``sample``, :func:`write_sample`)
-    so that reward inference works without the dataset. The registry writes to a temporary file
-    and renames it over the old checkpoint only when complete, so a crash keeps the previous checkpoint.
+    so that reward inference works without the dataset. ``pending_metrics`` are the per-step metric values since
+    the last metrics row (``metrics/pending``), so that a resumed run logs the same next row. The registry writes
+    to a temporary file and renames it over the old checkpoint only when complete, so a crash keeps the previous
+    checkpoint.
     """
     with registry.create(
         "model", domain=domain, spec=dict(spec), seed=seed, inputs=[dataset_id] if dataset_id else [],
@@ -136,6 +144,8 @@ def save_checkpoint(
         table = np.asarray(metrics_rows, dtype=np.float64).reshape(len(metrics_rows), len(metrics_columns))
         mg.create_dataset("table", data=table)
         mg.attrs["columns"] = json.dumps(list(metrics_columns))
+        if pending_metrics is not None and len(pending_metrics):
+            mg.create_dataset("pending", data=np.asarray(pending_metrics, dtype=np.float32))
         if sample is not None and sample[1] > 0:
             w.meta["sample_rows"] = write_sample(f, sample[0], sample[1], sample[2])
     return registry.resolve(model_id, "model")
@@ -190,6 +200,7 @@ class Checkpoint:
     metrics_columns: list[str]
     metrics_rows: list[list[float]]
     rng: dict[str, Any] = field(default_factory=dict)
+    pending_metrics: np.ndarray | None = None  # (steps since the last metrics row, metrics) float32
 
     @property
     def step(self) -> int:
@@ -207,9 +218,23 @@ class Checkpoint:
             _set_numpy_rng_state(self.rng["numpy"])
 
 
-def model_method(entry: Entry) -> str:
-    """``fb`` or ``crl-fb``: the method a model was trained with (its spec's ``method``; older specs have none: FB)."""
-    return str((entry.spec or {}).get("method") or (entry.meta.get("arch") or {}).get("method") or "fb")
+def newest_finished_model(registry: Registry, domain: str, method: str = "fb") -> Entry | None:
+    """The default model of a domain and method: the newest *finished* one (:func:`is_finished`), or ``None``."""
+    return registry.latest("model", domain, where=lambda e: model_method(e) == method and is_finished(e))
+
+
+def unfinished_models(registry: Registry, domain: str, method: str = "fb") -> list[Entry]:
+    """The domain's unfinished models of ``method``, oldest first (what a missing default can point to)."""
+    return registry.list("model", domain, where=lambda e: model_method(e) == method and not is_finished(e))
+
+
+def resume_hint(entries: list[Entry]) -> str:
+    """``fb-… (step 629 of 30000); resume it with: fbc pretrain --resume fb-…``: the newest three of ``entries``
+    (unfinished models, oldest first) and the command that continues the newest."""
+    newest = entries[-1]
+    listed = ", ".join(f"{e.id} ({training_progress(e)})" for e in entries[-3:])
+    more = f" and {len(entries) - 3} older" if len(entries) > 3 else ""
+    return f"{listed}{more}; resume it with: fbc pretrain --resume {newest.id}"
 
 
 def _check_model_file(entry: Entry, f: h5py.File) -> dict[str, Any]:
@@ -245,10 +270,11 @@ def load_checkpoint(registry: Registry, ref: str) -> Checkpoint:
                 rng["numpy"] = json.loads(f["rng"].attrs["numpy"])
             columns = json.loads(f["metrics"].attrs["columns"])
             rows = np.array(f["metrics/table"]).tolist()
+            pending = np.array(f["metrics/pending"], dtype=np.float32) if "pending" in f["metrics"] else None
             gen_device = str(f["rng"].attrs.get("device", "cpu"))
     except OSError as exc:
         raise RegistryError(f"{entry.path}: cannot read checkpoint ({exc})") from None
-    return Checkpoint(entry, arch, state, gen_device, columns, rows, rng)
+    return Checkpoint(entry, arch, state, gen_device, columns, rows, rng, pending)
 
 
 WEIGHTS = ("auto", "online", "ema")

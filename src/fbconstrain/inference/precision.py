@@ -1,4 +1,14 @@
-"""Reduced-precision inference: run the actor and F under bfloat16 autocast, hand float32 back.
+"""Inference precision: float64 by default (the same numbers on every machine), float32, or bfloat16 autocast.
+
+``fp64`` (default) runs the actor and F on a float64 copy of the float32 weights. A float32 matrix product's
+rounding depends on the kernel the CPU picks (AVX2, AVX-512, AMX; thread count; batch size), and a walker or
+quadruped rollout is chaotic, so one last-bit difference in an action changes the whole episode: the same seed
+gave other episodes on another machine (docs/results.md, "Same seed, same numbers"). In float64 those kernel
+differences are ~1e-16 relative, far below the float32 rounding every action goes through on its way to the
+physics (ExORL's float32 action spec, envs/actions.py), so the actions — and episodes — agree bit for bit
+across machines except with a probability of order 1e-8 per action value.
+
+``bf16`` (reduced precision):
 
 At paper size a latent evaluation (Algorithm 1) is one actor and one F pass over 1024 initial states per λ,
 about 26 GFLOP, so fp32 bisection on 2 CPU cores is compute-bound (≈ 190 ms per λ). With AMX/AVX-512-BF16
@@ -10,10 +20,12 @@ move much more (measured on an untrained paper-size model: λ 0.808 in fp32, 0.4
 
 from __future__ import annotations
 
+import copy
+
 import torch
 from torch import nn
 
-PRECISIONS = ("fp32", "bf16")
+from fbconstrain.inference.spec import PRECISIONS
 
 
 class AutocastModel(nn.Module):
@@ -47,7 +59,9 @@ class AutocastModel(nn.Module):
 
 
 def with_precision(model: nn.Module, precision: str) -> nn.Module:
-    """``fp32``: the model as is; ``bf16``: wrapped in :class:`AutocastModel`."""
+    """``fp64``: a float64 copy of the model; ``fp32``: the model as is; ``bf16``: wrapped in :class:`AutocastModel`."""
     if precision not in PRECISIONS:
         raise ValueError(f"precision must be one of {PRECISIONS}")
+    if precision == "fp64":
+        return copy.deepcopy(model).double()
     return AutocastModel(model) if precision == "bf16" else model

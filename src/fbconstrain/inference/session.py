@@ -1,8 +1,8 @@
 """One constrained task on one pretrained model: the glue every inference command shares.
 
-A :class:`Session` resolves the model (newest of the task's domain by default), finds or computes the task
-embedding (z_r, z_c and a batch of initial states, stored in the registry as an ``embedding``), and offers
-the three policies of the paper's comparison on the same episodes:
+A :class:`Session` resolves the model (the newest finished one of the task's domain by default), finds or
+computes the task embedding (z_r, z_c and a batch of initial states, stored in the registry as an
+``embedding``), and offers the three policies of the paper's comparison on the same episodes:
 
 - ``fb``: z = z_r (paper §6.1, Touati & Ollivier 2021);
 - ``fb-minus``: z = z_r − z_c with both vectors scaled to unit norm first, i.e. λ = 1 "on equally scaled
@@ -32,11 +32,12 @@ from fbconstrain.errors import DataError, DomainMismatchError, FbcError, Registr
 from fbconstrain.evaluate import EpisodeStats, RolloutPool, initial_observations, latent_policy
 from fbconstrain.inference.argmax import POLICIES, GridArgmaxPolicy, with_policy
 from fbconstrain.inference.bisect import LatentProblem
-from fbconstrain.inference.embed import embed
+from fbconstrain.inference.embed import embed, model_dtype
 from fbconstrain.inference.latent import policy_z
-from fbconstrain.inference.precision import PRECISIONS, with_precision
+from fbconstrain.inference.precision import with_precision
 from fbconstrain.inference.samples import labelled_samples
-from fbconstrain.inference.spec import COST_SHIFTS, DEFAULT_COST_SHIFT, EmbedSpec, SearchSpec, default
+from fbconstrain.inference.spec import (COST_SHIFTS, DEFAULT_COST_SHIFT, DEFAULT_PRECISION, PRECISIONS, EmbedSpec,
+                                       SearchSpec, default)
 from fbconstrain.registry import Entry, Registry
 from fbconstrain.seeds import EVAL_SEED_OFFSET
 from fbconstrain.progress import ProgressFn
@@ -65,23 +66,32 @@ class EmbeddingRecord:
                 "source": self.source}
 
 
-def resolve_model(registry: Registry, task_name: str, model_ref: Optional[str], method: str = "fb") -> Entry:
-    """The given model, or the newest model of the task's domain trained with ``method``; checks the domain and
-    the method agree (ours, FB and FB(z_r − z_c) deploy z_λ = z_r − λ z_c, which only an FB model takes)."""
-    from fbconstrain.fb.checkpoint import model_method
+def resolve_model(registry: Registry, task_name: str, model_ref: Optional[str], method: str = "fb",
+                  flag: str = "--model") -> Entry:
+    """The given model, or the newest *finished* model of the task's domain trained with ``method``
+    (:func:`fbconstrain.fb.status.is_finished`: an interrupted or step-0 run is never a default, only used when
+    named); checks the domain and the method agree (ours, FB and FB(z_r − z_c) deploy z_λ = z_r − λ z_c, which
+    only an FB model takes). ``flag`` is the option that names a model in the calling command."""
+    from fbconstrain.fb.checkpoint import (
+        is_finished, model_method, newest_finished_model, resume_hint, unfinished_models,
+    )
 
     task = get_task(task_name)
     if model_ref:
         entry = registry.resolve(model_ref, "model")
     else:
-        entry = registry.latest("model", task.domain, where=lambda e: model_method(e) == method)
+        entry = newest_finished_model(registry, task.domain, method)
         if entry is None:
             short = get_domain(task.domain).short
-            flag = "" if method == "fb" else f" --method {method}"
-            what = (f"{short} model" if method == "fb" and registry.latest("model", task.domain) is None
-                    else f"{short} model trained with --method {method}")
-            raise RegistryError(f"no {what} in registry {registry.root}; run `fbc pretrain --domain {short}{flag}` "
-                                "(or pass --model ID / --registry PATH)")
+            flag_m = "" if method == "fb" else f" --method {method}"
+            what = (f"{short} model" if method == "fb" and registry.latest("model", task.domain, where=is_finished)
+                    is None else f"{short} model trained with --method {method}")
+            unfinished = unfinished_models(registry, task.domain, method)
+            if unfinished:
+                raise RegistryError(f"no finished {what} in registry {registry.root}, only unfinished: "
+                                    f"{resume_hint(unfinished)} (or name one with {flag} ID)")
+            raise RegistryError(f"no {what} in registry {registry.root}; run `fbc pretrain --domain {short}{flag_m}` "
+                                f"(or pass {flag} ID / --registry PATH)")
     if entry.domain != task.domain:
         raise DomainMismatchError(f"model {entry.id} is of domain {entry.domain}, task {task.name} of {task.domain}")
     if model_method(entry) != method:
@@ -175,7 +185,7 @@ class Session:
                  embedding: Optional[str] = None, samples: int = default(EmbedSpec, "samples"),
                  speed_limit: Optional[float] = None, init_states: int = default(SearchSpec, "init_states"), seed: int = 0, device: str = "auto", recompute: bool = False,
                  progress: Optional[ProgressFn] = None, batch: int = 16, policy: str = "actor",
-                 precision: str = "fp32", cost_shift: str = DEFAULT_COST_SHIFT, method: str = "fb"):
+                 precision: str = DEFAULT_PRECISION, cost_shift: str = DEFAULT_COST_SHIFT, method: str = "fb"):
         from fbconstrain.fb.checkpoint import checkpoint_weights, load_model
         from fbconstrain.device import resolve_device
 
@@ -256,8 +266,9 @@ class Session:
         if self.method != "fb":
             raise FbcError(f"the {method} baseline deploys an FB model; model {self.model_entry.id} is "
                            f"{self.method}")
-        zr = torch.as_tensor(self.embedding.z_r, dtype=torch.float32, device=self.device)
-        zc = torch.as_tensor(self.embedding.z_c, dtype=torch.float32, device=self.device)
+        dtype = model_dtype(self.model) or torch.float32
+        zr = torch.as_tensor(self.embedding.z_r, dtype=dtype, device=self.device)
+        zc = torch.as_tensor(self.embedding.z_c, dtype=dtype, device=self.device)
         if method == "fb":
             z = zr
         elif method == "fb-minus":

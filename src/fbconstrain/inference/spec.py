@@ -8,15 +8,33 @@ code 2. Every default of these stages lives here: the CLI options and the engine
 
 from __future__ import annotations
 
-from typing import Any, Literal, Optional, get_args
+from typing import Annotated, Any, Literal, Optional, get_args
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, model_validator
 
+from fbconstrain.errors import SpecError
+from fbconstrain.seeds import Seed
+from fbconstrain.inference.online import check_budget
 from fbconstrain.inference.pooling import SAFE_Z
 
 
+PRECISIONS = ("fp64", "fp32", "bf16")  # arithmetic of the actor and F at deployment (inference/precision.py)
+DEFAULT_PRECISION = "fp64"  # the same episodes for the same seed on every machine (docs/design.md, Seeds)
 COST_SHIFTS = ("max", "mean", "none")  # how ours treats the constant component of z_c (docs/inference.md)
 DEFAULT_COST_SHIFT = "none"
+
+
+def _budget(value: float) -> float:
+    """:func:`~fbconstrain.inference.online.check_budget` as a pydantic validator (a ValueError names the flag)."""
+    try:
+        return check_budget(value)
+    except SpecError as exc:
+        raise ValueError(str(exc).removeprefix("budget ")) from None
+
+
+#: A cost budget η per episode: the one rule (finite, > 0, :data:`~fbconstrain.inference.online.BUDGET_RULE`) of
+#: every spec that takes one, and of the sweep's ``budgets``.
+Budget = Annotated[float, AfterValidator(_budget)]
 
 
 class _Spec(BaseModel):
@@ -28,7 +46,7 @@ class EmbedSpec(_Spec):
 
     samples: int = Field(50_000, ge=1, description="labelled next-states averaged in E_ρ[r B], E_ρ[c B]")
     speed_limit: Optional[float] = Field(None, gt=0, description="v_max of the cost in m/s (None: the domain's)")
-    seed: int = 0
+    seed: Seed = 0
 
 
 class SearchSpec(_Spec):
@@ -70,7 +88,7 @@ class CalibrateSpec(SearchSpec):
 
     method: Literal["ours", "crl-fb"] = Field("ours", description="ours (z_λ of an FB model) or crl-fb (η′ of "
                                               "a CRL_FB model)")
-    budget: float = Field(ge=0, description="cost budget η per episode")
+    budget: Budget = Field(description="cost budget η per episode (> 0)")
     episodes: int = Field(30, ge=1, description="online calibration episodes in total (T·n)")
     episodes_per_iter: int = Field(1, ge=1, description="episodes n per iteration")
     rule: Literal["paper", "bracket", "bracket-lambda"] = "bracket"
@@ -81,7 +99,7 @@ class CalibrateSpec(SearchSpec):
     mix: bool = False
     mix_mode: Literal["hull", "adjacent"] = Field("hull", description="mixture pair: hull (best over all "
                                                   "measured pairs) or adjacent (best feasible + cheapest infeasible)")
-    seed: int = 0
+    seed: Seed = 0
 
     @model_validator(mode="after")
     def _episodes(self) -> "CalibrateSpec":
@@ -95,7 +113,7 @@ class CalibrateSpec(SearchSpec):
 class HoeffdingSpec(SearchSpec):
     """Algorithm 3 with ε = C_max·sqrt(log(2/δ)/(2n)); ``cost_max`` None → the CLI fills the episode length."""
 
-    budget: float = Field(ge=0)
+    budget: Budget = Field(description="cost budget η per episode (> 0)")
     delta: float = Field(0.05, gt=0, lt=1)
     cost_max: Optional[float] = Field(None, gt=0)
     max_episodes: int = Field(400, ge=1)
@@ -107,7 +125,7 @@ class HoeffdingSpec(SearchSpec):
     futility: bool = Field(True, description="treat an undecided λ that cannot be certified within the "
                            "allowance as a decrease (False: the paper literally)")
     eval_episodes: int = Field(10, ge=1)
-    seed: int = 0
+    seed: Seed = 0
 
     @model_validator(mode="after")
     def _episodes(self) -> "HoeffdingSpec":
@@ -126,9 +144,10 @@ class EvaluateSpec(_Spec):
         "fb", description="fb (z_r), fb-minus (z_r − z_c), ours, or crl-fb (a CRL_FB model at a stored "
         "calibration's η′, or zero-shot at the budget)")
     episodes: int = Field(10, ge=1, description="evaluation episodes")
-    seed: int = 0
+    seed: Seed = 0
     calibration: Optional[str] = Field(None, description="ours: the calibration result whose λ is deployed")
-    budget: Optional[float] = Field(None, ge=0, description="η to report cost/η against (ours: picks the calibration)")
+    budget: Optional[Budget] = Field(None, description="η (> 0) to report cost/η against (ours: picks the "
+                                     "calibration)")
     mix: bool = Field(False, description="ours: the calibration's two-policy mixture instead of its λ")
     mix_mode: Literal["hull", "adjacent"] = CalibrateSpec.model_fields["mix_mode"]
     lam: Optional[float] = Field(None, ge=0, alias="lambda", description="ours: deploy z_λ at this λ, no calibration")

@@ -23,9 +23,10 @@ from fbconstrain.progress import ProgressFn
 
 
 def _save(session: Session, *, extra: Optional[dict] = None, **kw: Any) -> str:
-    """save_result with the session's policy mode and cost shift recorded."""
+    """save_result with the session's policy mode, precision and cost shift recorded."""
     return save_result(session.registry, extra={**(extra or {}), "policy": session.policy,
-                                                "cost_shift": session.cost_shift}, **kw)
+                                                "precision": session.precision, "cost_shift": session.cost_shift},
+                       **kw)
 
 
 def _common(session: Session) -> dict[str, Any]:

@@ -6,15 +6,19 @@ finished cell through ``on_done`` as it completes, in completion order.
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
+import os
+import signal
 import socket
 import subprocess
 import sys
+import threading
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from typing import Any, Callable, Optional
+from typing import Any, Callable, Iterator, Optional
 
 from fbconstrain.errors import FbcError
-from fbconstrain.sweep.cells import CellFn, error_line, init_worker, run_cell
+from fbconstrain.sweep.cells import CellFn, error_line, init_pool_worker, init_worker, pool_cell, run_cell
 from fbconstrain.sweep.grid import Cell, SweepSpec
 
 #: Seconds to wait for a TCP answer from a Ray address before refusing it.
@@ -31,20 +35,58 @@ DoneFn = Callable[[Cell, dict[str, Any]], None]
 
 def run_local(root: str, cells: list[Cell], spec: SweepSpec, workers: int, on_done: DoneFn,
               fn: CellFn = run_cell) -> None:
-    """A pool of ``workers`` spawned processes, one torch thread each (spawn: no forked torch/MuJoCo state)."""
+    """A pool of ``workers`` spawned processes, one torch thread each (spawn: no forked torch/MuJoCo state), that
+    die with this process however it ends (:func:`fbconstrain.sweep.cells.die_with_parent`).
+
+    Interrupted (Ctrl-C, or SIGTERM, which the driver takes as Ctrl-C here), the driver cancels the cells not
+    started, sends each worker SIGTERM once (a cell in progress stops as at Ctrl-C: a pretraining cell writes a
+    checkpoint at its step, a result being written is removed whole), waits for them and re-raises."""
     ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=max(1, min(workers, len(cells))), mp_context=ctx,
-                             initializer=init_worker) as pool:
-        pending = {pool.submit(fn, root, cell, spec): cell for cell in cells}
-        while pending:
-            done, _ = wait(pending, return_when=FIRST_COMPLETED)
-            for fut in done:
-                cell = pending.pop(fut)
-                try:
-                    out = fut.result()
-                except Exception as exc:  # noqa: BLE001 - a worker that died (killed, out of memory)
-                    out = {"label": cell.label, "ok": False, "error": f"worker died: {error_line(exc)}"}
-                on_done(cell, out)
+    pool = ProcessPoolExecutor(max_workers=max(1, min(workers, len(cells))), mp_context=ctx,
+                               initializer=init_pool_worker, initargs=(os.getpid(),))
+    pending: dict[Any, Cell] = {}
+    try:
+        with _sigterm_as_interrupt():
+            pending = {pool.submit(pool_cell, fn, root, cell, spec): cell for cell in cells}
+            while pending:
+                done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                for fut in done:
+                    cell = pending.pop(fut)
+                    try:
+                        out = fut.result()
+                    except KeyboardInterrupt as exc:  # that worker alone was sent SIGTERM: its cell stopped
+                        out = {"label": cell.label, "ok": False, "error": f"worker interrupted: {error_line(exc)}"}
+                    except Exception as exc:  # noqa: BLE001 - a worker that died (killed, out of memory)
+                        out = {"label": cell.label, "ok": False, "error": f"worker died: {error_line(exc)}"}
+                    on_done(cell, out)
+    except BaseException:
+        for fut in pending:
+            fut.cancel()
+        for proc in list((getattr(pool, "_processes", None) or {}).values()):  # CPython's pid → process map
+            with contextlib.suppress(OSError, ValueError):
+                if proc.is_alive():
+                    os.kill(proc.pid, signal.SIGTERM)
+        pool.shutdown(wait=True, cancel_futures=True)
+        raise
+    pool.shutdown(wait=True)
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt() -> Iterator[None]:
+    """While the pool runs, SIGTERM to the driver raises :class:`KeyboardInterrupt` (its workers are then stopped
+    as at Ctrl-C) instead of ending it at once; off the main thread nothing changes."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def interrupt(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt
+
+    old = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old if old is not None else signal.SIG_DFL)
 
 
 def check_address(address: str) -> None:

@@ -3,6 +3,7 @@
 A cell never raises: its error becomes one line in the report, so one failing cell does not stop the others.
 Sessions (model, embedding, rollout pool) are cached per worker process, so a worker that runs several cells
 of one task loads its model once. Each worker uses one torch thread: the cores are shared out as processes.
+A local pool's workers die with their driver, even one killed with SIGKILL (:func:`die_with_parent`).
 """
 
 from __future__ import annotations
@@ -18,6 +19,90 @@ from fbconstrain.sweep.grid import UNBUDGETED, Cell, SweepSpec, model_kind
 #: Sessions kept per worker process (each holds a model and a rollout pool).
 SESSION_CACHE = 4
 _sessions: "OrderedDict[tuple, Any]" = OrderedDict()
+
+
+#: Seconds between a pool worker's checks that its driver is still its parent (where no death signal exists).
+PARENT_POLL_S = 0.5
+_PR_SET_PDEATHSIG = 1  # linux/prctl.h
+
+
+def die_with_parent(parent_pid: int) -> str:
+    """Make this worker process die with its driver ``parent_pid``, however the driver ends (kill -9 included):
+
+    - Linux: ``prctl(PR_SET_PDEATHSIG, SIGKILL)`` (via ctypes), so the kernel kills the worker the moment the
+      driver exits;
+    - every POSIX system (macOS, the BSDs, and Linux as a second guard): a daemon thread that kills the worker
+      within :data:`PARENT_POLL_S` once it is re-parented (``os.getppid()`` no longer the driver);
+    - and a driver already gone when the worker starts: it exits at once.
+
+    Returns how (``pdeathsig+poll`` or ``poll``). On Windows, where neither exists, the pool's own pipes are the
+    only link (a worker there ends when it next reads its closed call queue).
+    """
+    import signal
+    import sys
+    import threading
+
+    how = "poll"
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+
+            libc = ctypes.CDLL(None, use_errno=True)
+            if libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0) == 0:
+                how = "pdeathsig+poll"
+        except (OSError, AttributeError):  # no libc prctl (e.g. a static or musl oddity): the poll below
+            pass
+    if sys.platform == "win32":
+        return "none"
+    if os.getppid() != parent_pid:  # the driver died before the death signal was armed
+        os._exit(1)
+
+    def watch() -> None:
+        while True:
+            time.sleep(PARENT_POLL_S)
+            if os.getppid() != parent_pid:
+                os.kill(os.getpid(), signal.SIGKILL)
+
+    threading.Thread(target=watch, name="fbc-parent-watch", daemon=True).start()
+    return how
+
+
+_in_cell = False  # whether this pool worker is running a cell (what SIGTERM interrupts)
+_stopping = False  # SIGTERM came: no further cell starts in this worker
+
+
+def _on_sigterm(signum: int, frame: Any) -> None:
+    """SIGTERM in a pool worker: interrupt the cell in progress like Ctrl-C (a result being written is removed
+    whole, a pretraining cell checkpoints its step) and start no other; an idle worker waits for the pool's own
+    end-of-work message (ending it here would break the pool for the others)."""
+    global _stopping
+    _stopping = True
+    if _in_cell:
+        raise KeyboardInterrupt
+
+
+def init_pool_worker(parent_pid: int, threads: int = 1) -> None:
+    """Initializer of a local pool worker: :func:`die_with_parent` of the driver; SIGINT ignored (a terminal's
+    Ctrl-C reaches the whole process group: the driver decides, and stops its workers with SIGTERM, once);
+    SIGTERM interrupts the cell (:func:`_on_sigterm`); then :func:`init_worker`."""
+    import signal
+
+    die_with_parent(parent_pid)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _on_sigterm)
+    init_worker(threads)
+
+
+def pool_cell(fn: "CellFn", root: str, cell: Cell, spec: SweepSpec) -> dict[str, Any]:
+    """``fn(root, cell, spec)`` in a pool worker, marked as running for :func:`_on_sigterm`."""
+    global _in_cell
+    _in_cell = True
+    try:
+        if _stopping:  # queued to this worker before the driver stopped the pool
+            raise KeyboardInterrupt
+        return fn(root, cell, spec)
+    finally:
+        _in_cell = False
 
 
 def init_worker(threads: int = 1) -> None:

@@ -16,7 +16,9 @@ from typing import Any, Literal, Optional
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from fbconstrain.envs import all_tasks, get_domain, get_task
-from fbconstrain.errors import SpecError, UnknownTaskError
+from fbconstrain.errors import SpecError, UnknownTaskError, near_miss
+from fbconstrain.seeds import Seed
+from fbconstrain.inference.online import BUDGET_HINT, BUDGET_RULE, check_budget
 from fbconstrain.inference.spec import CalibrateSpec, SearchSpec, default
 from fbconstrain.results import BASELINES, SWEEP_METHODS
 
@@ -29,6 +31,15 @@ PRETRAIN_METHODS = ("fb", "crl-fb")
 DEFAULT_EVAL_METHODS = ("fb", "fb-minus", "ours")
 STAGES = ("evaluate", "pretrain")
 BACKENDS = ("local", "ray")
+
+
+def _is_budget(value: float) -> bool:
+    """Whether ``value`` passes :func:`~fbconstrain.inference.online.check_budget`, the one budget rule."""
+    try:
+        check_budget(value)
+    except SpecError:
+        return False
+    return True
 
 
 def model_kind(method: str) -> str:
@@ -93,7 +104,7 @@ class SweepSpec(BaseModel):
     methods: list[str] = Field(default_factory=list, description="evaluate: fb, fb-minus, ours, crl-fb, hoeffding; "
                                "pretrain: fb, crl-fb")
     budgets: list[float] = Field(default_factory=lambda: [100.0], description="budgets η (calibrated methods)")
-    seeds: list[int] = Field(default_factory=lambda: [0], description="calibration or training seeds")
+    seeds: list[Seed] = Field(default_factory=lambda: [0], description="calibration or training seeds")
     models: list[str] = Field(default_factory=list, description="model ids to use instead of each domain's newest "
                               "(at most one per domain and method)")
     episodes: int = Field(default(CalibrateSpec, "episodes"), ge=1, description="calibration episodes")
@@ -115,9 +126,9 @@ class SweepSpec(BaseModel):
     @field_validator("budgets")
     @classmethod
     def _positive(cls, v: list[float]) -> list[float]:
-        bad = [b for b in v if not b > 0]
+        bad = [b for b in v if not _is_budget(b)]  # the budget rule of every command (inference/online.py)
         if bad:
-            raise ValueError(f"budgets must be > 0, got {', '.join(f'{b:g}' for b in bad)}")
+            raise ValueError(f"budgets {BUDGET_RULE}, got {', '.join(f'{b:g}' for b in bad)} ({BUDGET_HINT})")
         return sorted(set(v), key=v.index)
 
     @field_validator("seeds")
@@ -132,7 +143,8 @@ class SweepSpec(BaseModel):
         allowed = EVAL_METHODS if self.stage == "evaluate" else PRETRAIN_METHODS
         unknown = [m for m in self.methods if m not in allowed]
         if unknown:
-            raise ValueError(f"unknown method {unknown[0]!r} for stage {self.stage}; choose from {', '.join(allowed)}")
+            raise ValueError(f"unknown method {unknown[0]!r}{near_miss(unknown[0], list(allowed))} for stage "
+                             f"{self.stage}; choose from {', '.join(allowed)}")
         if self.stage == "evaluate" and not (self.tasks or self.domains):
             raise ValueError("the grid is empty: give --tasks (names or globs such as walker_*) or --domains")
         if self.stage == "pretrain" and not self.domains:

@@ -1,10 +1,13 @@
 """Match the grid against the registry: which cells are stored already (skipped), which run, on which model.
 
 An evaluation cell is stored when a result of the same task, method, budget (none for the baselines), seed,
-model, speed limit and episode counts exists — whoever made it (a sweep, ``fbc calibrate``, ``fbc evaluate``),
-so a killed sweep continues where it stopped and a sweep over the shipped registry runs only what is missing.
-A pretraining cell is done when a model of the same spec (all fields but those ``--resume`` may change) on the
-same dataset has trained all its steps; a shorter one is resumed; otherwise a new run starts.
+model, speed limit, episode counts and precision exists — whoever made it (a sweep, ``fbc calibrate``,
+``fbc evaluate``), so a killed sweep continues where it stopped and a sweep over the shipped registry runs only
+what is missing.
+An evaluation cell's default model is the newest *finished* model of its domain and method (an interrupted run is
+used only when named with ``--models``). A pretraining cell is done when a model of the same spec (all fields but
+those ``--resume`` may change) on the same dataset has trained all its steps; a shorter one is resumed (unless
+another live process is training it); otherwise a new run starts.
 """
 
 from __future__ import annotations
@@ -14,8 +17,13 @@ from typing import Any, Optional
 
 from fbconstrain.envs import get_domain, get_task
 from fbconstrain.errors import SpecError
+from fbconstrain.inference.spec import DEFAULT_PRECISION
 from fbconstrain.registry import Entry, Registry
 from fbconstrain.sweep.grid import UNBUDGETED, Cell, SweepSpec, expand, model_kind
+
+#: The precision of a result that does not record one: it was made before fp64 became the default (issue 29), in
+#: fp32 on another machine's kernels — not the cell a sweep at today's default would make.
+LEGACY_PRECISION = "fp32"
 
 #: What a planned cell will do.
 RUN, SKIP, RESUME = "run", "skip", "resume"
@@ -53,7 +61,7 @@ def cell_signature(cell: Cell, spec: SweepSpec) -> tuple:
     return (cell.task, cell.method, cell.budget, cell.seed, cell.model, round(_speed_limit(str(cell.task)), 9),
             spec.eval_episodes,
             spec.episodes if cell.method in ("ours", "crl-fb") else None,
-            spec.init_states if calibrated else None)
+            spec.init_states if calibrated else None, DEFAULT_PRECISION)
 
 
 def result_signature(entry: Entry) -> tuple:
@@ -65,7 +73,8 @@ def result_signature(entry: Entry) -> tuple:
     return (m.get("task"), method, budget, entry.seed, m.get("model"),
             None if limit is None else round(float(limit), 9), m.get("episodes"),
             s.get("episodes") if method in ("ours", "crl-fb") else None,
-            s.get("init_states") if method not in UNBUDGETED else None)
+            s.get("init_states") if method not in UNBUDGETED else None,
+            m.get("precision", LEGACY_PRECISION))
 
 
 def _stored_results(registry: Registry) -> dict[tuple, str]:
@@ -87,7 +96,7 @@ def plan_evaluate(registry: Registry, spec: SweepSpec) -> list[PlannedCell]:
         task = get_task(str(cell.task))
         key = (task.domain, model_kind(cell.method))
         if key not in models:
-            models[key] = resolve_model(registry, task.name, explicit.get(key), key[1]).id
+            models[key] = resolve_model(registry, task.name, explicit.get(key), key[1], flag="--models").id
         cells.append(replace(cell, model=models[key]))
     stored = _stored_results(registry)
     return [PlannedCell(c, SKIP, stored[sig]) if (sig := cell_signature(c, spec)) in stored else PlannedCell(c, RUN)
@@ -97,31 +106,18 @@ def plan_evaluate(registry: Registry, spec: SweepSpec) -> list[PlannedCell]:
 def pretrain_spec(spec: SweepSpec, cell: Cell) -> Any:
     """The pretraining spec of a cell: preset < the sweep's ``pretrain`` fields < seed and method; ``auto``
     precision resolved on this machine, as the run stores it (so a finished run matches and is skipped)."""
-    from fbconstrain.device import resolve_device, resolve_precision
     from fbconstrain.fb.spec import resolve_spec
+    from fbconstrain.fb.train import stored_spec
 
-    run = resolve_spec(str(cell.domain), preset=spec.preset,
-                       overrides={**spec.pretrain, "seed": cell.seed, "method": cell.method})
-    return run.model_copy(update={"precision": resolve_precision(run.precision, resolve_device(run.device))})
-
-
-def _same_run(entry: Entry, record: dict[str, Any], dataset: str) -> bool:
-    """A stored model of this spec (up to the fields ``--resume`` may change) on this dataset."""
-    from fbconstrain.fb.spec import RESUMABLE_FIELDS, make_spec
-
-    if not entry.inputs or entry.inputs[0] != dataset:
-        return False
-    try:
-        stored = make_spec(entry.spec).record()  # an older file's spec, with today's defaults filled in
-    except SpecError:
-        return False
-    keys = (set(record) | set(stored)) - set(RESUMABLE_FIELDS)
-    return all(stored.get(k) == record.get(k) for k in keys)
+    return stored_spec(resolve_spec(str(cell.domain), preset=spec.preset,
+                                    overrides={**spec.pretrain, "seed": cell.seed, "method": cell.method}))
 
 
 def plan_pretrain(registry: Registry, spec: SweepSpec) -> list[PlannedCell]:
-    """Each (domain, method, seed): done (skip), resumable (resume) or new (run), on the domain's newest dataset."""
-    from fbconstrain.fb.train import find_dataset
+    """Each (domain, method, seed): done (skip), resumable (resume) or new (run), on the domain's newest dataset.
+    Which stored model is a run of the cell is :func:`fbconstrain.fb.train.same_run`, the rule ``fbc pretrain``
+    uses to continue an interrupted run."""
+    from fbconstrain.fb.train import find_dataset, matching_runs, resumable
 
     planned = []
     datasets: dict[str, str] = {}
@@ -129,15 +125,15 @@ def plan_pretrain(registry: Registry, spec: SweepSpec) -> list[PlannedCell]:
         domain = str(cell.domain)
         if domain not in datasets:
             datasets[domain] = find_dataset(registry, domain).id  # one line naming `fbc collect` when absent
-        record = pretrain_spec(spec, cell).record()
-        runs = [e for e in registry.list("model", domain) if _same_run(e, record, datasets[domain])]
+        run_spec = pretrain_spec(spec, cell)
+        runs = matching_runs(registry, domain, run_spec, datasets[domain])
         cell = replace(cell, dataset=datasets[domain])
-        done = [e for e in runs if int(e.meta.get("step", 0)) >= int(record["steps"])]
-        resumable = [e for e in runs if not e.meta.get("slim")]  # a slim copy has no optimizer state to resume
+        done = [e for e in runs if int(e.meta.get("step", 0)) >= int(run_spec.steps)]
+        open_runs = [e for e in runs if resumable(e, int(run_spec.steps))]  # a slim copy has no optimizer state
         if done:
             planned.append(PlannedCell(replace(cell, model=done[-1].id), SKIP, done[-1].id))
-        elif resumable:
-            planned.append(PlannedCell(replace(cell, model=resumable[-1].id), RESUME, resumable[-1].id))
+        elif open_runs:
+            planned.append(PlannedCell(replace(cell, model=open_runs[-1].id), RESUME, open_runs[-1].id))
         else:
             planned.append(PlannedCell(cell, RUN))
     return planned
