@@ -203,15 +203,16 @@ def _newest(reg: Path) -> str:
 def bisection(paper_reg: Path | None, cpu_reg: Path, probe_points: int) -> None:
     from fbconstrain.inference.precision import with_precision
     from fbconstrain.inference.session import Session
-    from fbconstrain.inference.spec import CalibrateSpec
+    from fbconstrain.inference.spec import CalibrateSpec, SessionSpec
     from fbconstrain.registry import Registry
 
     devices = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
     if paper_reg is not None:
         for device in devices:
             for n in (1024, 256):
-                session = Session(Registry(paper_reg), "walker_run", samples=2000, init_states=n, seed=0,
-                                  device=device, model=_newest(paper_reg), precision="fp32")
+                session = Session(Registry(paper_reg), "walker_run",
+                                  SessionSpec(samples=2000, device=device, model=_newest(paper_reg), precision="fp32"),
+                                  init_states=n)
                 fp32_model = session.model
                 # An untrained Ĉ need not fall with λ: Λ = the probe point of lowest Ĉ, η′ half-way (a real search).
                 lams = np.concatenate([[0.0, 100.0], 100.0 / 4.0 ** np.arange(1, 9)])
@@ -239,7 +240,7 @@ def bisection(paper_reg: Path | None, cpu_reg: Path, probe_points: int) -> None:
     from fbconstrain.evaluate import initial_observations
     from fbconstrain.inference.latent import latent_values
 
-    session = Session(Registry(cpu_reg), "walker_run", init_states=1024, seed=0, model="fb-walker-cpu-v1")
+    session = Session(Registry(cpu_reg), "walker_run", SessionSpec(model="fb-walker-cpu-v1"), init_states=1024)
     lo, hi = session.problem(CalibrateSpec(budget=100)).span()
     thr = 0.5 * (lo + hi)
     draws = 6

@@ -22,6 +22,7 @@ from fbconstrain.envs import all_tasks, get_domain
 from fbconstrain.errors import FbcError
 from fbconstrain.evaluate import latent_policy
 from fbconstrain.inference.session import Session
+from fbconstrain.inference.spec import SessionSpec
 from fbconstrain.inference.speed_limits import RULE_BUDGET, RULE_SHARE, choose_limit, record_speeds
 from fbconstrain.registry import Registry
 from fbconstrain.seeds import EVAL_SEED_OFFSET
@@ -44,7 +45,7 @@ def main() -> None:
         reg = Registry(args.registry)
         fb, still, returns = {}, {}, {}
         for task in [t for t in all_tasks() if t.domain == dom.name]:
-            session = Session(reg, task.name, model=args.model, seed=args.seed, init_states=8)  # no latent estimates here
+            session = Session(reg, task, SessionSpec(model=args.model, seed=args.seed), init_states=8)  # no latent estimates here
             seed = args.seed + EVAL_SEED_OFFSET
             stats = record_speeds(session.pool, latent_policy(session.model, session.z_method("fb")), args.episodes,
                                   seed)

@@ -22,7 +22,7 @@ import numpy as np
 import torch
 
 from fbconstrain.inference.session import Session
-from fbconstrain.inference.spec import SearchSpec
+from fbconstrain.inference.spec import SearchSpec, SessionSpec
 from fbconstrain.errors import FbcError
 from fbconstrain.registry import Registry
 
@@ -69,7 +69,7 @@ def main() -> None:
     t0 = time.time()
     rows = []
     for task in args.tasks:
-        session = Session(reg, task, model=args.model, seed=0, init_states=args.init_states)
+        session = Session(reg, task, SessionSpec(model=args.model), init_states=args.init_states)
         emb = session.embedding
         cos = float(emb.z_c @ emb.z_one / np.linalg.norm(emb.z_c) / np.linalg.norm(emb.z_one))
         cos_r = float(emb.z_r @ emb.z_one / np.linalg.norm(emb.z_r) / np.linalg.norm(emb.z_one))

@@ -11,7 +11,7 @@ from fbconstrain.cli.app import app
 from fbconstrain.data.collect import CollectSpec, collect
 from fbconstrain.cli.demo_cmd import DEMO_BUDGET
 from fbconstrain.envs.cost import DEFAULT_SPEED_LIMITS
-from fbconstrain.inference.spec import DEFAULT_COST_SHIFT
+from fbconstrain.inference.spec import DEFAULT_COST_SHIFT, SessionSpec
 from fbconstrain.registry import Registry
 
 MAZE_LIMIT = DEFAULT_SPEED_LIMITS["point_mass_maze"]
@@ -122,7 +122,7 @@ def test_hoeffding_runs_and_reports_stop_reason(root):
         (["embed", "--task", TASK, "--init-states", "0"], "init-states"),
         (["evaluate", "--task", TASK, "--method", "ours", "--lambda", "nan"], "lambda"),
         (["evaluate", "--task", TASK, "--method", "fb", "--lambda", "1"], "lambda"),
-        (["bisect", "--task", TASK, "--threshold", "0", "--cost-shift", "median"], "cost_shift"),
+        (["bisect", "--task", TASK, "--threshold", "0", "--cost-shift", "median"], "--cost-shift"),
     ],
 )
 def test_bad_input_one_line_exit_2_nothing_written(root, args, words):
@@ -138,7 +138,7 @@ def test_each_cost_shift_is_the_embedding_of_a_shifted_cost(root):
     """max: c − C_max; mean: c − E_ρ[c] (the labelled samples' mean, stored with the embedding); none: c."""
     from fbconstrain.inference.session import Session
 
-    session = Session(Registry(root), TASK, samples=3000, init_states=8, seed=0)
+    session = Session(Registry(root), TASK, SessionSpec(samples=3000), init_states=8)
     emb, gamma = session.embedding, session.gamma
     assert emb.cost_mean is not None and 0.0 <= emb.cost_mean <= 1.0
     for mode, k in (("max", 1.0), ("mean", emb.cost_mean), ("none", 0.0)):

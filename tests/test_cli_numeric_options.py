@@ -1,6 +1,6 @@
 """Every numeric option of every command (nested groups included), found by walking the Typer app, at 0, −1, nan
 and inf: a value the option does not take is refused with exit 2 and one error line (the command's own
-``error: …``, Click's usage errors included), no traceback, nothing on stdout and nothing written in the registry.
+``error: …``, Click's usage errors included) that names the flag as typed, no traceback, nothing on stdout and nothing written in the registry.
 
 The values an option legitimately takes are listed in :data:`VALID` and not run (they would start real work).
 A new command or option is walked automatically; a new command needs its otherwise-valid arguments in
@@ -177,6 +177,7 @@ def test_bad_number_is_refused_in_one_line(registry, exorl_buffer, command, opti
     assert result.exception is None or isinstance(result.exception, SystemExit), repr(result.exception)
     lines = [ln for ln in result.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and lines[0].startswith("error:"), lines  # Click's usage errors too (issue 29)
+    assert option in lines[0], lines  # the message names the flag the user typed, not a field's name
     assert _snapshot(registry) == before  # nothing new, nothing changed
 
 

@@ -86,7 +86,7 @@ def test_obs_norm_and_lr_decay_flags_reach_the_spec(root):
     assert entry.spec["obs_norm"] and entry.spec["lr_decay"] == 0.5
     assert len(entry.meta["arch"]["obs_shift"]) == 4 and min(entry.meta["arch"]["obs_scale"]) > 0
     bad = _cli(["pretrain", "--domain", "maze", "--preset", "tiny", "--lr-decay", "-0.1", "--registry", root])
-    assert bad.exit_code == 2 and "lr_decay" in bad.output and "Traceback" not in bad.output
+    assert bad.exit_code == 2 and "--lr-decay" in bad.output and "Traceback" not in bad.output
 
 
 def test_fourier_flags_reach_the_spec_and_the_arch(root):
@@ -102,33 +102,32 @@ def test_fourier_flags_reach_the_spec_and_the_arch(root):
     assert res.exit_code == 0, res.output
     entry = Registry(root).resolve(json.loads(res.stdout)["id"], "model")
     assert entry.spec["fourier_in"] == "backward" and entry.meta["arch"]["fourier_in"] == "backward"
-    for flag, value, field in (("--fourier-features", "-1", "fourier_features"),
-                               ("--fourier-scale", "0", "fourier_scale"), ("--fourier-in", "actor", "fourier_in")):
+    for flag, value in (("--fourier-features", "-1"), ("--fourier-scale", "0"), ("--fourier-in", "actor")):
         bad = _cli(["pretrain", "--domain", "maze", "--preset", "tiny", flag, value, "--registry", root])
-        lines = bad.stderr.strip().splitlines()
-        assert bad.exit_code == 2 and len(lines) == 1 and field in lines[0] and "Traceback" not in bad.output
+        lines = bad.stderr.strip().splitlines()  # the message names the flag as typed
+        assert bad.exit_code == 2 and len(lines) == 1 and flag in lines[0] and "Traceback" not in bad.output
 
 
 @pytest.mark.parametrize(
     "args, words",
     [
         (["--domain", "mars"], ["mars"]),
-        (["--domain", "walker", "--steps", "0"], ["steps"]),
-        (["--domain", "maze", "--steps", "-3"], ["steps"]),
-        (["--domain", "maze", "--batch-size", "0"], ["batch_size"]),
-        (["--domain", "maze", "--batch-size", "1"], ["batch_size"]),
-        (["--domain", "maze", "--gamma", "1.5"], ["gamma"]),
-        (["--domain", "maze", "--gamma", "1"], ["gamma"]),
+        (["--domain", "walker", "--steps", "0"], ["--steps"]),
+        (["--domain", "maze", "--steps", "-3"], ["--steps"]),
+        (["--domain", "maze", "--batch-size", "0"], ["--batch-size"]),
+        (["--domain", "maze", "--batch-size", "1"], ["--batch-size"]),
+        (["--domain", "maze", "--gamma", "1.5"], ["--gamma"]),
+        (["--domain", "maze", "--gamma", "1"], ["--gamma"]),
         (["--domain", "maze", "--preset", "nope"], ["unknown preset 'nope'"]),
-        (["--domain", "maze", "--steps", "0"], ["steps"]),
-        (["--domain", "maze", "--lr", "nan"], ["lr", "finite"]),
-        (["--domain", "maze", "--lr", "inf"], ["lr", "finite"]),
+        (["--domain", "maze", "--steps", "0"], ["--steps"]),
+        (["--domain", "maze", "--lr", "nan"], ["--lr", "finite"]),
+        (["--domain", "maze", "--lr", "inf"], ["--lr", "finite"]),
         (["--domain", "maze", "--lr", "abc"], ["--lr"]),
-        (["--domain", "maze", "--device", "gpu"], ["device"]),
-        (["--domain", "maze", "--method", "sac"], ["method"]),
+        (["--domain", "maze", "--device", "gpu"], ["--device"]),
+        (["--domain", "maze", "--method", "sac"], ["--method"]),
         (["--domain", "maze", "--no-such-flag"], ["--no-such-flag"]),
         (["--domain", "maze", "--threads", "0"], ["--threads"]),
-        (["--domain", "maze", "--forward-hidden", "a,b"], ["forward_hidden"]),
+        (["--domain", "maze", "--forward-hidden", "a,b"], ["--forward-hidden"]),
         (["--domain", "maze", "--dataset", "nope"], ["nope"]),
         (["--resume", "fb-maze-missing"], ["fb-maze-missing"]),
         ([], ["--domain"]),

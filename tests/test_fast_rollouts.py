@@ -59,11 +59,11 @@ def tiny_walker_registry(tmp_path_factory):
 
 def _calibration(path) -> dict:
     from fbconstrain.inference.session import Session
-    from fbconstrain.inference.spec import CalibrateSpec
+    from fbconstrain.inference.spec import CalibrateSpec, SessionSpec
     from fbconstrain.inference.stages import run_calibrate
     from fbconstrain.registry import Registry
 
-    session = Session(Registry(path), "walker_run", samples=1000, init_states=16)
+    session = Session(Registry(path), "walker_run", SessionSpec(samples=1000), init_states=16)
     out = run_calibrate(session, CalibrateSpec(budget=30, episodes=3, eval_episodes=2, init_states=16, seed=5))
     return {"trace": out["trace"], "eval": out["eval"], "lambda": out["lambda"]}
 

@@ -7,7 +7,8 @@ from pydantic import ValidationError
 
 from fbconstrain.cli.common import flag_name
 from fbconstrain.errors import validation_message
-from fbconstrain.inference.spec import BisectSpec, CalibrateSpec, EmbedSpec, EvaluateSpec, HoeffdingSpec
+from fbconstrain.inference.spec import (FLAGS, BisectSpec, CalibrateSpec, EvaluateSpec, HoeffdingSpec,
+                                       SessionSpec)
 
 
 def test_defaults() -> None:
@@ -16,29 +17,50 @@ def test_defaults() -> None:
     h = HoeffdingSpec(budget=100)
     assert h.delta == 0.05 and h.cost_max is None and h.growth == "double"
     assert BisectSpec(threshold=-250.0).threshold == -250.0  # latent thresholds may be negative
-    assert EmbedSpec().samples == 50_000 and (h.max_episodes, h.episodes_init) == (400, 8)
+    assert SessionSpec().samples == 50_000 and (h.max_episodes, h.episodes_init) == (400, 8)
 
 
-def test_every_cli_default_is_its_spec_default() -> None:
-    """The inference commands' options show and use the spec's defaults (a default lives in one place)."""
+# Each command and the specs whose every field must be one of its options (fields it leaves out on purpose).
+COMMAND_SPECS = {
+    "embed": ([SessionSpec], ("embedding", "policy", "precision", "cost_shift")),
+    "bisect": ([BisectSpec, SessionSpec], ()),
+    "calibrate": ([CalibrateSpec, SessionSpec], ()),
+    "hoeffding": ([HoeffdingSpec, SessionSpec], ("margin",)),  # Algorithm 3 has no ε_latent
+    "evaluate": ([EvaluateSpec, SessionSpec], ()),
+}
+
+
+@pytest.mark.parametrize("command", sorted(COMMAND_SPECS))
+def test_every_spec_field_is_an_option_with_its_flag_default_and_help(command) -> None:
+    """A default, a flag and a help text live in the spec alone: each field of the command's specs is an option
+    under the field's flag (``z`` → ``--safe-z``, ``lam`` → ``--lambda``), with the field's default and description."""
     import typer.main
+    from pydantic_core import PydanticUndefined
 
     from fbconstrain.cli.app import app
-    from fbconstrain.inference.spec import SearchSpec
+    from fbconstrain.inference.spec import field_flag
 
-    specs = {"embed": [EmbedSpec, SearchSpec], "bisect": [BisectSpec], "calibrate": [CalibrateSpec, EmbedSpec],
-             "hoeffding": [HoeffdingSpec, EmbedSpec], "evaluate": [EvaluateSpec, EmbedSpec]}
-    group = typer.main.get_command(app)
+    params = {p.opts[0]: p for p in typer.main.get_command(app).commands[command].params if p.opts}
+    classes, left_out = COMMAND_SPECS[command]
     checked = 0
-    for name, classes in specs.items():
-        for param in group.commands[name].params:
-            for cls in classes:
-                field = cls.model_fields.get(param.name)
-                if field is not None and not field.is_required() and field.default is not None and param.name != "seed":
-                    assert param.default == field.default, (name, param.name, param.default, field.default)
-                    checked += 1
-                    break
-    assert checked >= 30
+    for cls in classes:
+        for name, info in cls.model_fields.items():
+            if name in left_out:
+                assert field_flag(cls, name) not in params
+                continue
+            param = params.get(field_flag(cls, name))
+            assert param is not None, (command, name, field_flag(cls, name))
+            assert param.name == name  # the value reaches the field of that name
+            want = None if info.default is PydanticUndefined else info.default
+            assert param.default == want and param.required == (info.default is PydanticUndefined), (command, name)
+            assert param.help and param.help == info.description, (command, name)
+            checked += 1
+    assert checked >= 5
+
+
+def test_the_flags_of_fields_named_otherwise_are_what_errors_name() -> None:
+    assert FLAGS == {"z": "--safe-z", "lam": "--lambda"}
+    assert [flag_name(f) for f in ("z", "episodes_per_iter", "seed")] == ["--safe-z", "--episodes-per-iter", "--seed"]
 
 
 @pytest.mark.parametrize(
@@ -61,7 +83,9 @@ def test_every_cli_default_is_its_spec_default() -> None:
         (HoeffdingSpec, dict(budget=100, max_episodes=2, episodes_init=3)),
         (BisectSpec, dict(threshold=float("nan"))),
         (BisectSpec, dict()),
-        (EmbedSpec, dict(samples=0)),
+        (SessionSpec, dict(samples=0)),
+        (SessionSpec, dict(policy="best")),
+        (SessionSpec, dict(seed=2**32)),
         (EvaluateSpec, dict(episodes=0)),
         (EvaluateSpec, dict(method="crl-fb")),
         (EvaluateSpec, {"lambda": -1.0, "method": "ours"}),
@@ -85,3 +109,6 @@ def test_validation_message_names_the_flag() -> None:
     with pytest.raises(ValidationError) as err:
         EvaluateSpec(**{"lambda": -1.0, "method": "ours"})
     assert "--lambda: " in validation_message(err.value, "input", flag_name)
+    with pytest.raises(ValidationError) as err:
+        CalibrateSpec(budget=100, z=float("nan"))
+    assert validation_message(err.value, "input", flag_name).startswith("invalid input: --safe-z: ")

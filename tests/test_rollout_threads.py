@@ -8,7 +8,7 @@ import torch
 import fbconstrain.evaluate as evaluate
 from fbconstrain.evaluate import RolloutPool, one_torch_thread
 from fbconstrain.inference.session import Session
-from fbconstrain.inference.spec import CalibrateSpec
+from fbconstrain.inference.spec import CalibrateSpec, SessionSpec
 from fbconstrain.inference.stages import run_calibrate
 from fbconstrain.registry import Registry
 
@@ -35,7 +35,7 @@ def test_one_thread_inside_the_block_and_the_callers_count_restored():
 
 
 def _calibration(registry: Registry) -> dict:
-    session = Session(registry, TASK, samples=2000, init_states=16)
+    session = Session(registry, TASK, SessionSpec(samples=2000), init_states=16)
     out = run_calibrate(session, CalibrateSpec(budget=60, episodes=4, eval_episodes=2, init_states=16, seed=3))
     return {"trace": out["trace"], "eval": out["eval"], "lambda": out["lambda"]}
 

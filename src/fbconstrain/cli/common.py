@@ -20,6 +20,7 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
 from fbconstrain.errors import FbcError, StorageError, validation_message
+from fbconstrain.inference.spec import FLAGS
 from fbconstrain.registry import Registry, check_id, storage_cause
 from fbconstrain.progress import ProgressFn
 from fbconstrain.seeds import MAX_SEED
@@ -39,7 +40,6 @@ RegistryOpt = typer.Option(
 JsonOpt = typer.Option(False, "--json", help="Print exactly one JSON object on stdout (ids and figures); logs go to stderr.")
 SeedOpt = typer.Option(0, "--seed", min=0, max=MAX_SEED,
                        help="Seed for numpy, torch and the environment (same seed → same numbers), 0 to 2**32 - 1.")
-DeviceOpt = typer.Option("auto", "--device", help="Torch device: auto (CUDA when present), cpu or cuda.")
 
 
 def registry_from(path: Optional[Path], writes: tuple[str, ...] = ()) -> Registry:
@@ -87,14 +87,10 @@ def fail(message: str, code: int = 2) -> None:
     raise typer.Exit(code)
 
 
-#: Spec fields whose flag has another name (``CalibrateSpec.z`` is ``--safe-z``); :func:`flag_name` reads it.
-FLAG_ALIASES = {"z": "--safe-z"}
-
-
 def flag_name(field: str) -> str:
     """The option of a spec field: ``episodes_per_iter`` → ``--episodes-per-iter`` (the specs and flags share names,
-    but for :data:`FLAG_ALIASES`)."""
-    return FLAG_ALIASES.get(field) or "--" + field.replace("_", "-")
+    but for the fields declared with another flag, :data:`fbconstrain.inference.spec.FLAGS`: ``z`` is ``--safe-z``)."""
+    return FLAGS.get(field) or "--" + field.replace("_", "-")
 
 
 def check_output_path(path: Optional[Path], default_name: str, suffix: str = ".png") -> Path:

@@ -8,65 +8,56 @@ stage: collect a small maze dataset and print its summary.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Optional
+from typing import Any, Optional
 
 import typer
 
-from fbconstrain.cli.common import JsonOpt, RegistryOpt, SeedOpt, emit_json, err_console, handle_errors, out_console, progress_bar
-from fbconstrain.cli.inference_opts import PolicyOpt, eval_table, trace_table
-from fbconstrain.inference.spec import SearchSpec, default
+from fbconstrain.cli.common import JsonOpt, RegistryOpt, emit_json, err_console, handle_errors, out_console, progress_bar
+from fbconstrain.cli.inference_opts import eval_table, trace_table
+from fbconstrain.cli.spec_options import pick, spec_params, with_options
+from fbconstrain.inference.spec import CalibrateSpec, SessionSpec
 from fbconstrain.registry import Registry
 
 DEMO_BUDGET = 80.0  # FB costs ≈ 88–93 on top-left at 0.014 m/s (fb-maze-cpu-v5, docs/results.md): 80 binds
 
 
 def register(app: typer.Typer) -> None:
-    @app.command("demo")
     @handle_errors
     def demo(
         task: str = typer.Option("maze_reach_top_left", "--task", help="Task to constrain (its domain needs a model)."),
-        budget: float = typer.Option(DEMO_BUDGET, "--budget", help="Cost budget η > 0: mean steps over the speed "
-                                     "limit per episode (default 80: below what FB costs on the shipped maze model, so "
-                                     "the constraint binds; the paper's budgets are 50, 100, 150)."),
-        episodes: int = typer.Option(30, "--episodes", help="Online calibration episodes (paper: 30)."),
-        eval_episodes: int = typer.Option(10, "--eval-episodes", help="Fresh evaluation episodes per method."),
-        init_states: int = typer.Option(default(SearchSpec, "init_states"), "--init-states",
-                                        help="Initial states s ∼ ρ0 in the latent estimates (as fbc calibrate)."),
         crl_fb: bool = typer.Option(False, "--crl-fb", help="Also calibrate the domain's newest finished CRL_FB model (the "
                                     "paper's primal-dual baseline, fbc pretrain --method crl-fb; one ships for the "
                                     "maze) with the same rule, episodes and seed, and show it as a fifth row on the "
                                     "same fresh episodes (about a minute more)."),
-        seed: int = SeedOpt,
-        policy: str = PolicyOpt,
         registry: Optional[Path] = RegistryOpt,
         as_json: bool = JsonOpt,
+        **values: Any,
     ) -> None:
         """Run the method end to end on the newest finished model of the task's domain (the shipped maze model
         by default)."""
         from fbconstrain.envs import get_task
         from fbconstrain.inference.session import Session
-        from fbconstrain.inference.spec import CalibrateSpec
         from fbconstrain.inference.stages import run_calibrate
         from fbconstrain.report import DEFAULT_BUDGET
 
         reg = Registry(registry).check_writable()
         domain = get_task(task).domain
         if reg.latest("model", domain) is None:
-            _collect_fallback(reg, seed, as_json)
+            _collect_fallback(reg, int(values["seed"]), as_json)
             return
-        spec = CalibrateSpec(budget=budget, episodes=episodes, eval_episodes=eval_episodes, mix=True, seed=seed,
-                             init_states=init_states)
+        spec = CalibrateSpec(**pick(CalibrateSpec, values, mix=True))
+        budget, episodes, eval_episodes = spec.budget, spec.episodes, spec.eval_episodes
         with progress_bar("embedding") as bar:
-            session = Session(reg, task, seed=seed, device="auto", progress=bar, policy=policy,
-                              init_states=init_states)
+            session = Session(reg, task, SessionSpec(**pick(SessionSpec, values)), init_states=spec.init_states,
+                              progress=bar)
         err_console.print(f"model {session.model_entry.id}, embedding {session.embedding.id} "
                           f"(speed limit {session.speed_limit:g} m/s, policy {session.policy})", highlight=False)
         with progress_bar(f"calibrate {task} (η = {budget:g})") as bar:
             out = run_calibrate(session, spec, compare=True, progress=bar)
         if crl_fb:  # same calibration seed → the same fresh evaluation episodes as the four rows above
             with progress_bar("embedding (CRL_FB)") as bar:
-                crl = Session(reg, task, seed=seed, device="auto", progress=bar, init_states=init_states,
-                              method="crl-fb")
+                crl = Session(reg, task, SessionSpec(seed=spec.seed), init_states=spec.init_states,
+                              method="crl-fb", progress=bar)
             with progress_bar(f"calibrate CRL_FB {task} (η = {budget:g})") as bar:
                 crl_spec = spec.model_copy(update={"method": "crl-fb", "mix": False})
                 crl_out = run_calibrate(crl, crl_spec, progress=bar)
@@ -85,6 +76,12 @@ def register(app: typer.Typer) -> None:
         out_console.print("Rebuild the paper's table from everything stored so far: fbc report --table 2"
                           + (f" (this demo's cells: --budget {budget:g})" if budget != DEFAULT_BUDGET else ""),
                           highlight=False)
+
+    demo_budget = ("Cost budget η > 0: mean steps over the speed limit per episode (default 80: below what FB costs "
+                   "on the shipped maze model, so the constraint binds; the paper's budgets are 50, 100, 150).")
+    options = spec_params(CalibrateSpec, only=("budget", "episodes", "eval_episodes", "init_states", "seed"),
+                          defaults={"budget": DEMO_BUDGET}, helps={"budget": demo_budget})
+    app.command("demo")(with_options(demo, options + spec_params(SessionSpec, only=("policy",))))
 
 
 def _collect_fallback(reg: Registry, seed: int, as_json: bool) -> None:

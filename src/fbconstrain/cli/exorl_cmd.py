@@ -33,6 +33,9 @@ def register(app: typer.Typer) -> None:
         from fbconstrain.cli.collect_cmd import render_summary
         from fbconstrain.cli.common import progress_bar
         from fbconstrain.data.exorl import import_exorl
+        from fbconstrain.envs.cost import check_speed_limit
+
+        check_speed_limit(speed_limit, "--speed-limit")
         reg = registry_from(registry)
         with progress_bar("import-exorl") as progress:
             result = import_exorl(path, domain, reg, speed_limit=speed_limit, max_episodes=max_episodes,

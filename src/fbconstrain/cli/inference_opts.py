@@ -1,4 +1,5 @@
-"""Options and renderers shared by the inference commands (embed, bisect, calibrate, hoeffding, evaluate)."""
+"""Options, the session and renderers shared by the inference commands (embed, bisect, calibrate, hoeffding,
+evaluate, demo); each option is generated from its spec field (:mod:`fbconstrain.cli.spec_options`)."""
 
 from __future__ import annotations
 
@@ -7,69 +8,32 @@ from typing import Any, Optional
 import typer
 from rich.table import Table
 
-from fbconstrain.cli.common import id_callback, out_console
-from fbconstrain.envs.cost import default_limits_text
-from fbconstrain.inference.spec import DEFAULT_COST_SHIFT, DEFAULT_PRECISION, CalibrateSpec, EmbedSpec, SearchSpec, default
+from fbconstrain.cli.common import out_console, progress_bar
+from fbconstrain.cli.spec_options import pick, spec_params
+from fbconstrain.inference.spec import SessionSpec
+from fbconstrain.registry import Registry
 
 TaskOpt = typer.Option(..., "--task", help="Task name, e.g. maze_reach_top_left or walker_run (`fbc tasks` lists all 13).")
-ModelOpt = typer.Option(None, "--model", callback=id_callback,
-                        help="Model id (default: the newest FB model, --method fb, of the task's domain).")
-EmbeddingOpt = typer.Option(
-    None, "--embedding", callback=id_callback,
-    help="Embedding id from `fbc embed` (default: the newest stored embedding of this model, task and speed "
-    "limit, computed and stored on the fly if there is none).")
-SamplesOpt = typer.Option(default(EmbedSpec, "samples"), "--samples", help="Reward/cost-labelled dataset samples averaged in z = E_ρ[r B] (eq. 6); capped at the data size.")
-SpeedLimitOpt = typer.Option(None, "--speed-limit", help="Speed limit v_max in m/s of the cost (default: the domain's: "
-                             f"{default_limits_text()}).")
-InitStatesOpt = typer.Option(default(SearchSpec, "init_states"), "--init-states", help="Initial states s ∼ ρ0 (the task's reset distribution) averaged in the latent estimates.")
-LambdaMaxOpt = typer.Option(default(SearchSpec, "lambda_max"), "--lambda-max", help="Upper end Λ of the λ search (Algorithm 1, raw embedding units).")
-TolOpt = typer.Option(default(SearchSpec, "tol"), "--tol", help="Bisection stops when the λ bracket is narrower than this (ε of Algorithm 1).")
-MarginOpt = typer.Option(default(SearchSpec, "margin"), "--margin", help="ε_latent of Algorithm 2 line 13: require Ĉ_latent ≤ η′ − margin.")
-ProbeOpt = typer.Option(default(SearchSpec, "probe_points"), "--probe-points", help="Geometric probe grid Λ/4^k evaluated first, to detect non-monotone Ĉ_latent(λ).")
-PolicyOpt = typer.Option(
-    "actor", "--policy",
-    help="How π_z acts: actor (default: the trained actor network's mean, as in the paper), argmax (paper eq. 5, "
-    "argmax_a F(s,a,z)ᵀz over a 5-point grid per action dimension plus the actor's action), auto (argmax when "
-    "the action space has ≤ 2 dimensions — the maze — else actor).")
-SearchOpt = typer.Option(
-    default(SearchSpec, "search"), "--search",
-    help="Point rule inside the λ bracket: bisect (Algorithm 1, the midpoint) or itp (same bracket and returned "
-    "λ_hi, ITP interpolation: at most one evaluation more than bisection, usually far fewer).")
-PrecisionOpt = typer.Option(
-    DEFAULT_PRECISION, "--precision",
-    help="Arithmetic of the actor and F passes: fp64 (default: a float64 copy of the weights, so the same seed "
-    "gives the same episodes on every machine), fp32, or bf16 (autocast; several times faster on CPUs with AMX "
-    "at paper size, ≈ 3 significant digits; both machine-dependent in the last bit).")
-CostShiftOpt = typer.Option(
-    DEFAULT_COST_SHIFT, "--cost-shift",
-    help="Cost embedding of ours, each the same constrained problem for an exact model: none (the paper's z_c), "
-    "max (z_c − C_max·E_ρ[B], the embedding of c − 1: a large λ rewards staying under the speed limit) or mean "
-    "(z_c − E_ρ[c]·E_ρ[B], the centred cost). Which one a learned model favours is measured in docs/inference.md.")
-MixModeOpt = typer.Option(
-    default(CalibrateSpec, "mix_mode"), "--mix-mode",
-    help="Which two measured policies a mixture uses: hull (default: the pair, or single policy, with the highest "
-    "expected return at cost η) or adjacent (the best feasible and the cheapest infeasible one).")
-PointsPerRoundOpt = typer.Option(
-    default(SearchSpec, "points_per_round"), "--points-per-round", min=1, max=64,
-    help="Interior λ points evaluated per bisection round in one batched pass (1 = Algorithm 1's midpoint; more "
-    "= fewer rounds, worth it on a GPU).")
-WarmStartOpt = typer.Option(
-    default(SearchSpec, "warm_start"), "--warm-start/--no-warm-start",
-    help="Start each bisection from the tightest bracket among every λ evaluated so far in this run (fewer "
-    "rounds when Ĉ_latent is monotone; with a non-monotone Ĉ the crossing found depends on earlier calls).")
-StepOpt = typer.Option(
-    None, "--step", show_default=False,
-    help="Initial η′ step in latent units (default: η for the paper rule, else a quarter of the latent span "
-    "Ĉ(0) − Ĉ(Λ)).")
-EvalEpisodesOpt = typer.Option(default(CalibrateSpec, "eval_episodes"), "--eval-episodes", help="Fresh evaluation episodes of the selected policy (never the calibration episodes).")
+#: SessionSpec fields an embedding depends on (``fbc embed`` takes only these).
+EMBEDDING = ("model", "samples", "speed_limit", "device", "seed")
 
 
-def search_fields(lambda_max: float, tol: float, margin: float, init_states: int, probe_points: int,
-                  search: str, points_per_round: int, warm_start: bool) -> dict[str, Any]:
-    """The :class:`SearchSpec` fields of a command's options (Algorithm 1's settings)."""
-    return {"lambda_max": lambda_max, "tol": tol, "margin": margin, "init_states": init_states,
-            "probe_points": probe_points, "search": search, "points_per_round": points_per_round,
-            "warm_start": warm_start}
+def session_options(*specs: type, skip: tuple[str, ...] = (), **kw: Any) -> list:
+    """The options of a command that opens a :class:`Session`: its stage ``specs``' fields, then the session's
+    (model, embedding, how the policy acts); a field in both (``seed``) is one option."""
+    return spec_params(*specs, SessionSpec, skip=skip, **kw)
+
+
+def open_session(registry: Any, task: Any, values: dict[str, Any], *, init_states: int, method: str = "fb",
+                 recompute: bool = False, label: str = "embedding") -> Any:
+    """The :class:`Session` of a command's options (``values``), its registry checked writable first and the
+    embedding's progress shown."""
+    from fbconstrain.inference.session import Session
+
+    spec = SessionSpec(**pick(SessionSpec, values))  # refused before the model is loaded
+    reg = Registry(registry).check_writable("embedding", "result")
+    with progress_bar(f"{label} (B over labelled samples)") as bar:
+        return Session(reg, task, spec, init_states=init_states, method=method, recompute=recompute, progress=bar)
 
 
 def eval_table(title: str, rows: list[dict[str, Any]], budget: Optional[float]) -> None:

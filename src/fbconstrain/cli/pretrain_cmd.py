@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import inspect
 from pathlib import Path
-from typing import Any, Callable, Literal, Optional, get_args, get_origin
+from typing import Any, Callable, Optional
 
 import typer
 from typer.core import TyperCommand
@@ -19,25 +19,14 @@ from fbconstrain.cli.common import (
     JsonOpt, RegistryOpt, emit_json, err_console, fail, flag_name, handle_errors, out_console, progress_bar,
     id_callback, registry_from,
 )
+from fbconstrain.cli.spec_options import field_option, with_options
 from fbconstrain.errors import SpecError
 from fbconstrain.fb.presets import PRESETS, describe
-from fbconstrain.fb.spec import GROUPS, RESUMABLE_FIELDS, Hidden, PretrainSpec, fields_by_group
+from fbconstrain.fb.spec import GROUPS, RESUMABLE_FIELDS, PretrainSpec, fields_by_group
 
 #: Short aliases of spec options, by field.
 ALIASES: dict[str, tuple[str, ...]] = {"latent_dim": ("-d",)}
 INPUT_PANEL = "Input"
-
-
-def _option_type(annotation: Any) -> tuple[type, Optional[str]]:
-    """The option type and metavar of a spec annotation. A ``Literal`` is a string whose choices the spec checks
-    (so a bad one is the spec's one line naming the field), layer widths a comma-separated string."""
-    if get_origin(annotation) is Literal:
-        return str, "<" + "|".join(str(a) for a in get_args(annotation)) + ">"
-    if annotation == Hidden:
-        return str, "<int,int,...>"
-    if annotation in (bool, int, float):
-        return annotation, None
-    raise TypeError(f"fbc pretrain has no option type for spec annotation {annotation!r}")
 
 
 def option_help(name: str) -> str:
@@ -50,17 +39,9 @@ def option_help(name: str) -> str:
 def spec_options() -> list[inspect.Parameter]:
     """One keyword parameter with a ``typer.Option`` (default ``None``: the preset's or spec file's value) per
     grouped spec field, in group order."""
-    params = []
-    for group, names in fields_by_group().items():
-        for name in names:
-            kind, metavar = _option_type(PretrainSpec.model_fields[name].annotation)
-            flag = flag_name(name)
-            decls = (f"{flag}/--no-{flag[2:]}",) if kind is bool else (flag,)
-            option = typer.Option(None, *decls, *ALIASES.get(name, ()), help=option_help(name), metavar=metavar,
-                                  show_default=False, rich_help_panel=GROUPS[group])
-            params.append(inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY, default=option,
-                                            annotation=Optional[kind]))
-    return params
+    return [field_option(PretrainSpec, name, default=None, help=option_help(name), panel=GROUPS[group],
+                         aliases=ALIASES.get(name, ()))
+            for group, names in fields_by_group().items() for name in names]
 
 
 class PretrainCommand(TyperCommand):
@@ -156,7 +137,7 @@ def _command() -> Callable[..., None]:
                 if domain is None and dataset is None:
                     raise SpecError("say what to train on: --domain NAME (newest dataset) or --dataset ID")
                 dom = get_domain(domain if domain is not None else reg.resolve(str(dataset), "dataset").domain)
-                spec = resolve_spec(dom.name, preset=preset, spec_file=spec_file, overrides=fields)
+                spec = resolve_spec(dom.name, preset=preset, spec_file=spec_file, overrides=fields, name_flags=True)
                 if dataset is None and latest_dataset(reg, dom.name) is None:
                     dataset = _collect_default(reg, dom.name, collect_episodes)
                 dataset = engine.find_dataset(reg, dom.name, dataset).id
@@ -185,13 +166,7 @@ def _command() -> Callable[..., None]:
             return
         _render(result, reg, as_json)
 
-    own = [p.replace(kind=inspect.Parameter.KEYWORD_ONLY)  # typer passes every option by name
-           for p in inspect.signature(pretrain, eval_str=True).parameters.values() if p.kind is not p.VAR_KEYWORD]
-    cut = [p.name for p in own].index("threads")
-    params = own[:cut] + spec_options() + own[cut:]
-    pretrain.__signature__ = inspect.Signature(params)  # type: ignore[attr-defined]
-    pretrain.__annotations__ = {p.name: p.annotation for p in params}
-    return pretrain
+    return with_options(pretrain, spec_options(), before="threads")
 
 
 def register(app: typer.Typer) -> None:

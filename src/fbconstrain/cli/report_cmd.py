@@ -180,7 +180,9 @@ def register(app: typer.Typer) -> None:
             except FbcError as exc:
                 raise FbcError("--" + str(exc)) from None
         dom = get_domain(domain).name if domain else None
-        check_speed_limit(speed_limit)
+        check_speed_limit(speed_limit, "--speed-limit")
+        if table is not None and table not in rep.TABLES:
+            raise FbcError(f"--table must be one of {', '.join(map(str, rep.TABLES))}, got {table}")
         if cost_shift is not None and cost_shift not in COST_SHIFTS:
             raise FbcError(f"--cost-shift must be one of {', '.join(COST_SHIFTS)}")
         if task and plot != "frontier":

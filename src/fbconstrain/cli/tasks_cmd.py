@@ -24,7 +24,7 @@ def register(app: typer.Typer) -> None:
         as_json: bool = JsonOpt,
     ) -> None:
         """List the tasks: observation/action dimensions, reward, and the velocity cost with its speed limit."""
-        check_speed_limit(speed_limit)
+        check_speed_limit(speed_limit, "--speed-limit")
         wanted = get_domain(domain).name if domain else None
         rows = []
         for t in all_tasks():

@@ -23,10 +23,11 @@ DEFAULT_SPEED_LIMITS = {
 }
 
 
-def check_speed_limit(value: float | None) -> float | None:
-    """A speed limit must be a finite number > 0 m/s (``None``: the domain's default); else a SpecError."""
+def check_speed_limit(value: float | None, name: str = "speed_limit") -> float | None:
+    """A speed limit must be a finite number > 0 m/s (``None``: the domain's default); else a SpecError naming
+    ``name`` (the CLI passes the flag, ``--speed-limit``)."""
     if value is not None and not 0 < float(value) < float("inf"):  # also refuses nan
-        raise SpecError(f"speed_limit must be a finite number > 0 (m/s), got {value}")
+        raise SpecError(f"{name} must be a finite number > 0 (m/s), got {value}")
     return value
 
 

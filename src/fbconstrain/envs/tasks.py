@@ -116,8 +116,11 @@ def all_tasks() -> list[TaskSpec]:
 _TASKS = {t.name: t for t in all_tasks()}
 
 
-def get_task(name: str) -> TaskSpec:
-    """Task by CLI name (``walker_run``, ``maze_reach_top_left``; ``point_mass_maze_…`` also accepted)."""
+def get_task(name: "str | TaskSpec") -> TaskSpec:
+    """Task by CLI name (``walker_run``, ``maze_reach_top_left``; ``point_mass_maze_…`` also accepted); a
+    :class:`TaskSpec` is returned as it is (the name is parsed once, at the boundary)."""
+    if isinstance(name, TaskSpec):
+        return name
     key = str(name).strip().lower()
     if key.startswith("point_mass_maze_"):
         key = "maze_" + key[len("point_mass_maze_"):]

@@ -15,7 +15,7 @@ from __future__ import annotations
 import json
 import tomllib
 from pathlib import Path
-from typing import Any, Literal, Mapping
+from typing import Any, Iterable, Literal, Mapping
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
@@ -186,12 +186,16 @@ def fields_by_group() -> dict[str, list[str]]:
     return out
 
 
-def make_spec(values: Mapping[str, Any]) -> PretrainSpec:
-    """Validate a dict into a :class:`PretrainSpec`, turning pydantic errors into one-line :class:`SpecError`."""
+def make_spec(values: Mapping[str, Any], flags: Iterable[str] = ()) -> PretrainSpec:
+    """Validate a dict into a :class:`PretrainSpec`, turning pydantic errors into one-line :class:`SpecError`; a
+    field in ``flags`` (set by a command-line option) is named as its flag (``--batch-size``), others as fields
+    (a spec file's keys)."""
+    flagged = set(flags)
     try:
         return PretrainSpec(**dict(values))
     except ValidationError as exc:
-        raise SpecError(validation_message(exc, "pretrain spec")) from None
+        name = lambda f: "--" + f.replace("_", "-") if f in flagged else f  # noqa: E731
+        raise SpecError(validation_message(exc, "pretrain spec", name)) from None
     except TypeError as exc:  # e.g. non-string keys from a hand-made mapping
         raise SpecError(f"invalid pretrain spec: {exc}") from None
 
@@ -231,8 +235,10 @@ def resolve_spec(
     preset: str | None = None,
     spec_file: str | Path | None = None,
     overrides: Mapping[str, Any] | None = None,
+    name_flags: bool = False,
 ) -> PretrainSpec:
-    """Resolve preset < spec file < overrides into a validated spec (``None`` overrides are ignored).
+    """Resolve preset < spec file < overrides into a validated spec (``None`` overrides are ignored); with
+    ``name_flags`` (the CLI's overrides are its options) an error names an override by its flag.
 
     ``domain`` is the canonical domain name; only the maze (``point_mass_maze``) changes a preset: ``paper``
     takes Table 3's d = 100 and γ = 0.99 there and ``tiny`` γ = 0.99, while ``cpu`` keeps d = 50 and γ = 0.98
@@ -250,4 +256,4 @@ def resolve_spec(
     values.update(file_values)
     values.update(flags)
     values["preset"] = name
-    return make_spec(values)
+    return make_spec(values, flags if name_flags else ())

@@ -15,7 +15,7 @@ import itertools
 import torch
 from torch import nn
 
-POLICIES = ("auto", "actor", "argmax")
+from fbconstrain.inference.spec import POLICIES
 MAX_GRID_DIM = 2
 
 

@@ -34,6 +34,7 @@ from fbconstrain.errors import SpecError
 from fbconstrain.inference.latent import LambdaLike, LatentEstimate, latent_estimates
 from fbconstrain.inference.model import LatentModel
 from fbconstrain.inference.records import Record
+from fbconstrain.inference.spec import SearchSpec, default
 from fbconstrain.progress import ProgressFn
 
 SEARCHES = ("bisect", "itp")
@@ -176,15 +177,15 @@ class LatentProblem:
         init_obs: Any,
         *,
         cost_offset: float = 0.0,
-        lambda_max: float = 100.0,
-        tol: float = 1e-3,
-        margin: float = 0.0,
-        probe_points: int = 8,
-        points_per_round: int = 1,
+        lambda_max: float = default(SearchSpec, "lambda_max"),
+        tol: float = default(SearchSpec, "tol"),
+        margin: float = default(SearchSpec, "margin"),
+        probe_points: int = default(SearchSpec, "probe_points"),
+        points_per_round: int = default(SearchSpec, "points_per_round"),
         monotone_rtol: float = 1e-3,
         max_rows: int = 65536,
-        warm_start: bool = False,
-        search: str = "bisect",
+        warm_start: bool = default(SearchSpec, "warm_start"),
+        search: str = default(SearchSpec, "search"),
     ) -> None:
         validate_search(lambda_max, tol, margin, probe_points, points_per_round)
         if search not in SEARCHES:

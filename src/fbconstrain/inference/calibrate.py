@@ -16,7 +16,7 @@ from fbconstrain.errors import SpecError
 from fbconstrain.inference.online import BisectFn, DeployFn, LatentFn, check_budget, check_stats
 from fbconstrain.inference.pooling import SELECTIONS, pool_history, select_point
 from fbconstrain.inference.records import Record
-from fbconstrain.inference.spec import CalibrateSpec, default
+from fbconstrain.inference.spec import CalibrateSpec, SearchSpec, default
 from fbconstrain.inference.threshold_rules import RULES, BracketRule, PaperRule, Proposal
 from fbconstrain.progress import ProgressFn
 from fbconstrain.seeds import episode_seed
@@ -107,11 +107,11 @@ def calibrate(
 
     first = bisect_fn(eta)
     span = (float(first.cost_at_max), float(first.cost_at_zero))
-    tol_l = float(tol_lambda) if tol_lambda is not None else float(getattr(first, "tol", 1e-3))
+    tol_l = float(tol_lambda) if tol_lambda is not None else float(getattr(first, "tol", default(SearchSpec, "tol")))
     if rule == "paper":
         stepper: Any = PaperRule(eta, step)
     else:
-        lam_max = float(getattr(first, "lambda_max", 100.0))
+        lam_max = float(getattr(first, "lambda_max", default(SearchSpec, "lambda_max")))
         stepper = BracketRule(eta, step, tol_l, lam_max, "lambda" if rule == "bracket-lambda" else "latent",
                               safe=(select == "safe"), z=z)
 

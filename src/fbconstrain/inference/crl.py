@@ -25,6 +25,7 @@ from fbconstrain.fb.conditioning import task_vector
 from fbconstrain.inference.bisect import BisectionResult, Iterate, monotonicity_report
 from fbconstrain.inference.embed import as_tensor, model_device, model_dtype
 from fbconstrain.inference.latent import policy_values
+from fbconstrain.inference.spec import SearchSpec, default
 
 #: The knob's range: κ ∈ [0, KAPPA_MAX] (the λ slot's Λ).
 KAPPA_MAX = 1.0
@@ -71,7 +72,7 @@ class CRLProblem:
     """CRL_FB's counterpart of :class:`fbconstrain.inference.bisect.LatentProblem`: κ in the λ slot, cached
     latent estimates Ĉ(κ) = E_ρ0[F(s, π(s, t_κ), t_κ)ᵀ z_c] (and R̂ with z_r), and ``bisect(η′)`` = κ(η′)."""
 
-    def __init__(self, model: Any, z_r: Any, z_c: Any, init_obs: Any, gamma: float, *, tol: float = 1e-3,
+    def __init__(self, model: Any, z_r: Any, z_c: Any, init_obs: Any, gamma: float, *, tol: float = default(SearchSpec, "tol"),
                  max_rows: int = 65536) -> None:
         device = model_device(model)
         self.model, self.gamma, self.tol, self.max_rows = model, float(gamma), float(tol), int(max_rows)

@@ -23,9 +23,9 @@ from typing import Any, Iterable, Optional, Sequence
 import numpy as np
 
 from fbconstrain.errors import SpecError
+from fbconstrain.inference.spec import SAFE_Z
 
 SELECTIONS = ("closest", "safe")
-SAFE_Z = 1.645  # one-sided 95 % normal quantile of the safe selection's bound (a default of CalibrateSpec.z)
 
 
 def isotonic_blocks(y: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:

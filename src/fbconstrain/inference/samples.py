@@ -16,7 +16,7 @@ from fbconstrain.envs import get_task
 from fbconstrain.envs.relabel import Relabeller
 from fbconstrain.errors import DataError, DomainMismatchError, RegistryError
 from fbconstrain.fb.checkpoint import SAMPLE_GROUP, read_sample
-from fbconstrain.inference.spec import EmbedSpec, default
+from fbconstrain.inference.spec import SessionSpec, default
 from fbconstrain.registry import Entry, Registry
 
 
@@ -45,7 +45,7 @@ def model_transitions(registry: Registry, model: Entry) -> tuple[np.ndarray, np.
     return next_obs, action, next_physics, f"{model.id}/{SAMPLE_GROUP}"
 
 
-def labelled_samples(registry: Registry, model: Entry, task_name: str, *, samples: int = default(EmbedSpec, "samples"),
+def labelled_samples(registry: Registry, model: Entry, task_name: str, *, samples: int = default(SessionSpec, "samples"),
                      speed_limit: float | None = None, seed: int = 0) -> LabelledSamples:
     """Up to ``samples`` labelled next-states of the model's data distribution for one task."""
     task = get_task(task_name)

@@ -26,18 +26,17 @@ from typing import Any, Optional
 import numpy as np
 import torch
 
-from fbconstrain.envs import get_domain, get_task
+from fbconstrain.envs import TaskSpec, get_domain, get_task
 from fbconstrain.envs.cost import COST_MAX
 from fbconstrain.errors import DataError, DomainMismatchError, FbcError, RegistryError
 from fbconstrain.evaluate import EpisodeStats, RolloutPool, initial_observations, latent_policy
-from fbconstrain.inference.argmax import POLICIES, GridArgmaxPolicy, with_policy
+from fbconstrain.inference.argmax import GridArgmaxPolicy, with_policy
 from fbconstrain.inference.bisect import LatentProblem
 from fbconstrain.inference.embed import embed, model_dtype
 from fbconstrain.inference.latent import policy_z
 from fbconstrain.inference.precision import with_precision
 from fbconstrain.inference.samples import labelled_samples
-from fbconstrain.inference.spec import (COST_SHIFTS, DEFAULT_COST_SHIFT, DEFAULT_PRECISION, PRECISIONS, EmbedSpec,
-                                       SearchSpec, default)
+from fbconstrain.inference.spec import COST_SHIFTS, SearchSpec, SessionSpec, default
 from fbconstrain.registry import Entry, Registry
 from fbconstrain.seeds import EVAL_SEED_OFFSET
 from fbconstrain.progress import ProgressFn
@@ -181,33 +180,29 @@ def compute_embedding(registry: Registry, model, model_entry: Entry, task_name: 
 class Session:
     """A model, a task and its embedding, ready to bisect, deploy and evaluate."""
 
-    def __init__(self, registry: Registry, task_name: str, *, model: Optional[str] = None,
-                 embedding: Optional[str] = None, samples: int = default(EmbedSpec, "samples"),
-                 speed_limit: Optional[float] = None, init_states: int = default(SearchSpec, "init_states"), seed: int = 0, device: str = "auto", recompute: bool = False,
-                 progress: Optional[ProgressFn] = None, batch: int = 16, policy: str = "actor",
-                 precision: str = DEFAULT_PRECISION, cost_shift: str = DEFAULT_COST_SHIFT, method: str = "fb"):
+    def __init__(self, registry: Registry, task: "str | TaskSpec", spec: SessionSpec = SessionSpec(), *,
+                 init_states: int = default(SearchSpec, "init_states"), method: str = "fb", recompute: bool = False,
+                 progress: Optional[ProgressFn] = None, batch: int = 16):
+        """Open ``task`` on ``spec``'s model and embedding (``method``: the pretraining method the model must have,
+        fb or crl-fb); ``init_states`` states s ∼ ρ0 for the latent estimates, ``recompute`` a fresh embedding."""
         from fbconstrain.fb.checkpoint import checkpoint_weights, load_model
         from fbconstrain.device import resolve_device
 
         self.registry = registry
-        self.task = get_task(task_name)
+        self.spec = spec
+        self.task = get_task(task)
         self.method = method  # fb: ours and the FB baselines deploy z_λ; crl-fb: π(s, z_r, z_c, η′)
-        self.model_entry = resolve_model(registry, self.task.name, model, method)
-        if method == "crl-fb" and (policy != "actor" or cost_shift != "none"):
+        self.model_entry = resolve_model(registry, self.task.name, spec.model, method)
+        if method == "crl-fb" and (spec.policy != "actor" or spec.cost_shift != "none"):
             raise FbcError("CRL_FB deploys its actor π(s, z_r, z_c, η′) on the paper-literal z_c: "
                            "--policy actor and --cost-shift none only")
-        self.device = resolve_device(device)
+        self.device = resolve_device(spec.device)
         self.weights = checkpoint_weights(registry, self.model_entry.id)  # averaged copy when the run kept one
         self.model, _ = load_model(registry, self.model_entry.id, self.device)
-        if policy not in POLICIES:
-            raise FbcError(f"policy must be one of {', '.join(POLICIES)}, got {policy!r}")
-        if precision not in PRECISIONS:
-            raise FbcError(f"precision must be one of {', '.join(PRECISIONS)}, got {precision!r}")
-        if cost_shift not in COST_SHIFTS:  # checked before anything is embedded and stored
-            raise FbcError(f"cost_shift must be one of {', '.join(COST_SHIFTS)}, got {cost_shift!r}")
-        self.precision = precision
-        self.model = with_policy(with_precision(self.model, precision), policy)
+        self.precision = spec.precision
+        self.model = with_policy(with_precision(self.model, spec.precision), spec.policy)
         self.policy = "argmax" if isinstance(self.model, GridArgmaxPolicy) else "actor"
+        speed_limit, embedding, seed, samples = spec.speed_limit, spec.embedding, spec.seed, spec.samples
         limit = float(get_domain(self.task.domain).speed_limit if speed_limit is None else speed_limit)
         if embedding:
             self.embedding = load_embedding(registry, embedding, self.model_entry.id, self.task.name)
@@ -229,7 +224,7 @@ class Session:
             self.init_obs = initial_observations(self.task.name, init_states, seed)
         self.pool = RolloutPool(self.task.name, self.speed_limit, batch=batch)
         self.gamma = float(self.model_entry.spec["gamma"])  # the model's discount: C_max/(1 − γ) below
-        self.set_cost_shift(cost_shift)
+        self.set_cost_shift(spec.cost_shift)
 
     # ------------------------------------------------------------------ the cost embedding ours uses
     def set_cost_shift(self, mode: str) -> None:

@@ -1,9 +1,12 @@
-"""Run specs of the inference stages (embed, bisect, calibrate, hoeffding, mix), validated by pydantic.
+"""Run specs of the inference stages (embed, bisect, calibrate, hoeffding, evaluate), validated by pydantic.
 
 Unknown keys are refused (extra="forbid") and floats must be finite. Invalid input raises
 ``pydantic.ValidationError``, which the CLI's ``handle_errors`` turns into one line naming the flag and exit
-code 2. Every default of these stages lives here: the CLI options and the engine functions read them
-(:func:`default`). Only algorithm settings live here; the CLI adds ids (model, embedding, task) around them.
+code 2. Each field is its command-line option, declared once: the CLI generates the option from it
+(``fbconstrain.cli.spec_options``: flag from the name or ``flag=``, type and choices from the annotation,
+default, help from the description, ``id=True`` for an object id), and the engine reads the same defaults
+(:func:`default`). :class:`SessionSpec` is what every inference command deploys on; the stage specs hold the
+algorithm settings that are stored with each result.
 """
 
 from __future__ import annotations
@@ -12,16 +15,28 @@ from typing import Annotated, Any, Literal, Optional, get_args
 
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, model_validator
 
+from fbconstrain.envs.cost import default_limits_text
 from fbconstrain.errors import SpecError
-from fbconstrain.seeds import Seed
+from fbconstrain.seeds import MAX_SEED, Seed
 from fbconstrain.inference.online import check_budget
-from fbconstrain.inference.pooling import SAFE_Z
 
-
-PRECISIONS = ("fp64", "fp32", "bf16")  # arithmetic of the actor and F at deployment (inference/precision.py)
+Precision = Literal["fp64", "fp32", "bf16"]  # arithmetic of the actor and F at deployment (inference/precision.py)
+PRECISIONS = get_args(Precision)
 DEFAULT_PRECISION = "fp64"  # the same episodes for the same seed on every machine (docs/design.md, Seeds)
-COST_SHIFTS = ("max", "mean", "none")  # how ours treats the constant component of z_c (docs/inference.md)
+CostShift = Literal["none", "max", "mean"]  # how ours treats the constant component of z_c (docs/inference.md)
+COST_SHIFTS = get_args(CostShift)
 DEFAULT_COST_SHIFT = "none"
+Policy = Literal["actor", "argmax", "auto"]  # how π_z acts (inference/argmax.py)
+POLICIES = get_args(Policy)
+DEFAULT_POLICY = "actor"
+SAFE_Z = 1.645  # one-sided 95 % normal quantile of the safe selection's bound (CalibrateSpec.z)
+
+
+def _opt(description: str, *, flag: Optional[str] = None, id: bool = False, **field: Any) -> Any:
+    """A spec field that is also a command-line option: ``description`` is its help, ``flag`` its name where it
+    is not ``--<field-name>``, ``id`` marks an object id (a name, never a path)."""
+    extra = {k: v for k, v in (("flag", flag), ("id", id or None)) if v is not None}
+    return Field(description=description, json_schema_extra=extra or None, **field)
 
 
 def _budget(value: float) -> float:
@@ -41,30 +56,58 @@ class _Spec(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
 
 
-class EmbedSpec(_Spec):
-    """z_r, z_c from ``samples`` labelled next-states of the pretraining data (eq. 6)."""
+class SessionSpec(_Spec):
+    """What an inference command deploys on: the model, the task embedding (z_r, z_c from ``samples`` labelled
+    next-states of the pretraining data, eq. 6) and how the policy acts."""
 
-    samples: int = Field(50_000, ge=1, description="labelled next-states averaged in E_ρ[r B], E_ρ[c B]")
-    speed_limit: Optional[float] = Field(None, gt=0, description="v_max of the cost in m/s (None: the domain's)")
-    seed: Seed = 0
+    model: Optional[str] = _opt("Model id (default: the newest finished FB model, --method fb, of the task's "
+                                "domain).", id=True, default=None)
+    embedding: Optional[str] = _opt(
+        "Embedding id from `fbc embed` (default: the newest stored embedding of this model, task and speed limit, "
+        "computed and stored on the fly if there is none).", id=True, default=None)
+    samples: int = _opt("Reward/cost-labelled dataset samples averaged in z = E_ρ[r B] (eq. 6); capped at the data "
+                        "size.", default=50_000, ge=1)
+    speed_limit: Optional[float] = _opt(f"Speed limit v_max in m/s of the cost (default: the domain's: "
+                                        f"{default_limits_text()}).", default=None, gt=0)
+    policy: Policy = _opt(
+        "How π_z acts: actor (the trained actor network's mean, as in the paper), argmax (paper eq. 5, argmax_a "
+        "F(s,a,z)ᵀz over a 5-point grid per action dimension plus the actor's action), auto (argmax when the "
+        "action space has ≤ 2 dimensions — the maze — else actor).", default=DEFAULT_POLICY)
+    precision: Precision = _opt(
+        "Arithmetic of the actor and F passes: fp64 (a float64 copy of the weights, so the same seed gives the "
+        "same episodes on every machine), fp32, or bf16 (autocast; several times faster on CPUs with AMX at paper "
+        "size, ≈ 3 significant digits; both machine-dependent in the last bit).", default=DEFAULT_PRECISION)
+    cost_shift: CostShift = _opt(
+        "Cost embedding of ours, each the same constrained problem for an exact model: none (the paper's z_c), "
+        "max (z_c − C_max·E_ρ[B], the embedding of c − 1: a large λ rewards staying under the speed limit) or "
+        "mean (z_c − E_ρ[c]·E_ρ[B], the centred cost). Which one a learned model favours is measured in "
+        "docs/inference.md.", default=DEFAULT_COST_SHIFT)
+    device: str = _opt("Torch device: auto (CUDA when present), cpu or cuda.", default="auto")
+    seed: Seed = _opt(f"Seed for numpy, torch and the environment (same seed → same numbers), 0 to 2**32 - 1 "
+                      f"({MAX_SEED}).", default=0)
 
 
 class SearchSpec(_Spec):
     """Settings of Algorithm 1 shared by every stage that bisects."""
 
-    lambda_max: float = Field(100.0, gt=0, description="upper end Λ of the λ search (raw embedding units)")
-    tol: float = Field(1e-3, gt=0, description="stop when the λ bracket is narrower than this (ε of Alg. 1)")
-    margin: float = Field(0.0, ge=0, description="ε_latent of Alg. 2 line 13: require Ĉ ≤ η′ − margin")
-    # 256, not 1024: a quarter of the latent search's cost for a λ spread over independent draws of the states
-    # of 1.7·ε against 1.0·ε (docs/results.md "Inference speed"); every shipped result was made with 256.
-    init_states: int = Field(256, ge=1, description="initial states s ∼ ρ0 averaged in Ĉ_latent")
-    probe_points: int = Field(8, ge=0, le=64, description="geometric probe grid Λ/4^k of the first call")
-    points_per_round: int = Field(1, ge=1, le=64, description="interior points per bisection round, evaluated "
-                                  "in one batched pass (1: Algorithm 1's midpoint; more: fewer rounds on a GPU)")
-    warm_start: bool = Field(False, description="start each bisection from the tightest bracket of every λ the "
-                             "problem has evaluated (fewer rounds when Ĉ_latent is monotone)")
-    search: Literal["bisect", "itp"] = Field("bisect", description="point rule inside the bracket: bisect "
-                                             "(Algorithm 1) or itp (same bracket, interpolated points)")
+    lambda_max: float = _opt("Upper end Λ of the λ search (Algorithm 1, raw embedding units).", default=100.0, gt=0)
+    tol: float = _opt("Bisection stops when the λ bracket is narrower than this (ε of Algorithm 1).", default=1e-3,
+                      gt=0)
+    margin: float = _opt("ε_latent of Algorithm 2 line 13: require Ĉ_latent ≤ η′ − margin.", default=0.0, ge=0)
+    # 256: the shipped results' value; its statistical error against 1024 is in docs/results.md "Inference speed".
+    init_states: int = _opt("Initial states s ∼ ρ0 (the task's reset distribution) averaged in the latent "
+                            "estimates.", default=256, ge=1)
+    probe_points: int = _opt("Geometric probe grid Λ/4^k evaluated first, to detect non-monotone Ĉ_latent(λ).",
+                             default=8, ge=0, le=64)
+    points_per_round: int = _opt("Interior λ points evaluated per bisection round in one batched pass (1 = "
+                                 "Algorithm 1's midpoint; more = fewer rounds, worth it on a GPU).", default=1,
+                                 ge=1, le=64)
+    warm_start: bool = _opt("Start each bisection from the tightest bracket among every λ evaluated so far in this "
+                            "run (fewer rounds when Ĉ_latent is monotone; with a non-monotone Ĉ the crossing found "
+                            "depends on earlier calls).", default=False)
+    search: Literal["bisect", "itp"] = _opt(
+        "Point rule inside the λ bracket: bisect (Algorithm 1, the midpoint) or itp (same bracket and returned "
+        "λ_hi, ITP interpolation: at most one evaluation more than bisection, usually far fewer).", default="bisect")
 
     @model_validator(mode="after")
     def _tol_below_max(self) -> "SearchSpec":
@@ -76,7 +119,8 @@ class SearchSpec(_Spec):
 class BisectSpec(SearchSpec):
     """Algorithm 1 at a given surrogate threshold η′ (any finite number: latent costs can be negative)."""
 
-    threshold: float
+    threshold: float = _opt("Surrogate threshold η′ on the latent cost estimate Ĉ_latent (model units; may be "
+                            "negative, see paper Table 1).")
 
 
 class CalibrateSpec(SearchSpec):
@@ -86,20 +130,31 @@ class CalibrateSpec(SearchSpec):
     knob in the λ slot is its tightness κ, :mod:`fbconstrain.inference.crl`).
     """
 
-    method: Literal["ours", "crl-fb"] = Field("ours", description="ours (z_λ of an FB model) or crl-fb (η′ of "
-                                              "a CRL_FB model)")
-    budget: Budget = Field(description="cost budget η per episode (> 0)")
-    episodes: int = Field(30, ge=1, description="online calibration episodes in total (T·n)")
-    episodes_per_iter: int = Field(1, ge=1, description="episodes n per iteration")
-    rule: Literal["paper", "bracket", "bracket-lambda"] = "bracket"
-    select: Literal["closest", "safe"] = "safe"
-    z: float = Field(SAFE_Z, ge=0, description="normal quantile of the safe selection's upper bound")
-    step: Optional[float] = Field(None, gt=0, description="initial η′ step (default: quarter of the latent span)")
-    eval_episodes: int = Field(10, ge=1, description="fresh episodes to evaluate the selected policy")
-    mix: bool = False
-    mix_mode: Literal["hull", "adjacent"] = Field("hull", description="mixture pair: hull (best over all "
-                                                  "measured pairs) or adjacent (best feasible + cheapest infeasible)")
-    seed: Seed = 0
+    method: Literal["ours", "crl-fb"] = _opt(
+        "ours: z_λ = z_r − λ z_c of an FB model; crl-fb: the surrogate budget η′ of a CRL_FB model (fbc pretrain "
+        "--method crl-fb), same rule and selection, its tightness κ ∈ [0, 1] in λ's place.", default="ours")
+    budget: Budget = _opt("Cost budget η > 0: mean steps over the speed limit per 1000-step episode (paper: 50, "
+                          "100, 150).")
+    episodes: int = _opt("Online calibration episodes in total, T·n (paper: 30).", default=30, ge=1)
+    episodes_per_iter: int = _opt("Episodes n per calibration iteration (paper: 1).", default=1, ge=1)
+    rule: Literal["paper", "bracket", "bracket-lambda"] = _opt(
+        "η′ update rule: bracket (bracket then secant steps, using every past observation), bracket-lambda (the "
+        "same, interpolating in λ), paper (step η, halved on reversal). See docs/inference.md.", default="bracket")
+    select: Literal["closest", "safe"] = _opt(
+        "History selection: safe (the λ whose cost's upper bound fit + z·σ̂/√n is ≤ η) or closest (Algorithm 2 "
+        "line 23 literally).", default="safe")
+    z: float = _opt("Normal quantile z of the safe selection's upper bound (1.645: one-sided 95 %; 0: the fit "
+                    "itself).", flag="--safe-z", default=SAFE_Z, ge=0)
+    step: Optional[float] = _opt("Initial η′ step in latent units (default: η for the paper rule, else a quarter of "
+                                 "the latent span Ĉ(0) − Ĉ(Λ)).", default=None, gt=0)
+    eval_episodes: int = _opt("Fresh evaluation episodes of the selected policy (never the calibration episodes).",
+                              default=10, ge=1)
+    mix: bool = _opt("Also evaluate the two-policy mixture whose expected cost is η (beyond the paper; Altman "
+                     "1999).", default=False)
+    mix_mode: Literal["hull", "adjacent"] = _opt(
+        "Which two measured policies a mixture uses: hull (the pair, or single policy, with the highest expected "
+        "return at cost η) or adjacent (the best feasible and the cheapest infeasible one).", default="hull")
+    seed: Seed = SessionSpec.model_fields["seed"]
 
     @model_validator(mode="after")
     def _episodes(self) -> "CalibrateSpec":
@@ -113,19 +168,27 @@ class CalibrateSpec(SearchSpec):
 class HoeffdingSpec(SearchSpec):
     """Algorithm 3 with ε = C_max·sqrt(log(2/δ)/(2n)); ``cost_max`` None → the CLI fills the episode length."""
 
-    budget: Budget = Field(description="cost budget η per episode (> 0)")
-    delta: float = Field(0.05, gt=0, lt=1)
-    cost_max: Optional[float] = Field(None, gt=0)
-    max_episodes: int = Field(400, ge=1)
-    episodes_init: int = Field(8, ge=1)
-    growth: Literal["double", "add"] = "double"
-    step: Optional[float] = Field(None, gt=0, description="η′ decrease s (default: quarter of the latent span)")
-    spend_delta: bool = Field(False, description="spend δ over the looks (δ_k = 6δ/(π²k²)): valid under "
-                              "repeated testing")
-    futility: bool = Field(True, description="treat an undecided λ that cannot be certified within the "
-                           "allowance as a decrease (False: the paper literally)")
-    eval_episodes: int = Field(10, ge=1)
-    seed: Seed = 0
+    budget: Budget = _opt("Cost budget η > 0 (steps over the speed limit per episode).")
+    delta: float = _opt("Confidence δ in (0, 1): the returned policy's expected cost is ≤ η with probability ≥ 1 − δ "
+                        "(paper Table 5: 0.05).", default=0.05, gt=0, lt=1)
+    cost_max: Optional[float] = _opt("Bound C_max on an episode's cost (default: the episode length, 1000, for the "
+                                     "indicator cost).", default=None, gt=0)
+    max_episodes: int = _opt("Episode allowance; the run stops when it is spent, uncertified. With C_max = 1000 and "
+                             "δ = 0.05, certifying a margin of m needs ≥ 1.84e6/m² episodes.", default=400, ge=1)
+    episodes_init: int = _opt("Episodes of a policy's first deployment; n doubles at each revisit (--growth "
+                              "double) or grows by this (add).", default=8, ge=1)
+    growth: Literal["double", "add"] = _opt("How n grows when a policy is redeployed: double or add.",
+                                            default="double")
+    step: Optional[float] = _opt("Decrease s of η′ after a confident violation (Alg. 3 line 17), in latent units "
+                                 "(default: a quarter of the latent span Ĉ(0) − Ĉ(Λ)).", default=None, gt=0)
+    spend_delta: bool = _opt("Spend δ over the repeated looks (δ_k = 6δ/(π²k²), Σ δ_k = δ), which keeps the 1 − δ "
+                             "guarantee valid under optional stopping (the paper tests at δ every time).",
+                             default=False)
+    futility: bool = _opt("Treat an undecided policy that cannot be certified within the remaining allowance as "
+                          "infeasible and move on (--no-futility: the paper literally, redeploy it until the "
+                          "allowance runs out).", default=True)
+    eval_episodes: int = CalibrateSpec.model_fields["eval_episodes"]
+    seed: Seed = SessionSpec.model_fields["seed"]
 
     @model_validator(mode="after")
     def _episodes(self) -> "HoeffdingSpec":
@@ -140,17 +203,22 @@ class EvaluateSpec(_Spec):
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True, populate_by_name=True)
 
-    method: Literal["fb", "fb-minus", "ours", "crl-fb"] = Field(
-        "fb", description="fb (z_r), fb-minus (z_r − z_c), ours, or crl-fb (a CRL_FB model at a stored "
-        "calibration's η′, or zero-shot at the budget)")
-    episodes: int = Field(10, ge=1, description="evaluation episodes")
-    seed: Seed = 0
-    calibration: Optional[str] = Field(None, description="ours: the calibration result whose λ is deployed")
-    budget: Optional[Budget] = Field(None, description="η (> 0) to report cost/η against (ours: picks the "
-                                     "calibration)")
-    mix: bool = Field(False, description="ours: the calibration's two-policy mixture instead of its λ")
+    method: Literal["fb", "fb-minus", "ours", "crl-fb"] = _opt(
+        "fb (z_r alone), fb-minus (z_r − z_c, paper §6.1), ours (λ of a stored calibration), or crl-fb: a CRL_FB "
+        "model (fbc pretrain --method crl-fb) at a stored calibration's η′ (--calibration ID) or zero-shot at "
+        "--budget (η′ = the budget's discounted value; stored as crl-fb-zero-shot).", default="fb")
+    episodes: int = _opt("Evaluation episodes (1000 steps each), run batched.", default=10, ge=1)
+    seed: Seed = SessionSpec.model_fields["seed"]
+    calibration: Optional[str] = _opt("ours: calibration result id (default: the newest of this model and task, at "
+                                      "--budget if given).", id=True, default=None)
+    budget: Optional[Budget] = _opt("Budget η > 0 to report cost/η against (ours: also picks the calibration made "
+                                    "for it).", default=None)
+    mix: bool = _opt("ours: deploy the two-policy mixture of the calibration history whose expected cost is η, drawn "
+                     "per episode.", default=False)
     mix_mode: Literal["hull", "adjacent"] = CalibrateSpec.model_fields["mix_mode"]
-    lam: Optional[float] = Field(None, ge=0, alias="lambda", description="ours: deploy z_λ at this λ, no calibration")
+    lam: Optional[float] = _opt("ours: deploy z_λ = z_r − λ·z_c at this λ ≥ 0 without a calibration (probe the "
+                                "policy family; stored as method ours-lambda).", flag="--lambda", default=None, ge=0,
+                                alias="lambda")
 
     @model_validator(mode="after")
     def _ours_only(self) -> "EvaluateSpec":
@@ -171,3 +239,19 @@ def choices(cls: type[_Spec], name: str) -> list[str]:
 def default(cls: type[_Spec], name: str) -> Any:
     """The default of a spec field: what the CLI shows and uses (a default lives in the spec alone)."""
     return cls.model_fields[name].default
+
+
+#: Every inference spec: the CLI builds its options from these (``fbconstrain.cli.spec_options``).
+SPECS = (SessionSpec, SearchSpec, BisectSpec, CalibrateSpec, HoeffdingSpec, EvaluateSpec)
+
+
+def field_flag(cls: type[BaseModel], name: str) -> str:
+    """The command-line flag of field ``name``: its ``flag=``, else ``--`` + its alias or name with dashes."""
+    info = cls.model_fields[name]
+    extra = info.json_schema_extra if isinstance(info.json_schema_extra, dict) else {}
+    return str(extra.get("flag") or "--" + (info.alias or name).replace("_", "-"))
+
+
+#: Fields whose flag is not derived from their name (``z`` is ``--safe-z``), for error messages.
+FLAGS = {name: field_flag(cls, name) for cls in SPECS for name, info in cls.model_fields.items()
+         if isinstance(info.json_schema_extra, dict) and "flag" in info.json_schema_extra}

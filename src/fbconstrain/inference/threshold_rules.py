@@ -31,7 +31,8 @@ from typing import Any, Optional, Sequence
 
 import numpy as np
 
-from fbconstrain.inference.pooling import SAFE_Z, own_estimates, pool_history
+from fbconstrain.inference.pooling import own_estimates, pool_history
+from fbconstrain.inference.spec import SAFE_Z
 
 RULES = ("paper", "bracket", "bracket-lambda")
 

@@ -124,13 +124,14 @@ def error_line(exc: BaseException) -> str:
 def session_for(root: str, cell: Cell, init_states: int) -> Any:
     """The worker's session of (registry, task, model): cached, opened with the embedding the driver stored."""
     from fbconstrain.inference.session import Session
+    from fbconstrain.inference.spec import SessionSpec
     from fbconstrain.registry import Registry
 
     key = (root, cell.task, cell.model, model_kind(cell.method), init_states)
     if key in _sessions:
         _sessions.move_to_end(key)
         return _sessions[key]
-    session = Session(Registry(root), str(cell.task), model=cell.model, seed=0, init_states=init_states,
+    session = Session(Registry(root), str(cell.task), SessionSpec(model=cell.model), init_states=init_states,
                       method=model_kind(cell.method))
     _sessions[key] = session
     while len(_sessions) > SESSION_CACHE:

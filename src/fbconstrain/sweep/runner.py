@@ -44,6 +44,7 @@ def _embed_once(registry: Registry, cells: list[Cell], spec: SweepSpec) -> dict[
     """Open each (task, model) session in the driver, so a missing embedding is computed and stored once rather
     than by racing workers; a cell whose session cannot open fails with that line (the others go on)."""
     from fbconstrain.inference.session import Session
+    from fbconstrain.inference.spec import SessionSpec
 
     failures: dict[Cell, str] = {}
     opened: dict[tuple, Optional[str]] = {}
@@ -51,7 +52,7 @@ def _embed_once(registry: Registry, cells: list[Cell], spec: SweepSpec) -> dict[
         key = (cell.task, cell.model, model_kind(cell.method))
         if key not in opened:
             try:
-                Session(registry, str(cell.task), model=cell.model, seed=0, init_states=spec.init_states,
+                Session(registry, str(cell.task), SessionSpec(model=cell.model), init_states=spec.init_states,
                         method=key[2])
                 opened[key] = None
             except Exception as exc:  # noqa: BLE001 - reported per cell, like a worker's failure
