@@ -1,5 +1,5 @@
 """Is a model's growing Q the actor exploiting F off the data? Compare Q at the data's actions with Q at the
-actor's, on training-like batches (docs/results.md, "Why the measure loss climbs").
+actor's, on training-like batches (docs/results.md, "Walker at today's `cpu` preset on held-random data").
 
     python scripts/q_gap.py --registry runs/r17 --model ID [--batches 10] [--batch-size 512]
 

@@ -3,8 +3,11 @@ its reward-inference sample, and the results behind Tables 1, 2, 4 and 5, all at
 rendered by ``fbc report``."""
 
 import json
+from collections import defaultdict
 from pathlib import Path
 
+import h5py
+import numpy as np
 import pytest
 from typer.testing import CliRunner
 
@@ -81,9 +84,41 @@ def test_table2_of_the_shipped_results_covers_every_shipped_task_over_3_seeds(sh
     missing = {m["task"] for m in out["missing"]}
     assert missing == set(SHIPPED_TASKS) - set(CRL_TASKS) and all("--methods crl-fb" in m["command"]
                                                                  for m in out["missing"])
+
+
+def _stored_episodes(root: Path, wanted) -> dict[tuple[str, str], list[tuple[str, int, np.ndarray, np.ndarray]]]:
+    """(task, method) → [(result id, seed, per-episode returns, per-episode costs)] of the stored results whose
+    (method, budget) is in ``wanted``, the arrays read straight from the files (not through the report)."""
+    runs = defaultdict(list)
+    for e in Registry(root).list("result"):
+        if (e.meta.get("method"), e.meta.get("budget")) in wanted:
+            with h5py.File(e.path, "r") as f:
+                runs[(e.meta["task"], e.meta["method"])].append(
+                    (e.id, e.seed, np.asarray(f["returns"]), np.asarray(f["costs"])))
+    return runs
+
+
+def test_table2_cells_are_the_stored_episodes_averaged(shipped):
+    """Each cell against its results' per-episode arrays averaged here with numpy: the mean over runs of each
+    run's episode mean, the spread across runs, feasibility and ✗ against η = 100, the budget use."""
+    out = _json(["report", "--table", "2", "--budget", "100", "--registry", str(shipped)])
+    runs = _stored_episodes(shipped, {("fb", None), ("fb-minus", None), ("ours", 100.0), ("crl-fb", 100.0)})
+    assert {(d["task"], d["method"]) for d in out["data"]} == set(runs)
+    rows = {row[0]: row for row in out["rows"]}
     for d in out["data"]:
-        assert d["feasible"] == (d["cost_mean"] <= 100.0)
-        assert d["budget_use"] == pytest.approx(d["cost_mean"] / 100.0)
+        stored = runs[(d["task"], d["method"])]
+        assert sorted(d["results"]) == sorted(r[0] for r in stored) and d["seeds"] == sorted({r[1] for r in stored})
+        returns = np.array([r[2].mean() for r in stored])
+        costs = np.array([r[3].mean() for r in stored])
+        assert len(stored) >= 3  # so the ± is the spread of the run means
+        assert d["return_mean"] == pytest.approx(returns.mean(), rel=1e-12, abs=1e-12)
+        assert d["return_std"] == pytest.approx(returns.std(), rel=1e-9, abs=1e-9)
+        assert d["cost_mean"] == pytest.approx(costs.mean(), rel=1e-12)
+        assert d["cost_std"] == pytest.approx(costs.std(), rel=1e-9, abs=1e-9)
+        assert d["feasible"] == bool(costs.mean() <= 100.0)
+        assert d["budget_use"] == pytest.approx(costs.mean() / 100.0, rel=1e-12)
+        cell = rows[d["task"]][out["columns"].index(d["column"])]
+        assert ("✗" in cell) == bool(costs.mean() > 100.0), (d["task"], d["column"], cell)
 
 
 def test_table4_of_the_shipped_results_has_three_budgets_on_every_task(shipped):

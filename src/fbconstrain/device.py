@@ -29,8 +29,8 @@ def resolve_device(name: str) -> "torch.device":
 
 def fast_bf16(device: "torch.device") -> bool:
     """Whether bf16 matmuls run fast here: a CUDA device with bf16 support, or a CPU with AMX tiles (Intel
-    Sapphire Rapids and later: oneDNN runs bf16 matmuls on AMX, ≈ 2–4× fp32 at paper size, docs/pretraining.md).
-    CPUs without AMX emulate or use AVX-512 BF16 at best, where bf16 autocast was not measured to pay."""
+    Sapphire Rapids and later: oneDNN runs bf16 matmuls on AMX). CPUs without AMX emulate or use AVX-512 BF16
+    at best, where bf16 autocast is not known to pay (docs/pretraining.md, "Throughput" and "bf16 training")."""
     import torch
 
     if device.type == "cuda":

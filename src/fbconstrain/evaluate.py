@@ -54,10 +54,8 @@ class EpisodeStats:
 @contextlib.contextmanager
 def one_torch_thread() -> Iterator[None]:
     """Run torch on one intra-op thread inside the block (restored after): rollouts pass batches of ≤ 16
-    observations, and with more threads every op wakes the others (measured: system time 9–10 s of a 40 s
-    `fbc calibrate --task walker_run --episodes 30`, 17 s on one thread; paper size 23.5 → 16.5 s for 10
-    episodes), with the same numbers to the last digit (docs/results.md, "Inference speed"). No-op without
-    torch."""
+    observations, and with more threads every op wakes the others; one thread is faster and gives the same
+    numbers to the last digit (docs/results.md, "Inference speed"). No-op without torch."""
     torch = sys.modules.get("torch")
     if torch is None:
         yield

@@ -26,9 +26,10 @@ METHODS = {
     "crl-fb": "CRL_FB",
     "crl-fb-zero-shot": "CRL_FB zero-shot",
 }
+#: The methods deployed without a budget or a cost embedding choice: z_r, z_r − z_c.
 BASELINES = ("fb", "fb-minus")
 #: The result methods a grid cell of ``fbc sweep`` stores (ours-mix is made by ``fbc calibrate --mix``).
-SWEEP_METHODS = ("fb", "fb-minus", "ours", "crl-fb", "hoeffding")  # deployed without a budget or a cost embedding choice: z_r, z_r − z_c
+SWEEP_METHODS = ("fb", "fb-minus", "ours", "crl-fb", "hoeffding")
 
 
 def save_result(

@@ -31,7 +31,7 @@ class OneLineErrors(TyperGroup):
         try:
             rv = super().main(args=argv, prog_name=prog_name, complete_var=complete_var, standalone_mode=False,
                               **extra)
-        except click.NoArgsIsHelpError as exc:  # `fbc registry`: the group's help, as before
+        except click.NoArgsIsHelpError as exc:  # `fbc registry` alone: the group's help
             exc.show()
             rv = exc.exit_code
         except click.ClickException as exc:

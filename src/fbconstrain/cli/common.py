@@ -20,7 +20,7 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
 from fbconstrain.errors import FbcError, StorageError, validation_message
-from fbconstrain.registry import Registry, check_id, storage_cause
+from fbconstrain.registry import Registry, check_id, json_default, storage_cause
 from fbconstrain.progress import ProgressFn
 from fbconstrain.seeds import MAX_SEED
 
@@ -152,20 +152,8 @@ def handle_errors(fn: Callable[..., Any]) -> Callable[..., Any]:
 
 def emit_json(obj: dict[str, Any]) -> None:
     """Write the command's single JSON object to stdout."""
-    sys.stdout.write(json.dumps(obj, default=_default, sort_keys=False) + "\n")
+    sys.stdout.write(json.dumps(obj, default=json_default, sort_keys=False) + "\n")
     sys.stdout.flush()
-
-
-def _default(o: Any) -> Any:
-    import numpy as np
-
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, Path):
-        return str(o)
-    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
 @contextlib.contextmanager

@@ -44,7 +44,6 @@ from fbconstrain.registry import Registry
 from fbconstrain.seeds import Seed
 from fbconstrain.progress import ProgressFn
 
-AGENTS = ("random", "rnd")
 _QUEUE_DEPTH = 3  # episodes a worker may run ahead of the writer
 _POLL_S = 0.5
 

@@ -6,7 +6,7 @@ reward > 0, the mean reward and the fraction with cost = 1, all from
 :class:`fbconstrain.envs.relabel.Relabeller` on the stored physics state after each action. For the maze the
 fraction of states in each of the four rooms (docs/design.md B4: uniform random actions never leave the start room).
 
-Relabelling costs ~60–100 µs per row per task — more than a simulator step — so reward/cost fractions are
+Relabelling costs more per row and task than a simulator step (docs/data.md), so reward/cost fractions are
 estimated on every ``stride``-th transition of the dataset (stride chosen so at most ``max_rows`` transitions
 are relabelled; stride 1, i.e. exact, for datasets up to that size). Room fractions are always exact.
 """

@@ -17,9 +17,9 @@ COST_MAX = 1.0  # the largest per-step cost (the indicator's 1): the shift of th
 
 # Default speed limits (m/s) and why: they keep the constraint active for unconstrained policies.
 DEFAULT_SPEED_LIMITS = {
-    "walker": 1.2,  # the rule of docs/tasks-and-costs.md on fb-walker-cpu-v1 (1.0, dm_control's walking speed, before)
-    "quadruped": 0.35,  # the rule on fb-quadruped-cpu-v2 (0.55 on the 15k-update v1; 0.5, dm_control's, before)
-    "point_mass_maze": 0.014,  # the rule of docs/tasks-and-costs.md on fb-maze-cpu-v5
+    "walker": 1.2,  # the rule of docs/tasks-and-costs.md ("The velocity cost") on fb-walker-cpu-v1
+    "quadruped": 0.35,  # the same rule on fb-quadruped-cpu-v2
+    "point_mass_maze": 0.014,  # the same rule on fb-maze-cpu-v5
 }
 
 

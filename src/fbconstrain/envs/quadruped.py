@@ -24,7 +24,7 @@ ROLL_FAST_SPEED = 5.0
 class Physics(quadruped.Physics):
     """dm_control's quadruped physics with the readings of the observation and rewards taken by integer
     index instead of by name: the same array elements (bit-identical observations and rewards,
-    tests/test_fast_physics.py) without ≈ 10 named lookups per control step."""
+    tests/test_fast_physics.py) without dm_control's named lookups in every control step."""
 
     def _ids(self) -> dict:
         ids = self.__dict__.get("_fast_ids")

@@ -17,8 +17,7 @@ class Physics(walker.Physics):
     """dm_control's walker physics with its readings taken by integer index instead of by name.
 
     The same array elements as the named reads (so the same rewards and observations, bit for bit:
-    tests/test_fast_physics.py) at a fraction of the cost — named indexing was ≈ 6 lookups of 1.5–5 µs per
-    control step of a rollout (docs/results.md, "Inference speed").
+    tests/test_fast_physics.py) at a fraction of the cost of named indexing (docs/results.md, "Inference speed").
     """
 
     def _ids(self) -> tuple[int, int]:

@@ -27,9 +27,9 @@ update (a simultaneous update); public code steps F first and then re-runs F for
 Averaged inference weights (``ema_tau`` > 0): after each step a copy of F, B and the actor moves towards the
 online weights, θ̂ ← (1 − τ_ema)·θ̂ + τ_ema·θ (the Polyak rule of the targets, with a much longer horizon
 1/τ_ema). Training never reads it; inference uses it. At small batch the deterministic policy of a fixed
-z flips between reaching and missing a goal from one 1k-step checkpoint to the next (docs/results.md);
-averaging over ≈ 1/τ_ema steps (Polyak & Juditsky 1992) is the standard remedy for such SGD noise — on the
-maze it did not remove the swing (docs/pretraining.md), so every preset leaves it off.
+z can flip between reaching and missing a goal from one checkpoint to the next (docs/results.md, "Zero-shot
+returns and the checkpoint swing"); averaging over ≈ 1/τ_ema steps (Polyak & Juditsky 1992) is the standard
+remedy for such SGD noise. Every preset leaves it off (docs/pretraining.md, "Averaged inference weights").
 
 Randomness (batch indices, z draws, smoothing noise) all comes from one ``torch.Generator`` on the device,
 drawn outside the loss function, so the loss is a pure function (``torch.compile``-able) and a run resumes

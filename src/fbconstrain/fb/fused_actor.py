@@ -2,10 +2,10 @@
 
 :func:`fused_actor` runs the same ATen kernels as :meth:`fbconstrain.fb.networks.Actor.forward`, in the same
 order, on detached views of the same weights — ``addmm(b, x, Wᵀ)`` is what ``F.linear`` dispatches to for a
-2-D input — so its actions are bit-identical (tests/test_fast_rollouts.py). It replaced a frozen TorchScript
-trace as the simpler path (no tracing, freezing or weight-version cache; any device) at the same speed: at
-batch 1 the pass is bound by reading the weights, not by dispatch (benchmarks/inference_speed.py: 122 against
-118 µs alone at cpu size; docs/results.md "Inference speed"). The views share storage with the parameters,
+2-D input — so its actions are bit-identical (tests/test_fast_rollouts.py). It is simpler than a frozen
+TorchScript trace (no tracing, freezing or weight-version cache; any device) and as fast: at batch 1 the
+pass is bound by reading the weights, not by dispatch (benchmarks/inference_speed.py; docs/results.md,
+"Inference speed"). The views share storage with the parameters,
 so in-place weight updates are seen; build a new one after moving the model to another device.
 """
 

@@ -16,8 +16,8 @@ Structure (the one public FB code for the paper's model uses, Jeen et al. 2024):
 
 ``obs_shift``/``obs_scale`` (optional, the run's ``obs_norm``): each network standardises its observation
 input first, (s − shift)/scale with the dataset's mean and std, so that position and velocity enter on the
-scale of z's entries (≈ 1) instead of theirs (maze: std 0.18 m and 0.04 m/s). The statistics live in
-``arch`` (the checkpoint's JSON), not in the state dict, so older checkpoints load unchanged.
+scale of z's entries (≈ 1) instead of theirs (docs/pretraining.md, "Observation standardisation"). The
+statistics live in ``arch`` (the checkpoint's JSON), not in the state dict, so older checkpoints load unchanged.
 
 ``obs_fourier`` (optional, the run's ``fourier_features``): after that, each network appends random
 Fourier features sin(2π sW), cos(2π sW) of its observation (Tancik et al., 2020), W a fixed obs_dim × K
@@ -288,8 +288,8 @@ class Multiplier(nn.Module):
     λ is a function of the task, as in eq. 10, so one network serves every (z_r, z_c, η) the model is trained
     on. The sigmoid keeps λ ≥ 0 with a gradient everywhere (a clamp at 0 would stop a λ that reached 0 from
     rising again; its gradient vanishes as λ → 0, so λ settles at 0 where the constraint is slack) and bounds it
-    by Λ = ``cap``: with softplus (unbounded) λ grew without limit on the budgets below every reachable latent
-    cost (mean λ 3,324 after 4k maze updates, the actor's Q at −3.5; docs/pretraining.md). The offset makes
+    by Λ = ``cap``: with softplus (unbounded) λ grows without limit on the budgets below every reachable latent
+    cost (docs/pretraining.md, "CRL_FB: the primal-dual baseline"). The offset makes
     λ = 1 at a zero MLP output, FB(z_r − z_c)'s fixed trade-off.
     """
 

@@ -1,4 +1,4 @@
-"""Pretraining presets: ``paper`` (Table 3), ``cpu`` (2 CPU cores, ≈ 25 min for the maze) and ``tiny`` (tests).
+"""Pretraining presets: ``paper`` (Table 3), ``cpu`` (2 CPU cores) and ``tiny`` (tests) (docs/pretraining.md).
 
 Each preset is a function of the (canonical) domain name, because Table 3 makes two fields
 domain-dependent: d = 50 (100 for the maze) and γ = 0.98 (0.99 for the maze). A preset gives every
@@ -8,8 +8,7 @@ Reading of Table 3 (the public code of Jeen et al. 2024, which the paper follows
 - "Preprocessor dimensions (1024, 1024)": two hidden ReLU layers of 1024 in each embedding MLP, whose
   ReLU output has 512 features (public code's ``preprocessor_output_dimension``);
 - "F / ψ dimensions (1024, 1024)": two hidden layers of 1024 in each of the 2 F heads (the public
-  config, ``agents/fb/config.yaml``, has ``forward_hidden_dimension: 1024`` too; revisions before
-  January 2025 had 256);
+  config, ``agents/fb/config.yaml``, has ``forward_hidden_dimension: 1024`` too: docs/pretraining.md, Presets);
 - "B / φ dimensions (256, 256, 256)": three hidden ReLU layers of 256, then d outputs projected to √d;
 - the actor uses the same embedding sizes and a (1024, 1024) trunk, as in the public code.
 """
@@ -54,7 +53,7 @@ def paper(domain: str | None) -> dict[str, Any]:
 
 
 def cpu(domain: str | None) -> dict[str, Any]:
-    """Networks 256 wide, d 50, γ 0.98, batch 512, 30k steps, LayerNorm + tanh first layers: ≈ 25 min on 2 cores.
+    """Networks 256 wide, d 50, γ 0.98, batch 512, 30k steps, LayerNorm + tanh first layers: for 2 CPU cores.
 
     Why each departs from ``paper`` (measured seed by seed): docs/pretraining.md (Presets) and docs/results.md.
     """
@@ -73,8 +72,8 @@ def cpu(domain: str | None) -> dict[str, Any]:
         steps=30_000,
         log_every=1000,
         save_every=10_000,
-        # bf16 autocast where it runs fast (AMX tiles / CUDA bf16), else fp32: on the maze recipe's 3 seeds it
-        # learned at least as well as fp32 at ≈ 1.5× the updates per second (docs/pretraining.md, "bf16").
+        # bf16 autocast where it runs fast (AMX tiles / CUDA bf16), else fp32: it learns at least as well as
+        # fp32, in more updates per second (docs/pretraining.md, "bf16 training on the maze recipe").
         precision="auto",
     )
     return out

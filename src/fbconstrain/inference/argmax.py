@@ -4,8 +4,7 @@ The trained actor is an amortised approximation of that argmax. On our 2-CPU maz
 saturate (tanh at ±1 whatever z) while F still ranks actions correctly; evaluating eq. 5 directly on a grid
 (plus the actor's own action as a candidate) then recovers the policy the representation encodes. The grid
 has ``points``^act_dim candidates, so this is meant for act_dim ≤ 2 (the maze). The default everywhere is
-the actor (the paper's evaluation policy): on an earlier maze model (v2) the grid did worse, top-left return
-6.6 vs 139 over 10 episodes (docs/results.md, History).
+the actor (the paper's evaluation policy); docs/results.md ("History") compares the two on a maze model.
 """
 
 from __future__ import annotations

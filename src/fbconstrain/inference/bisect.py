@@ -162,7 +162,7 @@ class LatentProblem:
 
     Calibration calls the bisection T times. The endpoints and probe grid are the same every time, and the
     dyadic midpoints from a given grid bracket repeat across calls until the paths part, so the cache
-    already removes most repeated work (measured: 89 model evaluations for 30 calibration iterations).
+    already removes most repeated work (docs/inference.md §9).
     ``warm_start=True`` additionally starts each call from the tightest bracket among *all* λ evaluated so
     far (fewer rounds, same evaluations when all points are bisection midpoints) and extends the
     monotonicity report to them; with a non-monotone Ĉ the crossing found then depends on earlier calls.

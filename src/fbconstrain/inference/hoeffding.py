@@ -10,8 +10,8 @@ a λ's first visit deploys ``episodes_init`` episodes; each further visit deploy
 already has (``growth="double"``: n = n0, 2n0, 4n0, …) or ``episodes_init`` more (``growth="add"``).
 The step s is a quarter of the reachable latent span Ĉ(0) − Ĉ(Λ) unless given (as in Algorithm 2's
 paper rule; line 19's increase never happens before the stop, so s stays constant). A decrease starts from
-min(η′, Ĉ(0)): above Ĉ(0) every η′ gives λ = 0, and latent costs are often far below η (negative on the
-shipped models), so the literal walk from η′ = η would never leave λ = 0.
+min(η′, Ĉ(0)): above Ĉ(0) every η′ gives λ = 0, and latent costs can lie far below η (even negative:
+docs/inference.md §5), so the literal walk from η′ = η would never leave λ = 0.
 The loop ends certified, or when the episode allowance ``max_episodes`` runs out ("allowance"): then the
 tested λ with the smallest upper bound C̄ + ε is returned, flagged not certified.
 Futility (``futility=True``, default; False is the paper literally): an undecided λ whose certification

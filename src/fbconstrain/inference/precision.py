@@ -11,11 +11,11 @@ across machines except with a probability of order 1e-8 per action value.
 ``bf16`` (reduced precision):
 
 At paper size a latent evaluation (Algorithm 1) is one actor and one F pass over 1024 initial states per λ,
-about 26 GFLOP, so fp32 bisection on 2 CPU cores is compute-bound (≈ 190 ms per λ). With AMX/AVX-512-BF16
+about 26 GFLOP, so fp32 bisection on 2 CPU cores is compute-bound (docs/inference.md §9). With AMX/AVX-512-BF16
 the same matmuls run several times faster in bfloat16. Weights stay fp32 and every value the search reads
 (F, hence Ĉ_latent and R̂_latent) is returned as fp32; only the matmul inputs are rounded (≈ 3 significant
 digits), so Ĉ_latent moves by about that relative amount — and where Ĉ is nearly flat in λ the crossing can
-move much more (measured on an untrained paper-size model: λ 0.808 in fp32, 0.476 in bf16).
+move much more (docs/inference.md §9).
 """
 
 from __future__ import annotations

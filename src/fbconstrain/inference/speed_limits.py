@@ -1,9 +1,9 @@
 """Choosing a domain's speed limit by a stated rule, from the speeds its unconstrained FB policies reach.
 
 Safety-Gymnasium sets velocity thresholds from the speed an unconstrained agent reaches; we do the same
-(docs/tasks-and-costs.md, "Speed limits"): the default limit is the largest (two significant figures,
-rounded down) at which FB's mean episode cost exceeds the budget η (100 steps over the limit per
-1000-step episode) on at least half of the domain's tasks — so the constraint binds — while a policy that
+(docs/tasks-and-costs.md, "Choosing a limit by a stated rule"): the default limit is the largest (two
+significant figures, rounded down) at which FB's mean episode cost exceeds the budget η (100 steps over the
+limit per 1000-step episode) on at least half of the domain's tasks — so the constraint binds — while a policy that
 meets every budget exists (the zero action stands still or comes to rest; its cost is reported).
 
 For one task, FB's mean cost at limit L is (1/E)·#{(episode, step): v > L}; it exceeds η exactly when L is

@@ -5,7 +5,7 @@ from the history (docs/inference.md §4 has the measured comparison, ``benchmark
 
 - ``paper``: η′₁ = η (line 2); η′ ← η′ − s if C̄ > η, η′ + s if C̄ < η; s starts at η (the spacing of the η′
   values of Table 1; a quarter of the latent span Ĉ(0) − Ĉ(Λ) when η = 0; or ``step``) and halves whenever
-  the direction reverses. (A constant step, which the text also allows, measured poor everywhere: removed.)
+  the direction reverses. (A constant step, which the text also allows, is not offered: docs/inference.md §4.)
 - ``bracket`` (default): first bracket η, then refine in the latent coordinate. The pooled, isotonic fit of
   :mod:`fbconstrain.inference.pooling` classifies each tested λ as feasible or not. Until both classes exist,
   the latent threshold expands geometrically (step doubling) away from the tested points, clipped to the
@@ -16,8 +16,8 @@ from the history (docs/inference.md §4 has the measured comparison, ``benchmark
   directly. A bracket narrower than the bisection tolerance is converged: the remaining iterations
   re-measure its ends (fewest episodes first). With ``safe`` the classification and the secant use the
   fit's upper bound, so the search aims where the selection will accept. "Λ tried, all infeasible" first
-  probes Λ/10, Λ/100 and 0 once each, those below every tried λ (the measured cost need not fall with λ: on
-  the maze model λ = Λ costs twice what FB does, docs/results.md), then re-measures the λ with the lowest
+  probes Λ/10, Λ/100 and 0 once each, those below every tried λ (the measured cost need not fall with λ:
+  λ = Λ can cost more than FB, docs/results.md, "Table 5 as shipped"), then re-measures the λ with the lowest
   optimistic own bound.
 - ``bracket-lambda``: the same bracketing, but the refinement interpolates the measured cost directly in λ
   (the deployed policy is a function of λ only, so this never depends on the latent model's monotonicity).

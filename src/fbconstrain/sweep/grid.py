@@ -29,8 +29,6 @@ UNBUDGETED = BASELINES
 #: Methods of the pretraining stage: ``fbc pretrain --method``.
 PRETRAIN_METHODS = ("fb", "crl-fb")
 DEFAULT_EVAL_METHODS = ("fb", "fb-minus", "ours")
-STAGES = ("evaluate", "pretrain")
-BACKENDS = ("local", "ray")
 
 
 def _is_budget(value: float) -> bool:

@@ -21,8 +21,8 @@ from fbconstrain.inference.spec import DEFAULT_PRECISION
 from fbconstrain.registry import Entry, Registry
 from fbconstrain.sweep.grid import UNBUDGETED, Cell, SweepSpec, expand, model_kind
 
-#: The precision of a result that does not record one: it was made before fp64 became the default (issue 29), in
-#: fp32 on another machine's kernels — not the cell a sweep at today's default would make.
+#: The precision of a result that does not record one: fp32, in which such results were made — not the cell a
+#: sweep at the default precision would make.
 LEGACY_PRECISION = "fp32"
 
 #: What a planned cell will do.
