@@ -21,7 +21,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 
 from fbconstrain.errors import FbcError, StorageError, validation_message
 from fbconstrain.inference.spec import FLAGS
-from fbconstrain.registry import Registry, check_id, storage_cause
+from fbconstrain.registry import Registry, check_id, json_default, storage_cause
 from fbconstrain.progress import ProgressFn
 from fbconstrain.seeds import MAX_SEED
 
@@ -148,20 +148,8 @@ def handle_errors(fn: Callable[..., Any]) -> Callable[..., Any]:
 
 def emit_json(obj: dict[str, Any]) -> None:
     """Write the command's single JSON object to stdout."""
-    sys.stdout.write(json.dumps(obj, default=_default, sort_keys=False) + "\n")
+    sys.stdout.write(json.dumps(obj, default=json_default, sort_keys=False) + "\n")
     sys.stdout.flush()
-
-
-def _default(o: Any) -> Any:
-    import numpy as np
-
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, Path):
-        return str(o)
-    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
 @contextlib.contextmanager

@@ -18,7 +18,7 @@ from fbconstrain.cli.spec_options import pick, spec_params, with_options
 from fbconstrain.inference.spec import CalibrateSpec, SessionSpec
 from fbconstrain.registry import Registry
 
-DEMO_BUDGET = 80.0  # FB costs ≈ 88–93 on top-left at 0.014 m/s (fb-maze-cpu-v5, docs/results.md): 80 binds
+DEMO_BUDGET = 80.0  # below what FB costs on top-left with the shipped maze model (docs/results.md, the main job): it binds
 
 
 def register(app: typer.Typer) -> None:
