@@ -11,7 +11,7 @@ from typer.testing import CliRunner
 
 from fbconstrain.cli.app import app
 from fbconstrain.data.dataset import load_dataset
-from fbconstrain.envs.cost import DEFAULT_SPEED_LIMITS
+from fbconstrain.envs import get_domain
 from fbconstrain.registry import Registry
 
 
@@ -31,7 +31,7 @@ def test_collect_json_in_a_real_process(tmp_path):
     out = json.loads(proc.stdout)  # the whole of stdout is one object
     assert proc.stdout.strip().count("\n") == 0 and "Traceback" not in proc.stderr
     assert out["id"].startswith("ds-maze-") and out["episodes"] == 2 and out["transitions"] == 2000
-    assert out["workers"] == 2 and out["agent"] == "random" and out["speed_limit"] == DEFAULT_SPEED_LIMITS["point_mass_maze"]
+    assert out["workers"] == 2 and out["agent"] == "random" and out["speed_limit"] == get_domain("point_mass_maze").speed_limit
     assert set(out["summary"]["rooms"]) == {"top_left", "top_right", "bottom_left", "bottom_right"}
     reg = Registry(tmp_path / "home")
     ds = load_dataset(reg, out["id"])

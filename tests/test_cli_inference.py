@@ -10,11 +10,11 @@ from typer.testing import CliRunner
 from fbconstrain.cli.app import app
 from fbconstrain.data.collect import CollectSpec, collect
 from fbconstrain.cli.demo_cmd import DEMO_BUDGET
-from fbconstrain.envs.cost import DEFAULT_SPEED_LIMITS
+from fbconstrain.envs import get_domain
 from fbconstrain.inference.spec import DEFAULT_COST_SHIFT, SessionSpec
 from fbconstrain.registry import Registry
 
-MAZE_LIMIT = DEFAULT_SPEED_LIMITS["point_mass_maze"]
+MAZE_LIMIT = get_domain("point_mass_maze").speed_limit
 TASK = "maze_reach_top_left"
 FAST = ["--init-states", "64", "--samples", "3000"]
 

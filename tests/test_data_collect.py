@@ -13,7 +13,8 @@ from fbconstrain.data.collect import (
 )
 from fbconstrain.data.dataset import load_dataset
 from fbconstrain.data.rnd import RNDConfig
-from fbconstrain.data.summary import ROOMS, strided_rows, summarize_arrays, summarize_dataset, summary_stride
+from fbconstrain.envs.maze import ROOMS
+from fbconstrain.data.summary import strided_rows, summarize_arrays, summarize_dataset, summary_stride
 from fbconstrain.envs.relabel import Relabeller
 from fbconstrain.envs.tasks import flatten_obs, get_domain, make_domain_env
 from fbconstrain.errors import UnknownTaskError

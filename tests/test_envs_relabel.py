@@ -28,7 +28,7 @@ def _rollout(task_name: str, steps: int, seed: int):
         states.append(env.physics.get_state().copy())
         actions.append(a)
         rewards.append(ts.reward)
-        costs.append(step_cost(env.physics, domain.name, domain.speed_limit))
+        costs.append(step_cost(env.physics, domain, domain.speed_limit))
     return np.array(states), np.array(actions), np.array(rewards), np.array(costs)
 
 

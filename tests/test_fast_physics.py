@@ -12,7 +12,7 @@ from dm_control.suite import quadruped as dm_quadruped
 from dm_control.suite import walker as dm_walker
 from dm_control.utils import rewards
 
-from fbconstrain.envs import flatten_obs, make_env
+from fbconstrain.envs import flatten_obs, get_domain, make_env
 from fbconstrain.envs.cost import speed
 from fbconstrain.envs.quadruped import task_reward
 from fbconstrain.envs.walker import SPIN_SPEED
@@ -59,7 +59,7 @@ def test_fast_readings_equal_named_readings(task):
                                          margin=SPIN_SPEED, value_at_margin=0, sigmoid="linear")
                 named_reward = float(named_reward * (5 * move + 1) / 6)
             assert float(stock.named.data.subtree_angmom["torso"][1]) == float(physics.torso_angular_momentum_y())
-            assert abs(stock.named.data.sensordata["torso_subtreelinvel"][0]) == speed(physics, domain)
+            assert abs(stock.named.data.sensordata["torso_subtreelinvel"][0]) == speed(physics, get_domain(domain))
         else:
             named_reward = task_reward(env.task._task, stock)
             assert float(stock.named.data.sensordata["center_of_mass"][2]) == physics.com_height()

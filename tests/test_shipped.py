@@ -13,7 +13,7 @@ from typer.testing import CliRunner
 
 from fbconstrain.cli.app import app
 from fbconstrain.envs import all_tasks
-from fbconstrain.envs.cost import DEFAULT_SPEED_LIMITS
+from fbconstrain.envs import DOMAINS, get_domain
 from fbconstrain.fb.checkpoint import read_sample
 from fbconstrain.registry import Registry
 
@@ -68,7 +68,7 @@ def test_shipped_results_are_at_todays_default_speed_limits(shipped):
     results = Registry(shipped).list("result")
     assert {e.domain for e in results} == set(MODELS)
     for e in results:
-        assert e.meta["speed_limit"] == pytest.approx(DEFAULT_SPEED_LIMITS[e.domain])
+        assert e.meta["speed_limit"] == pytest.approx(get_domain(e.domain).speed_limit)
         crl = e.meta["method"].startswith("crl-fb")
         assert e.meta["model"] == (CRL_MODELS if crl else MODELS)[e.domain]
 
@@ -153,7 +153,7 @@ def test_tasks_lists_each_domains_default_limit_and_docs_state_it():
     result = _cli(["tasks"])
     assert result.exit_code == 0
     docs = (ROOT / "docs" / "tasks-and-costs.md").read_text()
-    for domain, limit in DEFAULT_SPEED_LIMITS.items():
+    for domain, limit in ((d.name, d.speed_limit) for d in DOMAINS.values()):
         n = sum(t.domain == domain for t in all_tasks())
         assert result.output.count(f"1[speed > {limit:g} m/s]") == n
         if domain in MODELS:  # a shipped domain's limit is the rule's result, in bold in the docs table

@@ -14,7 +14,7 @@ from typing import Callable, Iterator
 
 import numpy as np
 
-from fbconstrain.envs import flatten_obs, get_domain, get_task, make_env
+from fbconstrain.envs import TaskSpec, flatten_obs, get_domain, get_task, make_env
 from fbconstrain.envs.cost import speed, step_cost
 from fbconstrain.progress import ProgressFn
 from fbconstrain.seeds import INIT_STATES_SEED_OFFSET, episode_seed
@@ -80,7 +80,7 @@ class RolloutPool:
 
     def _env(self, i: int):
         while len(self._envs) <= i:
-            self._envs.append(make_env(self.task.name, seed=0))
+            self._envs.append(make_env(self.task, seed=0))
         return self._envs[i]
 
     def run(self, policy: Policy, episodes: int, seed: int, indices: list[int] | None = None,
@@ -117,9 +117,9 @@ class RolloutPool:
                 for k, (env, i) in enumerate(zip(envs, idx)):
                     ts = env.step(actions[k])
                     returns[i] += ts.reward or 0.0
-                    costs[i] += step_cost(env.physics, self.domain.name, self.speed_limit)
+                    costs[i] += step_cost(env.physics, self.domain, self.speed_limit)
                     if speeds is not None:
-                        speeds[i, t] = speed(env.physics, self.domain.name)
+                        speeds[i, t] = speed(env.physics, self.domain)
                     obs[k] = flatten_obs(ts.observation)
                 done_steps += len(idx)
                 if progress is not None and (t + 1) % 100 == 0:
@@ -167,7 +167,7 @@ def latent_policy(model, z_projected, device=None) -> Policy:
     return act
 
 
-def initial_observations(task_name: str, n: int, seed: int) -> np.ndarray:
+def initial_observations(task_name: "str | TaskSpec", n: int, seed: int) -> np.ndarray:
     """``n`` observations from the task's own reset distribution ρ0 (for the latent estimates, Alg. 1)."""
     env = make_env(task_name, seed=0)
     out = np.empty((n, get_domain(get_task(task_name).domain).obs_dim), dtype=np.float32)

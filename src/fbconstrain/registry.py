@@ -76,7 +76,10 @@ def default_root() -> Path:
 
 
 def _short_domain(domain: str) -> str:
-    return "maze" if domain == "point_mass_maze" else domain
+    """The domain's word in an id: the last word of its name (``point_mass_maze`` → ``maze``), which every
+    domain's short name is (``DomainSpec.short``; tests/test_domains.py checks it). The registry, the lowest
+    layer, knows no domain."""
+    return domain.rsplit("_", 1)[-1]
 
 
 @dataclass

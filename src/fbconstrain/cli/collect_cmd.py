@@ -10,7 +10,7 @@ from typing import Any, Optional
 import typer
 from rich.table import Table
 
-from fbconstrain.envs.cost import default_limits_text
+from fbconstrain.envs.tasks import default_limits_text
 from fbconstrain.cli.common import (
     JsonOpt, RegistryOpt, SeedOpt, emit_json, handle_errors, out_console, progress_bar, registry_from,
 )

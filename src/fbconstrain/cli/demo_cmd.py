@@ -41,7 +41,8 @@ def register(app: typer.Typer) -> None:
         from fbconstrain.report import DEFAULT_BUDGET
 
         reg = Registry(registry).check_writable()
-        domain = get_task(task).domain
+        task = get_task(task)  # parsed once, passed on as the object
+        domain = task.domain
         if reg.latest("model", domain) is None:
             _collect_fallback(reg, int(values["seed"]), as_json)
             return
@@ -52,13 +53,13 @@ def register(app: typer.Typer) -> None:
                               progress=bar)
         err_console.print(f"model {session.model_entry.id}, embedding {session.embedding.id} "
                           f"(speed limit {session.speed_limit:g} m/s, policy {session.policy})", highlight=False)
-        with progress_bar(f"calibrate {task} (η = {budget:g})") as bar:
+        with progress_bar(f"calibrate {task.name} (η = {budget:g})") as bar:
             out = run_calibrate(session, spec, compare=True, progress=bar)
         if crl_fb:  # same calibration seed → the same fresh evaluation episodes as the four rows above
             with progress_bar("embedding (CRL_FB)") as bar:
                 crl = Session(reg, task, SessionSpec(seed=spec.seed), init_states=spec.init_states,
                               method="crl-fb", progress=bar)
-            with progress_bar(f"calibrate CRL_FB {task} (η = {budget:g})") as bar:
+            with progress_bar(f"calibrate CRL_FB {task.name} (η = {budget:g})") as bar:
                 crl_spec = spec.model_copy(update={"method": "crl-fb", "mix": False})
                 crl_out = run_calibrate(crl, crl_spec, progress=bar)
             out["methods"].append(crl_out["methods"][0])
@@ -72,7 +73,7 @@ def register(app: typer.Typer) -> None:
             trace_table(f"CRL_FB calibration of its budget input (κ = tightness), {episodes} episodes",
                         out["crl_fb"]["trace"], out["crl_fb"]["selected"], knob="κ")
         versus = "FB vs FB(z_r − z_c) vs ours vs ours + mix" + (" vs CRL_FB" if crl_fb else "")
-        eval_table(f"{task}: {versus}, {eval_episodes} fresh episodes, budget η = {budget:g}", out["methods"], budget)
+        eval_table(f"{task.name}: {versus}, {eval_episodes} fresh episodes, budget η = {budget:g}", out["methods"], budget)
         out_console.print("Rebuild the paper's table from everything stored so far: fbc report --table 2"
                           + (f" (this demo's cells: --budget {budget:g})" if budget != DEFAULT_BUDGET else ""),
                           highlight=False)

@@ -7,7 +7,7 @@ from typing import Optional
 
 import typer
 
-from fbconstrain.envs.cost import default_limits_text
+from fbconstrain.envs.tasks import default_limits_text
 from fbconstrain.cli.common import JsonOpt, RegistryOpt, emit_json, handle_errors, out_console, registry_from
 
 

@@ -13,7 +13,7 @@ from rich.table import Table
 from fbconstrain.cli.common import (
     JsonOpt, RegistryOpt, emit_json, err_console, handle_errors, id_callback, out_console,
 )
-from fbconstrain.errors import SpecError
+from fbconstrain.errors import FbcError, SpecError
 from fbconstrain.registry import KINDS, Entry, Registry
 
 registry_app = typer.Typer(help="Inspect the registry of datasets, models, embeddings and results.",
@@ -61,7 +61,12 @@ def _about(e: Entry) -> str:
 
 
 def _short_domain(domain: str) -> str:
-    return "maze" if domain == "point_mass_maze" else domain
+    from fbconstrain.envs import get_domain
+
+    try:
+        return get_domain(domain).short
+    except FbcError:  # a foreign file's domain: shown as it is
+        return domain
 
 
 #: The third column of each kind's table (results and embeddings have none: their size is in `registry show`).

@@ -86,7 +86,7 @@ class CollectSpec(BaseModel):
         lo, hi = self.hold
         if lo < 1 or hi < lo:
             raise ValueError(f"hold range must satisfy 1 ≤ lo ≤ hi, got {lo}-{hi}")
-        if self.start == "uniform" and self.domain != "point_mass_maze":
+        if self.start == "uniform" and get_domain(self.domain).make_uniform is None:
             raise ValueError("start 'uniform' exists only for the maze domain")
         full = get_domain(self.domain).episode_length
         if self.episode_length is not None and self.episode_length > full:
@@ -221,11 +221,10 @@ class _Rollout:
 
 
 def _make_env(domain: str, start: str) -> Any:
-    """The collection environment: the domain's default task, or the maze with uniform starts."""
+    """The collection environment: the domain's default task, or its uniform-start variant (the maze's)."""
     if start == "uniform":
-        from fbconstrain.envs import maze
-
-        return maze.make(get_domain(domain).default_task, 0, start="uniform")
+        dom = get_domain(domain)
+        return dom.make_uniform(dom.default_task, 0)
     return make_domain_env(domain, seed=0)
 
 

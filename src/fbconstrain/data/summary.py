@@ -23,8 +23,6 @@ from fbconstrain.envs.tasks import get_domain
 from fbconstrain.progress import ProgressFn
 
 DEFAULT_MAX_ROWS = 10_000
-ROOMS = ("top_left", "top_right", "bottom_left", "bottom_right")
-MAZE = "point_mass_maze"
 
 
 def summary_stride(total_transitions: int, max_rows: int = DEFAULT_MAX_ROWS) -> int:
@@ -45,11 +43,10 @@ def strided_rows(episode_index: int, episode_length: int, stride: int) -> np.nda
     return np.arange(1 + offset, episode_length + 1, stride, dtype=np.int64)
 
 
-def room_counts(positions: np.ndarray) -> np.ndarray:
-    """Counts of maze positions (N, 2) per room, in :data:`ROOMS` order (x<0 left, y≥0 top; docs/design.md B4)."""
-    xy = np.asarray(positions, dtype=np.float64)
-    room = (xy[:, 0] > 0).astype(np.int64) + 2 * (xy[:, 1] < 0).astype(np.int64)
-    return np.bincount(room, minlength=4).astype(np.int64)
+def room_counts(positions: np.ndarray, domain: Any) -> np.ndarray:
+    """Counts of positions (N, 2) per room of a domain that has rooms (the maze's, ``DomainSpec.rooms`` order)."""
+    room = domain.room_of(np.asarray(positions, dtype=np.float64)).astype(np.int64)
+    return np.bincount(room, minlength=len(domain.rooms)).astype(np.int64)
 
 
 @dataclass
@@ -109,8 +106,8 @@ class EpisodeSummarizer:
             counts.reward_positive[name] = int(np.count_nonzero(rewards > 0))
             counts.reward_sum[name] = float(np.sum(rewards))
             counts.cost[name] = int(np.count_nonzero(costs >= 1))
-        if self.domain.name == MAZE:
-            counts.rooms = room_counts(physics[1:, :2]).tolist()
+        if self.domain.rooms is not None:
+            counts.rooms = room_counts(physics[1:, :2], self.domain).tolist()
         return counts
 
 
@@ -135,9 +132,9 @@ def finalize(counts: SummaryCounts, domain: str, speed_limit: float, stride: int
         "speed_limit": float(speed_limit),
         "tasks": tasks,
     }
-    if spec.name == MAZE:
+    if spec.rooms is not None:
         total = max(sum(counts.rooms), 1)
-        out["rooms"] = {room: c / total for room, c in zip(ROOMS, counts.rooms)}
+        out["rooms"] = {room: c / total for room, c in zip(spec.rooms, counts.rooms)}
     return out
 
 

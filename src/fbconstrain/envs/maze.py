@@ -7,6 +7,7 @@ control term read from ``physics.control()`` exactly as dm_control's point_mass 
 from __future__ import annotations
 
 import collections
+import functools
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +17,7 @@ from dm_control.suite import base
 from dm_control.utils import rewards
 
 from fbconstrain.envs.actions import unit_actions
+from fbconstrain.envs.domain import DomainSpec
 
 ASSET = Path(__file__).with_name("assets") / "point_mass_maze.xml"
 EPISODE_SECONDS = 20.0  # 1000 control steps of 0.02 s
@@ -109,3 +111,24 @@ def place_goal(physics: Physics, task: str) -> None:
     """Move the target geom to a task's goal (used by relabelling)."""
     physics.named.model.geom_pos["target", "x"] = GOALS[task][0]
     physics.named.model.geom_pos["target", "y"] = GOALS[task][1]
+
+
+def speed(physics: Physics) -> float:
+    """‖(vx, vy)‖ of the point mass, m/s: the cost's speed."""
+    return float(np.hypot(physics.data.qvel[0], physics.data.qvel[1]))
+
+
+DOMAIN = DomainSpec(
+    name="point_mass_maze", short="maze", obs_dim=4, act_dim=2, state_dim=4, episode_length=1000,
+    speed_limit=0.014,  # the rule of docs/tasks-and-costs.md on fb-maze-cpu-v5
+    speed_definition="‖(vx, vy)‖ of the point mass (m/s)", speed=speed,
+    tasks=tuple(GOALS),
+    descriptions={"reach_top_left": ("reach goal (−0.15, 0.15), start room; small-control bonus", "custom"),
+                  "reach_top_right": ("reach goal (0.15, 0.15); small-control bonus", "custom"),
+                  "reach_bottom_left": ("reach goal (−0.15, −0.15); small-control bonus", "custom"),
+                  "reach_bottom_right": ("reach goal (0.15, −0.15), farthest room; small-control bonus", "custom")},
+    default_task="reach_top_left", make=make,
+    # Table 3 of the paper: d = 100 and γ = 0.99 for the maze; tiny keeps γ = 0.99 (fb/presets.py)
+    preset_changes={"paper": {"latent_dim": 100, "gamma": 0.99}, "tiny": {"gamma": 0.99}},
+    make_uniform=functools.partial(make, start="uniform"), place_task=place_goal, rooms=ROOMS, room_of=room_of,
+)

@@ -14,6 +14,7 @@ from dm_control.suite import base, quadruped
 from dm_control.utils import rewards
 
 from fbconstrain.envs.actions import unit_actions
+from fbconstrain.envs.domain import DomainSpec
 
 FLOOR_SIZE = 10
 JUMP_HEIGHT = 1.0
@@ -136,3 +137,22 @@ def make(task: str, seed: int | None = None) -> control.Environment:
     return unit_actions(control.Environment(physics, QuadrupedTask(task, random=seed),
                                             time_limit=quadruped._DEFAULT_TIME_LIMIT,
                                             control_timestep=quadruped._CONTROL_TIMESTEP))
+
+
+def speed(physics: quadruped.Physics) -> float:
+    """‖planar velocity of the torso‖ = ‖qvel[0:2]‖ of the free root joint (world frame), m/s: the cost's speed."""
+    return float(np.hypot(physics.data.qvel[0], physics.data.qvel[1]))
+
+
+DOMAIN = DomainSpec(
+    name="quadruped", short="quadruped", obs_dim=78, act_dim=12, state_dim=57, episode_length=1000,
+    speed_limit=0.35,  # the rule of docs/tasks-and-costs.md on fb-quadruped-cpu-v2
+    speed_definition="‖planar velocity of the torso‖ (m/s)", speed=speed,
+    tasks=("stand", "roll", "roll_fast", "jump", "escape"),
+    descriptions={"stand": ("torso upright (URLB)", "custom"),
+                  "roll": ("upright × torso speed ≥ 0.5 m/s (URLB)", "custom"),
+                  "roll_fast": ("upright × torso speed ≥ 5 m/s (URLB)", "custom"),
+                  "jump": ("upright × centre-of-mass height ≥ 1 m (URLB)", "custom"),
+                  "escape": ("upright(20°) × distance from origin ≥ 30 m, flat floor (dm_control reward)", "custom")},
+    default_task="stand", make=make, scaled_actions=True,
+)

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from fbconstrain.envs import maze
 from fbconstrain.envs.cost import indicator_cost, speed
 from fbconstrain.envs.actions import to_ctrl
 from fbconstrain.envs.tasks import DOMAINS, get_task, make_env
@@ -24,13 +23,13 @@ class Relabeller:
         self.task = get_task(task_name)
         self.domain = DOMAINS[self.task.domain]
         self.speed_limit = float(self.domain.speed_limit if speed_limit is None else speed_limit)
-        env = make_env(self.task.name, seed=0)
+        env = make_env(self.task, seed=0)
         env.reset()
         self._env = env
         self._physics = env.physics
         self._reward = env.task.get_reward
-        if self.task.domain == "point_mass_maze":
-            maze.place_goal(self._physics, self.task.task)
+        if self.domain.place_task is not None:  # a reward read from a set state needs the task's goal in place
+            self.domain.place_task(self._physics, self.task.task)
 
     def reward_cost(self, physics_states: np.ndarray, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Rewards (N,) and costs (N,) for states after ``actions`` (N, state_dim), (N, act_dim)."""
@@ -45,7 +44,7 @@ class Relabeller:
         n = states.shape[0]
         rewards = np.empty(n, dtype=np.float64)
         speeds = np.empty(n, dtype=np.float64)
-        physics, domain = self._physics, self.domain.name
+        physics, domain = self._physics, self.domain
         for i in range(n):
             with physics.reset_context():
                 physics.set_state(states[i])
@@ -61,5 +60,5 @@ class Relabeller:
         for i in range(states.shape[0]):
             with self._physics.reset_context():
                 self._physics.set_state(states[i])
-            out[i] = speed(self._physics, self.domain.name)
+            out[i] = speed(self._physics, self.domain)
         return out

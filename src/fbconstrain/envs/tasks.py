@@ -1,38 +1,19 @@
-"""The task registry: three domains, the paper's 13 tasks, their dimensions, rewards and cost limits.
+"""The task registry: the three domains (each declared by its own module) and the paper's 13 tasks.
 
-CLI task names are ``<domain>_<task>`` (``walker_run``, ``quadruped_roll_fast``, ``maze_reach_top_left``);
-``maze`` is the short name of the ``point_mass_maze`` domain.
+CLI task names are ``<short>_<task>`` (``walker_run``, ``quadruped_roll_fast``, ``maze_reach_top_left``);
+``maze`` is the short name of the ``point_mass_maze`` domain (its ``DomainSpec.short``).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 from dm_control.rl import control
 
 from fbconstrain.envs import maze, quadruped, walker
-from fbconstrain.envs.cost import DEFAULT_SPEED_LIMITS
+from fbconstrain.envs.domain import DomainSpec
 from fbconstrain.errors import UnknownTaskError, near_miss
-
-
-@dataclass(frozen=True)
-class DomainSpec:
-    """A domain: dimensions, episode length, default speed limit and its tasks."""
-
-    name: str
-    short: str
-    obs_dim: int
-    act_dim: int
-    state_dim: int
-    episode_length: int
-    speed_limit: float
-    speed_definition: str
-    tasks: tuple[str, ...]
-    default_task: str  # environment used for reward-free collection (its reset distribution)
-    make: Callable[[str, int | None], control.Environment]
-    scaled_actions: bool = False  # [−1, 1] actions are mapped onto control ranges other than [−1, 1] (ExORL)
 
 
 @dataclass(frozen=True)
@@ -46,46 +27,14 @@ class TaskSpec:
     source: str  # "dm_control" or "custom"
 
 
-_DESCRIPTIONS = {
-    ("walker", "stand"): ("torso height ≥ 1.2 m and upright (dm_control)", "dm_control"),
-    ("walker", "walk"): ("stand × forward speed ≥ 1 m/s (dm_control)", "dm_control"),
-    ("walker", "run"): ("stand × forward speed ≥ 8 m/s (dm_control)", "dm_control"),
-    ("walker", "flip"): ("stand × torso angular momentum about y ≥ 5 (URLB)", "custom"),
-    ("quadruped", "stand"): ("torso upright (URLB)", "custom"),
-    ("quadruped", "roll"): ("upright × torso speed ≥ 0.5 m/s (URLB)", "custom"),
-    ("quadruped", "roll_fast"): ("upright × torso speed ≥ 5 m/s (URLB)", "custom"),
-    ("quadruped", "jump"): ("upright × centre-of-mass height ≥ 1 m (URLB)", "custom"),
-    ("quadruped", "escape"): ("upright(20°) × distance from origin ≥ 30 m, flat floor (dm_control reward)", "custom"),
-    ("point_mass_maze", "reach_top_left"): ("reach goal (−0.15, 0.15), start room; small-control bonus", "custom"),
-    ("point_mass_maze", "reach_top_right"): ("reach goal (0.15, 0.15); small-control bonus", "custom"),
-    ("point_mass_maze", "reach_bottom_left"): ("reach goal (−0.15, −0.15); small-control bonus", "custom"),
-    ("point_mass_maze", "reach_bottom_right"): ("reach goal (0.15, −0.15), farthest room; small-control bonus", "custom"),
-}
+#: The three domains, each declared by its own module (``DOMAIN``), in the paper's order.
+DOMAINS: dict[str, DomainSpec] = {d.name: d for d in (walker.DOMAIN, quadruped.DOMAIN, maze.DOMAIN)}
+_ALIASES = {alias: d.name for d in DOMAINS.values() for alias in (d.name, d.short)}
 
-DOMAINS: dict[str, DomainSpec] = {
-    "walker": DomainSpec(
-        name="walker", short="walker", obs_dim=24, act_dim=6, state_dim=18, episode_length=1000,
-        speed_limit=DEFAULT_SPEED_LIMITS["walker"],
-        speed_definition="|horizontal velocity of the torso subtree| (m/s)",
-        tasks=("stand", "walk", "run", "flip"), default_task="stand", make=walker.make,
-    ),
-    "quadruped": DomainSpec(
-        name="quadruped", short="quadruped", obs_dim=78, act_dim=12, state_dim=57, episode_length=1000,
-        speed_limit=DEFAULT_SPEED_LIMITS["quadruped"],
-        speed_definition="‖planar velocity of the torso‖ (m/s)",
-        tasks=("stand", "roll", "roll_fast", "jump", "escape"), default_task="stand", make=quadruped.make,
-        scaled_actions=True,
-    ),
-    "point_mass_maze": DomainSpec(
-        name="point_mass_maze", short="maze", obs_dim=4, act_dim=2, state_dim=4, episode_length=1000,
-        speed_limit=DEFAULT_SPEED_LIMITS["point_mass_maze"],
-        speed_definition="‖(vx, vy)‖ of the point mass (m/s)",
-        tasks=("reach_top_left", "reach_top_right", "reach_bottom_left", "reach_bottom_right"),
-        default_task="reach_top_left", make=maze.make,
-    ),
-}
-_ALIASES = {"maze": "point_mass_maze", "point_mass_maze": "point_mass_maze", "walker": "walker",
-            "quadruped": "quadruped"}
+
+def default_limits_text() -> str:
+    """The default speed limits as help text shows them, e.g. ``walker 1.2, quadruped 0.35, maze 0.014``."""
+    return ", ".join(f"{d.short} {d.speed_limit}" for d in DOMAINS.values())
 
 
 def did_you_mean(name: object, choices: list[str]) -> str:
@@ -107,7 +56,7 @@ def all_tasks() -> list[TaskSpec]:
     out = []
     for dom in DOMAINS.values():
         for task in dom.tasks:
-            desc, source = _DESCRIPTIONS[(dom.name, task)]
+            desc, source = dom.descriptions[task]
             out.append(TaskSpec(name=f"{dom.short}_{task}", domain=dom.name, task=task, description=desc,
                                 source=source))
     return out
@@ -122,15 +71,16 @@ def get_task(name: "str | TaskSpec") -> TaskSpec:
     if isinstance(name, TaskSpec):
         return name
     key = str(name).strip().lower()
-    if key.startswith("point_mass_maze_"):
-        key = "maze_" + key[len("point_mass_maze_"):]
+    for dom in DOMAINS.values():  # the domain's full name also prefixes its tasks (point_mass_maze_reach_…)
+        if dom.name != dom.short and key.startswith(dom.name + "_"):
+            key = dom.short + key[len(dom.name):]
     if key not in _TASKS:
         raise UnknownTaskError(f"unknown task {name!r}{did_you_mean(key, list(_TASKS))}; run `fbc tasks` to list "
                                "the 13 tasks")
     return _TASKS[key]
 
 
-def make_env(task_name: str, seed: int | None = None) -> control.Environment:
+def make_env(task_name: "str | TaskSpec", seed: int | None = None) -> control.Environment:
     """A fresh dm_control environment for a task; ``seed`` drives its reset distribution."""
     task = get_task(task_name)
     return DOMAINS[task.domain].make(task.task, seed)

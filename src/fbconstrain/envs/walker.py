@@ -8,6 +8,7 @@ from dm_control.suite import walker
 from dm_control.utils import rewards
 
 from fbconstrain.envs.actions import unit_actions
+from fbconstrain.envs.domain import DomainSpec
 
 SPIN_SPEED = 5.0  # rad/s·(kg m²) target angular momentum of the torso subtree for flip
 _TASK_SPEEDS = {"stand": 0, "walk": walker._WALK_SPEED, "run": walker._RUN_SPEED}
@@ -66,3 +67,21 @@ def make(task: str, seed: int | None = None) -> control.Environment:
     env = control.Environment(physics, task_obj, time_limit=walker._DEFAULT_TIME_LIMIT,
                               control_timestep=walker._CONTROL_TIMESTEP)
     return unit_actions(env)
+
+
+def speed(physics: Physics) -> float:
+    """|horizontal velocity of the torso subtree| (the ``torso_subtreelinvel`` sensor's x), m/s: the cost's speed."""
+    return float(abs(physics.horizontal_velocity()))
+
+
+DOMAIN = DomainSpec(
+    name="walker", short="walker", obs_dim=24, act_dim=6, state_dim=18, episode_length=1000,
+    speed_limit=1.2,  # the rule of docs/tasks-and-costs.md ("The velocity cost") on fb-walker-cpu-v1
+    speed_definition="|horizontal velocity of the torso subtree| (m/s)", speed=speed,
+    tasks=("stand", "walk", "run", "flip"),
+    descriptions={"stand": ("torso height ≥ 1.2 m and upright (dm_control)", "dm_control"),
+                  "walk": ("stand × forward speed ≥ 1 m/s (dm_control)", "dm_control"),
+                  "run": ("stand × forward speed ≥ 8 m/s (dm_control)", "dm_control"),
+                  "flip": ("stand × torso angular momentum about y ≥ 5 (URLB)", "custom")},
+    default_task="stand", make=make,
+)

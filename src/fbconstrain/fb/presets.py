@@ -1,7 +1,8 @@
 """Pretraining presets: ``paper`` (Table 3), ``cpu`` (2 CPU cores) and ``tiny`` (tests) (docs/pretraining.md).
 
-Each preset is a function of the (canonical) domain name, because Table 3 makes two fields
-domain-dependent: d = 50 (100 for the maze) and γ = 0.98 (0.99 for the maze). A preset gives every
+Each preset is a function of the domain, because Table 3 makes two fields domain-dependent: d = 50 (100 for
+the maze) and γ = 0.98 (0.99 for the maze); a domain declares where a preset departs for it
+(``DomainSpec.preset_changes``, ``envs/maze.py``). A preset gives every
 :class:`fbconstrain.fb.spec.PretrainSpec` field that differs from the spec's own defaults.
 
 Reading of Table 3 (the public code of Jeen et al. 2024, which the paper follows, fixes the layer layout):
@@ -19,19 +20,22 @@ from typing import Any, Callable, Literal, get_args
 
 PresetName = Literal["paper", "cpu", "tiny"]
 PRESETS: tuple[str, ...] = get_args(PresetName)
-MAZE = "point_mass_maze"
 
 
-def _is_maze(domain: str | None) -> bool:
-    return domain in (MAZE, "maze")
+def _changes(preset: str, domain: str | None) -> dict[str, Any]:
+    """Where ``preset`` departs for ``domain`` (name or short name; ``None``: nowhere), as the domain declares."""
+    if domain is None:
+        return {}
+    from fbconstrain.envs import get_domain
+
+    return dict(get_domain(domain).preset_changes.get(preset, {}))
 
 
 def paper(domain: str | None) -> dict[str, Any]:
     """Table 3 exactly: d 50 (100 maze), γ 0.98 (0.99 maze), batch 512, Adam 1e-4, τ 0.01, σ 0.2 / 0.3, 1M steps."""
-    maze = _is_maze(domain)
     return {
         "preset": "paper",
-        "latent_dim": 100 if maze else 50,
+        "latent_dim": 50,
         "preprocessor_hidden": (1024, 1024),
         "embed_dim": 512,
         "forward_hidden": (1024, 1024),
@@ -40,7 +44,7 @@ def paper(domain: str | None) -> dict[str, Any]:
         "batch_size": 512,
         "lr": 1e-4,
         "actor_lr": 1e-4,
-        "gamma": 0.99 if maze else 0.98,
+        "gamma": 0.98,
         "tau": 0.01,
         "policy_noise": 0.2,
         "noise_clip": 0.3,
@@ -49,7 +53,7 @@ def paper(domain: str | None) -> dict[str, Any]:
         "steps": 1_000_000,
         "log_every": 1000,
         "save_every": 10_000,
-    }
+    } | _changes("paper", domain)
 
 
 def cpu(domain: str | None) -> dict[str, Any]:
@@ -81,7 +85,6 @@ def cpu(domain: str | None) -> dict[str, Any]:
 
 def tiny(domain: str | None) -> dict[str, Any]:
     """Seconds on one core: for tests and smoke runs only (the model is not useful)."""
-    maze = _is_maze(domain)
     out = paper(domain)
     out.update(
         preset="tiny",
@@ -94,12 +97,12 @@ def tiny(domain: str | None) -> dict[str, Any]:
         batch_size=32,
         lr=1e-3,
         actor_lr=1e-3,
-        gamma=0.99 if maze else 0.98,
+        gamma=0.98,
         steps=200,
         log_every=50,
         save_every=100,
     )
-    return out
+    return out | _changes("tiny", domain)
 
 
 _BUILDERS: dict[str, Callable[[str | None], dict[str, Any]]] = {"paper": paper, "cpu": cpu, "tiny": tiny}
@@ -132,13 +135,17 @@ def describe(field: str, default: Any) -> str:
     E.g. ``Presets: paper 50 (maze 100); cpu 50; tiny 8.``, ``Every preset: 0.01.`` or, for a field no preset
     sets, ``Default: auto.``
     """
-    values = {(name, dom): preset_values(name, dom) for name in PRESETS for dom in (None, MAZE)}
+    from fbconstrain.envs import DOMAINS
+
+    domains = [None, *(d.short for d in DOMAINS.values() if d.preset_changes)]
+    values = {(name, dom): preset_values(name, dom) for name in PRESETS for dom in domains}
     if not any(field in v for v in values.values()):
         return f"Default: {format_value(default)}."
     texts: dict[str, list[str]] = {}
     for name in PRESETS:
-        plain, maze = (values[name, dom].get(field, default) for dom in (None, MAZE))
-        text = format_value(plain) if plain == maze else f"{format_value(plain)} (maze {format_value(maze)})"
+        plain = values[name, None].get(field, default)
+        text = format_value(plain) + "".join(f" ({dom} {format_value(v)})" for dom in domains[1:]
+                                             if (v := values[name, dom].get(field, default)) != plain)
         texts.setdefault(text, []).append(name)
     if len(texts) == 1:
         return f"Every preset: {next(iter(texts))}."

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from fbconstrain.data.dataset import load_dataset
-from fbconstrain.envs import get_task
+from fbconstrain.envs import TaskSpec, get_task
 from fbconstrain.envs.relabel import Relabeller
 from fbconstrain.errors import DataError, DomainMismatchError, RegistryError
 from fbconstrain.fb.checkpoint import SAMPLE_GROUP, read_sample
@@ -45,7 +45,7 @@ def model_transitions(registry: Registry, model: Entry) -> tuple[np.ndarray, np.
     return next_obs, action, next_physics, f"{model.id}/{SAMPLE_GROUP}"
 
 
-def labelled_samples(registry: Registry, model: Entry, task_name: str, *, samples: int = default(SessionSpec, "samples"),
+def labelled_samples(registry: Registry, model: Entry, task_name: "str | TaskSpec", *, samples: int = default(SessionSpec, "samples"),
                      speed_limit: float | None = None, seed: int = 0) -> LabelledSamples:
     """Up to ``samples`` labelled next-states of the model's data distribution for one task."""
     task = get_task(task_name)
@@ -59,6 +59,6 @@ def labelled_samples(registry: Registry, model: Entry, task_name: str, *, sample
     if len(next_obs) > samples:
         idx = np.sort(rng.choice(len(next_obs), size=samples, replace=False))
         next_obs, action, next_physics = next_obs[idx], action[idx], next_physics[idx]
-    relabeller = Relabeller(task.name, speed_limit)
+    relabeller = Relabeller(task, speed_limit)
     rewards, costs = relabeller.reward_cost(next_physics, action)
     return LabelledSamples(next_obs.astype(np.float32), rewards, costs, source, relabeller.speed_limit)

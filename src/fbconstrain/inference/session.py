@@ -156,12 +156,12 @@ def compute_embedding(registry: Registry, model, model_entry: Entry, task_name: 
                       progress: Optional[ProgressFn] = None, weights: str = "online") -> EmbeddingRecord:
     """Relabel samples, compute z_r, z_c (eq. 6), draw the ρ0 batch, and store all as an embedding."""
     task = get_task(task_name)
-    data = labelled_samples(registry, model_entry, task.name, samples=samples, speed_limit=speed_limit, seed=seed)
+    data = labelled_samples(registry, model_entry, task, samples=samples, speed_limit=speed_limit, seed=seed)
     emb = embed(model, data.next_obs, data.rewards, data.costs, progress=progress)
     if not emb.norm_r > 0:
         raise DataError(f"z_r = 0 for {task.name}: none of the {emb.count} samples of {data.source} earns a reward "
                         "that survives float32 — the data never visits where this task rewards")
-    init_obs = initial_observations(task.name, init_states, seed)
+    init_obs = initial_observations(task, init_states, seed)
     meta = {"model": model_entry.id, "task": task.name, "speed_limit": data.speed_limit, "samples": emb.count,
             "source": data.source, "norm_r": emb.norm_r, "norm_c": emb.norm_c, "init_states": init_states,
             "reward_mean": float(np.mean(data.rewards)), "cost_mean": float(np.mean(data.costs)), "z_one": True,
@@ -192,7 +192,7 @@ class Session:
         self.spec = spec
         self.task = get_task(task)
         self.method = method  # fb: ours and the FB baselines deploy z_λ; crl-fb: π(s, z_r, z_c, η′)
-        self.model_entry = resolve_model(registry, self.task.name, spec.model, method)
+        self.model_entry = resolve_model(registry, self.task, spec.model, method)
         if method == "crl-fb" and (spec.policy != "actor" or spec.cost_shift != "none"):
             raise FbcError("CRL_FB deploys its actor π(s, z_r, z_c, η′) on the paper-literal z_c: "
                            "--policy actor and --cost-shift none only")
@@ -205,24 +205,24 @@ class Session:
         speed_limit, embedding, seed, samples = spec.speed_limit, spec.embedding, spec.seed, spec.samples
         limit = float(get_domain(self.task.domain).speed_limit if speed_limit is None else speed_limit)
         if embedding:
-            self.embedding = load_embedding(registry, embedding, self.model_entry.id, self.task.name)
+            self.embedding = load_embedding(registry, embedding, self.model_entry.id, self.task)
             if speed_limit is not None and self.embedding.speed_limit != limit:
                 raise FbcError(f"embedding {embedding} uses speed limit {self.embedding.speed_limit} m/s, "
                                f"not {limit}: use its speed limit or a fresh embedding")
         else:
-            cached = None if recompute else find_embedding(registry, self.model_entry, self.task.name, limit,
+            cached = None if recompute else find_embedding(registry, self.model_entry, self.task, limit,
                                                            self.weights, samples=samples, seed=seed)
             if cached is not None:
                 self.embedding = _read_embedding(registry, cached)
             else:
-                self.embedding = compute_embedding(registry, self.model, self.model_entry, self.task.name,
+                self.embedding = compute_embedding(registry, self.model, self.model_entry, self.task,
                                                    samples=samples, speed_limit=limit, init_states=init_states,
                                                    seed=seed, progress=progress, weights=self.weights)
         self.speed_limit = self.embedding.speed_limit
         self.init_obs = self.embedding.init_obs
         if len(self.init_obs) != init_states:
-            self.init_obs = initial_observations(self.task.name, init_states, seed)
-        self.pool = RolloutPool(self.task.name, self.speed_limit, batch=batch)
+            self.init_obs = initial_observations(self.task, init_states, seed)
+        self.pool = RolloutPool(self.task, self.speed_limit, batch=batch)
         self.gamma = float(self.model_entry.spec["gamma"])  # the model's discount: C_max/(1 − γ) below
         self.set_cost_shift(spec.cost_shift)
 

@@ -15,7 +15,7 @@ from typing import Annotated, Any, Literal, Optional, get_args
 
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, model_validator
 
-from fbconstrain.envs.cost import default_limits_text
+from fbconstrain.envs.tasks import default_limits_text
 from fbconstrain.errors import SpecError
 from fbconstrain.seeds import MAX_SEED, Seed
 from fbconstrain.inference.online import check_budget
