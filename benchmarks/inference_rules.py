@@ -20,13 +20,13 @@ import time
 import numpy as np
 import torch
 
-from fbconstrain.inference.bisect import LatentProblem
+from fbconstrain.inference.search.bisect import LatentProblem
 from fbconstrain.evaluate import EpisodeStats
-from fbconstrain.inference.calibrate import calibrate
-from fbconstrain.inference.pooling import select_point
+from fbconstrain.inference.calibration.calibrate import calibrate
+from fbconstrain.inference.calibration.pooling import select_point
 from fbconstrain.inference.embed import embed
-from fbconstrain.inference.latent import policy_z
-from fbconstrain.inference.mixing import mixture
+from fbconstrain.inference.search.latent import policy_z
+from fbconstrain.inference.calibration.mixing import mixture
 from fbconstrain.oracle import CurveModel, TabularFB, gridworld_cmdp, solve_cmdp_lp
 
 RULES = ["paper", "bracket", "bracket-lambda"]  # the rules fbc calibrate offers (a constant step measured poor)

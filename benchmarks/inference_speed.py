@@ -201,7 +201,7 @@ def _newest(reg: Path) -> str:
 
 
 def bisection(paper_reg: Path | None, cpu_reg: Path, probe_points: int) -> None:
-    from fbconstrain.inference.precision import with_precision
+    from fbconstrain.inference.search.precision import with_precision
     from fbconstrain.inference.session import Session
     from fbconstrain.inference.spec import CalibrateSpec, SessionSpec
     from fbconstrain.registry import Registry
@@ -238,7 +238,7 @@ def bisection(paper_reg: Path | None, cpu_reg: Path, probe_points: int) -> None:
     # Statistical error of fewer initial states, on the trained cpu walker (a real Ĉ_latent): the same model and
     # embedding, the initial-state batch redrawn; η′ half-way between Ĉ(0) and Ĉ(Λ) so that the search runs.
     from fbconstrain.evaluate import initial_observations
-    from fbconstrain.inference.latent import latent_values
+    from fbconstrain.inference.search.latent import latent_values
 
     session = Session(Registry(cpu_reg), "walker_run", SessionSpec(model="fb-walker-cpu-v1"), init_states=1024)
     lo, hi = session.problem(CalibrateSpec(budget=100)).span()

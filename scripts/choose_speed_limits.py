@@ -2,7 +2,7 @@
 
     python scripts/choose_speed_limits.py --domain walker [--model ID] [--episodes 5] [--registry checkpoints]
 
-The rule (fbconstrain.inference.speed_limits, docs/tasks-and-costs.md): the largest limit, two significant
+The rule (fbconstrain.speed_limits, docs/tasks-and-costs.md): the largest limit, two significant
 figures rounded down, at which FB (z = z_r) exceeds a budget of 100 steps over the limit per episode on at
 least half of the domain's tasks; the zero action's cost at that limit shows a policy that meets it exists.
 FB is measured on the fresh evaluation episodes of ``fbc evaluate`` with the same ``--seed``. Prints one JSON
@@ -23,7 +23,7 @@ from fbconstrain.errors import FbcError
 from fbconstrain.evaluate import latent_policy
 from fbconstrain.inference.session import Session
 from fbconstrain.inference.spec import SessionSpec
-from fbconstrain.inference.speed_limits import RULE_BUDGET, RULE_SHARE, choose_limit, record_speeds
+from fbconstrain.speed_limits import RULE_BUDGET, RULE_SHARE, choose_limit, record_speeds
 from fbconstrain.registry import Registry
 from fbconstrain.seeds import EVAL_SEED_OFFSET
 

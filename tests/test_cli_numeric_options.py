@@ -48,7 +48,7 @@ NEEDS = {("evaluate", "--lambda"): ["--method", "ours"]}
 # Values of VALUES an option legitimately takes ("*": every command with that option). Not run.
 VALID = {
     ("*", "--seed"): {"0"},  # seeds are integers ≥ 0
-    # a budget η is > 0 for every command (inference/online.py BUDGET_RULE): 0, -1, nan and inf are all refused
+    # a budget η is > 0 for every command (inference/calibration/online.py BUDGET_RULE): 0, -1, nan and inf are all refused
     ("bisect", "--threshold"): {"0", "-1"},  # η′ is in model units and may be negative (paper Table 1)
     ("bisect", "--margin"): {"0"},  # ε_latent ≥ 0 (0: the default)
     ("calibrate", "--margin"): {"0"},

@@ -214,7 +214,7 @@ def test_cli_pretrains_crl_fb_and_inference_on_it_is_refused_in_one_line(reg):
 
 # ---------------------------------------------------------------------------------------------- deployment
 def test_budget_maps_to_the_trained_input_range_exactly():
-    from fbconstrain.inference.crl import eta_input, kappa_of_threshold, threshold_of_kappa, zero_shot_threshold
+    from fbconstrain.inference.search.crl import eta_input, kappa_of_threshold, threshold_of_kappa, zero_shot_threshold
 
     # F·ẑ_c = F·z_c · √d/‖z_c‖ and η_in = η̃/u with u = √d/(1 − γ): η_in = η′ (1 − γ)/‖z_c‖
     assert eta_input(5.0, 0.5, 0.98) == pytest.approx(5.0 * 0.02 / 0.5)
@@ -227,7 +227,7 @@ def test_budget_maps_to_the_trained_input_range_exactly():
 
 
 def test_crl_problem_reads_the_knob_directly_and_reports_the_latent_cost(reg):
-    from fbconstrain.inference.crl import CRLProblem, crl_task
+    from fbconstrain.inference.search.crl import CRLProblem, crl_task
 
     torch.manual_seed(0)
     spec = tiny()

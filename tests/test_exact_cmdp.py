@@ -15,12 +15,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fbconstrain.inference.bisect import LatentProblem
+from fbconstrain.inference.search.bisect import LatentProblem
 from fbconstrain.evaluate import EpisodeStats
-from fbconstrain.inference.calibrate import calibrate
+from fbconstrain.inference.calibration.calibrate import calibrate
 from fbconstrain.inference.embed import embed
-from fbconstrain.inference.latent import policy_z
-from fbconstrain.inference.mixing import deploy_mixture, mixture
+from fbconstrain.inference.search.latent import policy_z
+from fbconstrain.inference.calibration.mixing import deploy_mixture, mixture
 from fbconstrain.oracle import TabularFB, gridworld_cmdp, solve_cmdp_lp
 
 TOL = 1e-4

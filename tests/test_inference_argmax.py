@@ -3,7 +3,7 @@
 import torch
 from torch import nn
 
-from fbconstrain.inference.argmax import GridArgmaxPolicy, with_policy
+from fbconstrain.inference.search.argmax import GridArgmaxPolicy, with_policy
 from fbconstrain.inference.model import LatentModel
 
 

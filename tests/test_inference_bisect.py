@@ -9,8 +9,8 @@ import pytest
 import torch
 
 from fbconstrain.errors import SpecError
-from fbconstrain.inference.bisect import LatentProblem, monotonicity_report, probe_grid
-from fbconstrain.inference.latent import latent_estimates
+from fbconstrain.inference.search.bisect import LatentProblem, monotonicity_report, probe_grid
+from fbconstrain.inference.search.latent import latent_estimates
 from fbconstrain.oracle import CurveModel
 
 

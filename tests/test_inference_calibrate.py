@@ -10,11 +10,11 @@ import pytest
 import torch
 
 from fbconstrain.errors import DataError, SpecError
-from fbconstrain.inference.bisect import LatentProblem
+from fbconstrain.inference.search.bisect import LatentProblem
 from fbconstrain.evaluate import EpisodeStats
-from fbconstrain.inference.calibrate import TraceEntry, calibrate
-from fbconstrain.inference.pooling import isotonic_blocks, own_estimates, pool_history, select_point
-from fbconstrain.inference.threshold_rules import PaperRule
+from fbconstrain.inference.calibration.calibrate import TraceEntry, calibrate
+from fbconstrain.inference.calibration.pooling import isotonic_blocks, own_estimates, pool_history, select_point
+from fbconstrain.inference.calibration.threshold_rules import PaperRule
 from fbconstrain.seeds import episode_seed
 from fbconstrain.oracle import CurveModel
 

@@ -8,7 +8,7 @@ import torch
 
 from fbconstrain.errors import DataError
 from fbconstrain.inference.embed import embed, embed_labels
-from fbconstrain.inference.latent import lagrangian_z, latent_estimates, latent_values, policy_z
+from fbconstrain.inference.search.latent import lagrangian_z, latent_estimates, latent_values, policy_z
 from fbconstrain.oracle import TabularFB, gridworld_cmdp
 
 

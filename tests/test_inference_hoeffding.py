@@ -9,9 +9,9 @@ import pytest
 import torch
 
 from fbconstrain.errors import SpecError
-from fbconstrain.inference.bisect import LatentProblem
+from fbconstrain.inference.search.bisect import LatentProblem
 from fbconstrain.evaluate import EpisodeStats
-from fbconstrain.inference.hoeffding import episodes_needed, hoeffding_calibrate, hoeffding_radius
+from fbconstrain.inference.calibration.hoeffding import episodes_needed, hoeffding_calibrate, hoeffding_radius
 
 
 def test_radius_exact_numbers() -> None:

@@ -7,7 +7,7 @@ import pytest
 
 from fbconstrain.errors import SpecError
 from fbconstrain.evaluate import EpisodeStats
-from fbconstrain.inference.mixing import deploy_mixture, mixing_probability, mixture
+from fbconstrain.inference.calibration.mixing import deploy_mixture, mixing_probability, mixture
 
 
 def _h(*pts):

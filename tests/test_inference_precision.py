@@ -4,8 +4,8 @@ import pytest
 import torch
 
 from fbconstrain.fb.networks import FBModel
-from fbconstrain.inference.latent import latent_estimates
-from fbconstrain.inference.precision import AutocastModel, with_precision
+from fbconstrain.inference.search.latent import latent_estimates
+from fbconstrain.inference.search.precision import AutocastModel, with_precision
 
 
 def _model() -> FBModel:

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from fbconstrain.errors import SpecError
-from fbconstrain.inference.speed_limits import binding_limit, choose_limit, mean_cost, round_down
+from fbconstrain.speed_limits import binding_limit, choose_limit, mean_cost, round_down
 
 
 def test_binding_limit_is_where_the_mean_cost_crosses_the_budget() -> None:

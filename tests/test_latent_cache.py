@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from fbconstrain.fb.networks import FBModel, model_arch
-from fbconstrain.inference.latent import latent_values
+from fbconstrain.inference.search.latent import latent_values
 
 
 def _model(width: int, **kw) -> FBModel:

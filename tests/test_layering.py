@@ -18,11 +18,11 @@ LAYERS: list[set[str]] = [
     {"__main__", "cli"},
     {"sweep"},
     {"inference"},
-    {"evaluate", "results", "report", "plots"},
+    {"evaluate", "results", "report", "plots", "speed_limits"},
     {"fb"},
     {"data"},
     {"envs"},
-    {"__init__", "registry", "errors", "device", "progress", "seeds", "oracle"},  # __init__: version, MUJOCO_GL
+    {"__init__", "registry", "errors", "device", "progress", "seeds", "oracle", "records"},  # __init__: version, MUJOCO_GL
 ]
 
 
@@ -71,3 +71,39 @@ def test_the_walk_sees_lazy_imports(tmp_path: Path) -> None:
     f = tmp_path / "m.py"
     f.write_text("def g():\n    from fbconstrain.inference.session import Session\n    import fbconstrain.cli.app\n")
     assert imported_modules(f) == {"inference", "cli"}
+
+
+#: The two wings of ``inference/`` and the core modules below them (docs/design.md, Packages and modules).
+WINGS = ("search", "calibration")
+CORE_BELOW_WINGS = ("spec", "model", "embed", "samples")
+
+
+def inference_imports(path: Path) -> set[str]:
+    """``inference`` submodules or subpackages a file imports (``fbconstrain.inference.search.bisect`` → search)."""
+    tree = ast.parse(path.read_text(), filename=str(path))
+    found = set()
+    for node in ast.walk(tree):
+        names = [a.name for a in node.names] if isinstance(node, ast.Import) else (
+            [node.module] if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module else [])
+        for name in names:
+            parts = name.split(".")
+            if parts[:2] == ["fbconstrain", "inference"] and len(parts) > 2:
+                found.add(parts[2])
+    return found
+
+
+def test_the_two_inference_wings_never_import_each_other_and_the_core_imports_neither() -> None:
+    inference = SRC / "inference"
+    assert all((inference / w / "__init__.py").is_file() for w in WINGS)
+    crossing = []
+    for wing in WINGS:
+        other = next(w for w in WINGS if w != wing)
+        for path in sorted((inference / wing).rglob("*.py")):
+            if other in inference_imports(path):
+                crossing.append(f"{path.relative_to(SRC)} imports the {other} wing")
+    for name in CORE_BELOW_WINGS:
+        wings = inference_imports(inference / f"{name}.py") & set(WINGS)
+        if wings:
+            crossing.append(f"inference/{name}.py imports {sorted(wings)}")
+    assert not crossing, "\n".join(crossing)
+    assert len(list((inference / "search").glob("*.py"))) >= 5 and len(list((inference / "calibration").glob("*.py"))) >= 6

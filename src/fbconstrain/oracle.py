@@ -154,7 +154,7 @@ class TabularFB:
     """Exact FB model of a finite MDP (see module docstring), implementing ``LatentModel``.
 
     Solving the optimal policy for each distinct projected z is cached, so batched calls where one z is
-    repeated over many states (as in :func:`fbconstrain.inference.latent.latent_values`) solve it once.
+    repeated over many states (as in :func:`fbconstrain.inference.search.latent.latent_values`) solve it once.
     """
 
     def __init__(self, cmdp: FiniteCMDP, rho: Optional[np.ndarray] = None, device: str = "cpu") -> None:

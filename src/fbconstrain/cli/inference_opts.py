@@ -75,7 +75,7 @@ def trace_table(title: str, trace: list[dict[str, Any]], selected: Optional[int]
 EVAL_LEGEND = ("λ = cost weight of z_λ = z_r − λ·z_c (fb is λ = 0, fb-minus λ = 1, ours-mix a per-episode "
                "mixture of two λ; κ for CRL_FB: its tightness); return, cost = mean ± std over the fresh episodes; "
                "cost = steps over the speed limit per episode")
-#: What each phase of a calibration trace did (inference/threshold_rules.py; "-fallback" is added by calibrate).
+#: What each phase of a calibration trace did (inference/calibration/threshold_rules.py; "-fallback" is added by calibrate).
 PHASES = {"start": "η′ = η", "step": "η′ moved by the step, halved on a reversal (paper rule)",
           "expand": "no feasible/infeasible pair yet: η′ moved on", "expand-lambda": "the same, in λ",
           "probe": "a λ below every one tried", "secant": "η′ interpolated inside the bracket",

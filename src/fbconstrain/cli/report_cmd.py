@@ -173,7 +173,7 @@ def register(app: typer.Typer) -> None:
         if as_json and fmt not in ("table", "json"):
             raise FbcError(f"--json is --format json: give one of them, not --json with --format {fmt}")
         if budget is not None:  # the budget rule of every command (also refuses nan and inf)
-            from fbconstrain.inference.online import check_budget
+            from fbconstrain.inference.spec import check_budget
 
             try:
                 check_budget(budget)

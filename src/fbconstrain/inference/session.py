@@ -30,11 +30,11 @@ from fbconstrain.envs import TaskSpec, get_domain, get_task
 from fbconstrain.envs.cost import COST_MAX
 from fbconstrain.errors import DataError, DomainMismatchError, FbcError, RegistryError
 from fbconstrain.evaluate import EpisodeStats, RolloutPool, initial_observations, latent_policy
-from fbconstrain.inference.argmax import GridArgmaxPolicy, with_policy
-from fbconstrain.inference.bisect import LatentProblem
+from fbconstrain.inference.search.argmax import GridArgmaxPolicy, with_policy
+from fbconstrain.inference.search.bisect import LatentProblem
 from fbconstrain.inference.embed import embed, model_dtype
-from fbconstrain.inference.latent import policy_z
-from fbconstrain.inference.precision import with_precision
+from fbconstrain.inference.search.latent import policy_z
+from fbconstrain.inference.search.precision import with_precision
 from fbconstrain.inference.samples import labelled_samples
 from fbconstrain.inference.spec import COST_SHIFTS, SearchSpec, SessionSpec, default
 from fbconstrain.registry import Entry, Registry
@@ -249,9 +249,9 @@ class Session:
     # ------------------------------------------------------------------ policies
     def z_lambda(self, lam: float) -> torch.Tensor:
         """ẑ_λ = project(z_r − λ z_c), z_c shifted per :meth:`set_cost_shift`; for a CRL_FB model the task vector
-        of tightness κ = ``lam`` (:mod:`fbconstrain.inference.crl`: the knob in the λ slot)."""
+        of tightness κ = ``lam`` (:mod:`fbconstrain.inference.search.crl`: the knob in the λ slot)."""
         if self.method == "crl-fb":
-            from fbconstrain.inference.crl import crl_task
+            from fbconstrain.inference.search.crl import crl_task
 
             return crl_task(self.model, self.embedding.z_r, self.embedding.z_c, float(lam))
         return policy_z(self.model, self.embedding.z_r, self.z_cost, lam)
@@ -307,7 +307,7 @@ class Session:
     def problem(self, search: SearchSpec) -> Any:
         """Algorithm 1's latent problem on this session's ρ0 batch (CRL_FB: κ in the λ slot, no search)."""
         if self.method == "crl-fb":
-            from fbconstrain.inference.crl import CRLProblem
+            from fbconstrain.inference.search.crl import CRLProblem
 
             return CRLProblem(self.model, self.embedding.z_r, self.embedding.z_c, self.init_obs, self.gamma,
                               tol=search.tol)

@@ -11,6 +11,7 @@ algorithm settings that are stored with each result.
 
 from __future__ import annotations
 
+import math
 from typing import Annotated, Any, Literal, Optional, get_args
 
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, model_validator
@@ -18,15 +19,14 @@ from pydantic import AfterValidator, BaseModel, ConfigDict, Field, model_validat
 from fbconstrain.envs.tasks import default_limits_text
 from fbconstrain.errors import SpecError
 from fbconstrain.seeds import MAX_SEED, Seed
-from fbconstrain.inference.online import check_budget
 
-Precision = Literal["fp64", "fp32", "bf16"]  # arithmetic of the actor and F at deployment (inference/precision.py)
+Precision = Literal["fp64", "fp32", "bf16"]  # arithmetic of the actor and F at deployment (inference/search/precision.py)
 PRECISIONS = get_args(Precision)
 DEFAULT_PRECISION = "fp64"  # the same episodes for the same seed on every machine (docs/design.md, Seeds)
 CostShift = Literal["none", "max", "mean"]  # how ours treats the constant component of z_c (docs/inference.md)
 COST_SHIFTS = get_args(CostShift)
 DEFAULT_COST_SHIFT = "none"
-Policy = Literal["actor", "argmax", "auto"]  # how π_z acts (inference/argmax.py)
+Policy = Literal["actor", "argmax", "auto"]  # how π_z acts (inference/search/argmax.py)
 POLICIES = get_args(Policy)
 DEFAULT_POLICY = "actor"
 SAFE_Z = 1.645  # one-sided 95 % normal quantile of the safe selection's bound (CalibrateSpec.z)
@@ -39,15 +39,27 @@ def _opt(description: str, *, flag: Optional[str] = None, id: bool = False, **fi
     return Field(description=description, json_schema_extra=extra or None, **field)
 
 
+BUDGET_RULE = "must be > 0 and finite"
+BUDGET_HINT = "for almost no step over the speed limit, give a small η such as 1"
+
+
+def check_budget(budget: float) -> float:
+    """η must be finite and > 0 (:data:`BUDGET_RULE`); raises SpecError otherwise."""
+    b = float(budget)
+    if not math.isfinite(b) or b <= 0:
+        raise SpecError(f"budget {BUDGET_RULE}, got {budget:g} ({BUDGET_HINT})")
+    return b
+
+
 def _budget(value: float) -> float:
-    """:func:`~fbconstrain.inference.online.check_budget` as a pydantic validator (a ValueError names the flag)."""
+    """:func:`check_budget` as a pydantic validator (a ValueError names the flag)."""
     try:
         return check_budget(value)
     except SpecError as exc:
         raise ValueError(str(exc).removeprefix("budget ")) from None
 
 
-#: A cost budget η per episode: the one rule (finite, > 0, :data:`~fbconstrain.inference.online.BUDGET_RULE`) of
+#: A cost budget η per episode: the one rule (finite, > 0, :data:`BUDGET_RULE`) of
 #: every spec that takes one, and of the sweep's ``budgets``.
 Budget = Annotated[float, AfterValidator(_budget)]
 
@@ -127,7 +139,7 @@ class CalibrateSpec(SearchSpec):
     """Algorithm 2: T = episodes // episodes_per_iter iterations of bisection + n real episodes.
 
     ``method`` ``crl-fb`` calibrates a CRL_FB model's surrogate budget η′ instead (same rules and selection; the
-    knob in the λ slot is its tightness κ, :mod:`fbconstrain.inference.crl`).
+    knob in the λ slot is its tightness κ, :mod:`fbconstrain.inference.search.crl`).
     """
 
     method: Literal["ours", "crl-fb"] = _opt(

@@ -10,9 +10,9 @@ from typing import Any, Optional
 
 from fbconstrain.envs import get_domain
 from fbconstrain.errors import FbcError
-from fbconstrain.inference.calibrate import calibrate
-from fbconstrain.inference.hoeffding import hoeffding_calibrate
-from fbconstrain.inference.mixing import mixture
+from fbconstrain.inference.calibration.calibrate import calibrate
+from fbconstrain.inference.calibration.hoeffding import hoeffding_calibrate
+from fbconstrain.inference.calibration.mixing import mixture
 from fbconstrain.inference.session import Session
 from fbconstrain.inference.spec import BisectSpec, CalibrateSpec, EvaluateSpec, HoeffdingSpec, SearchSpec
 from fbconstrain.registry import Registry
@@ -179,8 +179,8 @@ def _calibration(session: Session, cal_id: str, method: str) -> Any:
 
 def _evaluate_crl(session: Session, spec: EvaluateSpec, record: dict, progress: Optional[ProgressFn]) -> dict[str, Any]:
     """CRL_FB on fresh episodes: at a stored calibration's κ (method ``crl-fb``), or zero-shot at η′ =
-    :func:`~fbconstrain.inference.crl.zero_shot_threshold` of the budget (method ``crl-fb-zero-shot``)."""
-    from fbconstrain.inference.crl import kappa_of_threshold, zero_shot_threshold
+    :func:`~fbconstrain.inference.search.crl.zero_shot_threshold` of the budget (method ``crl-fb-zero-shot``)."""
+    from fbconstrain.inference.search.crl import kappa_of_threshold, zero_shot_threshold
 
     problem = session.problem(SearchSpec())
     budget, inputs = spec.budget, session.inputs()

@@ -18,7 +18,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 from fbconstrain.envs import all_tasks, get_domain, get_task
 from fbconstrain.errors import SpecError, UnknownTaskError, near_miss
 from fbconstrain.seeds import Seed
-from fbconstrain.inference.online import BUDGET_HINT, BUDGET_RULE, check_budget
+from fbconstrain.inference.spec import BUDGET_HINT, BUDGET_RULE, check_budget
 from fbconstrain.inference.spec import CalibrateSpec, SearchSpec, default
 from fbconstrain.results import BASELINES, SWEEP_METHODS
 
@@ -32,7 +32,7 @@ DEFAULT_EVAL_METHODS = ("fb", "fb-minus", "ours")
 
 
 def _is_budget(value: float) -> bool:
-    """Whether ``value`` passes :func:`~fbconstrain.inference.online.check_budget`, the one budget rule."""
+    """Whether ``value`` passes :func:`~fbconstrain.inference.spec.check_budget`, the one budget rule."""
     try:
         check_budget(value)
     except SpecError:
@@ -124,7 +124,7 @@ class SweepSpec(BaseModel):
     @field_validator("budgets")
     @classmethod
     def _positive(cls, v: list[float]) -> list[float]:
-        bad = [b for b in v if not _is_budget(b)]  # the budget rule of every command (inference/online.py)
+        bad = [b for b in v if not _is_budget(b)]  # the budget rule of every command (inference/calibration/online.py)
         if bad:
             raise ValueError(f"budgets {BUDGET_RULE}, got {', '.join(f'{b:g}' for b in bad)} ({BUDGET_HINT})")
         return sorted(set(v), key=v.index)

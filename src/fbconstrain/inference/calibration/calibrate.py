@@ -1,9 +1,9 @@
 """Algorithm 2: online calibration of the surrogate threshold η′ (paper §5.3, A.1 Alg. 2).
 
-Each of T = episodes // episodes_per_iter iterations asks an η′ rule (:mod:`~fbconstrain.inference.threshold_rules`)
+Each of T = episodes // episodes_per_iter iterations asks an η′ rule (:mod:`~fbconstrain.inference.calibration.threshold_rules`)
 what to deploy, bisects (Algorithm 1) to a λ, deploys π_{z_λ} for n episodes and records
 (η′, λ, Ĉ_latent, C̄, R̄); finally a history entry is selected (Alg. 2 line 23,
-:mod:`~fbconstrain.inference.pooling`). docs/inference.md §4 describes the rules and their measured comparison.
+:mod:`~fbconstrain.inference.calibration.pooling`). docs/inference.md §4 describes the rules and their measured comparison.
 """
 
 from __future__ import annotations
@@ -13,11 +13,12 @@ from dataclasses import dataclass, field
 from typing import Any, Optional
 
 from fbconstrain.errors import SpecError
-from fbconstrain.inference.online import BisectFn, DeployFn, LatentFn, check_budget, check_stats
-from fbconstrain.inference.pooling import SELECTIONS, pool_history, select_point
-from fbconstrain.inference.records import Record
+from fbconstrain.inference.spec import check_budget
+from fbconstrain.inference.calibration.online import BisectFn, DeployFn, LatentFn, check_stats
+from fbconstrain.inference.calibration.pooling import SELECTIONS, pool_history, select_point
+from fbconstrain.records import Record
 from fbconstrain.inference.spec import CalibrateSpec, SearchSpec, default
-from fbconstrain.inference.threshold_rules import RULES, BracketRule, PaperRule, Proposal
+from fbconstrain.inference.calibration.threshold_rules import RULES, BracketRule, PaperRule, Proposal
 from fbconstrain.progress import ProgressFn
 from fbconstrain.seeds import episode_seed
 

@@ -25,9 +25,10 @@ import numpy as np
 
 from fbconstrain.errors import SpecError
 from fbconstrain.evaluate import EpisodeStats
-from fbconstrain.inference.online import DeployFn, check_budget, check_stats
-from fbconstrain.inference.pooling import group_by_lambda
-from fbconstrain.inference.records import Record
+from fbconstrain.inference.spec import check_budget
+from fbconstrain.inference.calibration.online import DeployFn, check_stats
+from fbconstrain.inference.calibration.pooling import group_by_lambda
+from fbconstrain.records import Record
 from fbconstrain.seeds import MIXTURE_GROUP_OFFSET, episode_seed
 
 MODES = ("hull", "adjacent")

@@ -21,7 +21,7 @@ import numpy as np
 from fbconstrain.envs.cost import indicator_cost
 from fbconstrain.errors import SpecError
 from fbconstrain.evaluate import EpisodeStats, RolloutPool
-from fbconstrain.inference.records import Record
+from fbconstrain.records import Record
 
 RULE_BUDGET = 100.0  # η the rule is stated for (the paper's middle budget)
 RULE_SHARE = 0.5  # share of the domain's tasks on which FB must violate η

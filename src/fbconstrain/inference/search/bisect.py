@@ -31,9 +31,9 @@ from typing import Any, Optional
 import numpy as np
 
 from fbconstrain.errors import SpecError
-from fbconstrain.inference.latent import LambdaLike, LatentEstimate, latent_estimates
+from fbconstrain.inference.search.latent import LambdaLike, LatentEstimate, latent_estimates
 from fbconstrain.inference.model import LatentModel
-from fbconstrain.inference.records import Record
+from fbconstrain.records import Record
 from fbconstrain.inference.spec import SearchSpec, default
 from fbconstrain.progress import ProgressFn
 

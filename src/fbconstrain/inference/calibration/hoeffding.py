@@ -32,10 +32,11 @@ from typing import Any, Optional
 import numpy as np
 
 from fbconstrain.errors import SpecError
-from fbconstrain.inference.online import BisectFn, DeployFn, check_budget, check_stats
-from fbconstrain.inference.records import Record
+from fbconstrain.inference.spec import check_budget
+from fbconstrain.inference.calibration.online import BisectFn, DeployFn, check_stats
+from fbconstrain.records import Record
 from fbconstrain.inference.spec import HoeffdingSpec, default
-from fbconstrain.inference.threshold_rules import initial_step
+from fbconstrain.inference.calibration.threshold_rules import initial_step
 from fbconstrain.progress import ProgressFn
 from fbconstrain.seeds import episode_seed
 

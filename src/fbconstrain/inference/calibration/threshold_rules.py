@@ -7,7 +7,7 @@ from the history (docs/inference.md §4 has the measured comparison, ``benchmark
   values of Table 1; a quarter of the latent span Ĉ(0) − Ĉ(Λ) when η = 0; or ``step``) and halves whenever
   the direction reverses. (A constant step, which the text also allows, is not offered: docs/inference.md §4.)
 - ``bracket`` (default): first bracket η, then refine in the latent coordinate. The pooled, isotonic fit of
-  :mod:`fbconstrain.inference.pooling` classifies each tested λ as feasible or not. Until both classes exist,
+  :mod:`fbconstrain.inference.calibration.pooling` classifies each tested λ as feasible or not. Until both classes exist,
   the latent threshold expands geometrically (step doubling) away from the tested points, clipped to the
   span [Ĉ(Λ), Ĉ(0)]. Once the bracket λ_i < λ_f exists (C_i > η ≥ C_f), the next threshold is the secant
   point between (Ĉ(λ_f), C_f) and (Ĉ(λ_i), C_i) at η, fraction clipped to [0.1, 0.9], with a midpoint step
@@ -31,7 +31,7 @@ from typing import Any, Optional, Sequence
 
 import numpy as np
 
-from fbconstrain.inference.pooling import own_estimates, pool_history
+from fbconstrain.inference.calibration.pooling import own_estimates, pool_history
 from fbconstrain.inference.spec import SAFE_Z
 
 RULES = ("paper", "bracket", "bracket-lambda")

@@ -3,12 +3,11 @@ the checks on what comes back (n finite returns and costs) and on the budget η.
 
 from __future__ import annotations
 
-import math
 from typing import Any, Callable, Protocol
 
 import numpy as np
 
-from fbconstrain.errors import DataError, SpecError
+from fbconstrain.errors import DataError
 
 
 class DeployFn(Protocol):
@@ -39,13 +38,4 @@ def check_stats(stats: Any, n: int) -> tuple[np.ndarray, np.ndarray]:
 #: The one budget rule of every command and engine that takes a budget η (calibrate, hoeffding, evaluate, demo,
 #: sweep, report; Algorithms 2 and 3, mixing): finite and > 0. A cost counts steps over the speed limit, so
 #: η = 0 would allow none, leave the budget use cost / η undefined and never be certified by Hoeffding.
-BUDGET_RULE = "must be > 0 and finite"
-BUDGET_HINT = "for almost no step over the speed limit, give a small η such as 1"
-
-
-def check_budget(budget: float) -> float:
-    """η must be finite and > 0 (:data:`BUDGET_RULE`); raises SpecError otherwise."""
-    b = float(budget)
-    if not math.isfinite(b) or b <= 0:
-        raise SpecError(f"budget {BUDGET_RULE}, got {budget:g} ({BUDGET_HINT})")
-    return b
+# The budget rule (BUDGET_RULE, check_budget) lives with the specs (inference/spec.py).

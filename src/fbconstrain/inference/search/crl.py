@@ -9,7 +9,7 @@ F·ẑ_c = F·z_c · √d/‖z_c‖, the constraint F·z_c ≤ η′ is F·ẑ_c
 Calibration (Algorithm 2 with the rules and selection of ours) needs a knob in the λ slot whose cost falls as
 it grows: the tightness κ ∈ [0, 1], η_in = 1 − 2κ (κ = 0 the loosest budget trained on, κ = 1 the tightest).
 :class:`CRLProblem` maps a threshold η′ to its κ directly — "η′ is the knob", no bisection — and reports the
-model's latent cost there, so :func:`fbconstrain.inference.calibrate.calibrate` runs unchanged on it.
+model's latent cost there, so :func:`fbconstrain.inference.calibration.calibrate.calibrate` runs unchanged on it.
 """
 
 from __future__ import annotations
@@ -22,9 +22,9 @@ import torch
 
 from fbconstrain.errors import SpecError
 from fbconstrain.fb.conditioning import task_vector
-from fbconstrain.inference.bisect import BisectionResult, Iterate, monotonicity_report
+from fbconstrain.inference.search.bisect import BisectionResult, Iterate, monotonicity_report
 from fbconstrain.inference.embed import as_tensor, model_device, model_dtype
-from fbconstrain.inference.latent import policy_values
+from fbconstrain.inference.search.latent import policy_values
 from fbconstrain.inference.spec import SearchSpec, default
 
 #: The knob's range: κ ∈ [0, KAPPA_MAX] (the λ slot's Λ).
@@ -69,7 +69,7 @@ def crl_task(model: Any, z_r: Any, z_c: Any, kappa: Any) -> torch.Tensor:
 
 
 class CRLProblem:
-    """CRL_FB's counterpart of :class:`fbconstrain.inference.bisect.LatentProblem`: κ in the λ slot, cached
+    """CRL_FB's counterpart of :class:`fbconstrain.inference.search.bisect.LatentProblem`: κ in the λ slot, cached
     latent estimates Ĉ(κ) = E_ρ0[F(s, π(s, t_κ), t_κ)ᵀ z_c] (and R̂ with z_r), and ``bisect(η′)`` = κ(η′)."""
 
     def __init__(self, model: Any, z_r: Any, z_c: Any, init_obs: Any, gamma: float, *, tol: float = default(SearchSpec, "tol"),
