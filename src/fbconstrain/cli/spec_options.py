@@ -83,7 +83,8 @@ def spec_params(*specs: type[BaseModel], only: Optional[tuple[str, ...]] = None,
 def with_options(fn: Callable[..., Any], params: list[inspect.Parameter], before: str = "registry") -> Callable:
     """``fn`` (whose ``**values`` receives them) with ``params`` in its signature before its option ``before``."""
     own = [p.replace(kind=inspect.Parameter.KEYWORD_ONLY)  # typer passes every option by name
-           for p in inspect.signature(fn, eval_str=True).parameters.values() if p.kind is not p.VAR_KEYWORD]
+           for p in inspect.signature(inspect.unwrap(fn), eval_str=True).parameters.values()  # as written
+           if p.kind is not p.VAR_KEYWORD]
     names = [p.name for p in own]
     cut = names.index(before) if before in names else len(own)
     signature = own[:cut] + params + own[cut:]
