@@ -13,7 +13,8 @@ from typer.testing import CliRunner
 from fbconstrain.cli.app import app
 from fbconstrain.errors import FbcError
 from fbconstrain.registry import Registry
-from fbconstrain.report import INFEASIBLE, UNCERTIFIED, _fmt
+from fbconstrain.report import INFEASIBLE, UNCERTIFIED
+from fbconstrain.report.cells import _fmt
 
 TASK = "maze_reach_top_left"
 FAST = ["--init-states", "16", "--samples", "1000"]
