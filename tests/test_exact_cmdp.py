@@ -89,7 +89,7 @@ def test_calibration_and_mixing_reach_the_lp_optimum(setup, budget: float, scale
     assert mix.expected_return > jr  # mixing uses the budget the deterministic policy leaves
 
     # Deployed per episode, the mixture's average cost and return converge to the expected ones.
-    stats, picks = deploy_mixture(deploy, mix, 4000, seed=1)
+    stats, picks = deploy_mixture(lambda lam, rows, seed: deploy(lam, len(rows), seed), mix, 4000, seed=1)
     assert stats.costs.mean() == pytest.approx(real_budget, rel=0.05)
     assert stats.returns.mean() == pytest.approx(mix.expected_return, rel=0.01)
 

@@ -65,12 +65,20 @@ def test_draw_and_deploy_mixture() -> None:
     assert set(np.unique(lams)) == {1.0, 2.0}
     assert np.mean(lams == 1.0) == pytest.approx(0.25, abs=0.01)
 
-    def deploy(lam: float, n: int, seed: int) -> EpisodeStats:
-        return EpisodeStats(returns=np.full(n, 500.0 if lam == 1.0 else 300.0), costs=np.full(n, 140.0 if lam == 1.0 else 60.0))
+    asked = {}
 
-    stats, picks = deploy_mixture(deploy, m, 4000, seed=2)
+    def run_rows(lam: float, rows: list[int], seed: int) -> EpisodeStats:
+        asked[lam] = (rows, seed)
+        n = len(rows)
+        return EpisodeStats(returns=np.full(n, 500.0 if lam == 1.0 else 300.0), costs=np.full(n, 140.0 if lam == 1.0 else 60.0),
+                            speed_limit=0.5, seeds=[seed * 10_000 + r for r in rows])
+
+    stats, picks = deploy_mixture(run_rows, m, 4000, seed=2)
     assert np.all(stats.costs[picks == 1.0] == 140.0) and np.all(stats.costs[picks == 2.0] == 60.0)
     assert stats.costs.mean() == pytest.approx(80.0, abs=3.0)
+    # each policy runs on its own episodes of the one stream: together every episode index once, in draw order
+    assert sorted(asked[1.0][0] + asked[2.0][0]) == list(range(4000)) and {s for _, s in asked.values()} == {2}
+    assert stats.seeds == [20_000 + i for i in range(4000)] and stats.speed_limit == 0.5
 
 
 def test_bad_mixing_input() -> None:

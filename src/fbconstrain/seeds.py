@@ -38,8 +38,6 @@ def check_seed(seed: object, flag: str = "--seed") -> int:
 EVAL_SEED_OFFSET = 1_000_003
 #: The ρ0 batch of the latent estimates (Alg. 1) uses ``seed + INIT_STATES_SEED_OFFSET``.
 INIT_STATES_SEED_OFFSET = 7_919
-#: A mixture's k-th policy group is deployed with episode indices ``MIXTURE_GROUP_OFFSET + k``.
-MIXTURE_GROUP_OFFSET = 1000
 
 
 def episode_seed(seed: int, index: int) -> int:

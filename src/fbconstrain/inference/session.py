@@ -292,17 +292,14 @@ class Session:
         return self.run(self.z_method(method), episodes, seed + EVAL_SEED_OFFSET, progress=progress)
 
     def evaluate_mixture(self, mix, episodes: int, seed: int) -> tuple[EpisodeStats, np.ndarray]:
-        """Per-episode mixture of two λ on the same evaluation episodes as the other methods."""
-        lams = mix.draw(episodes, seed + EVAL_SEED_OFFSET)
-        returns, costs = np.empty(episodes), np.empty(episodes)
-        seeds: list[int] = [0] * episodes
-        for lam in sorted(set(lams.tolist())):
-            rows = np.flatnonzero(lams == lam).tolist()
-            stats = self.run(self.z_lambda(float(lam)), len(rows), seed + EVAL_SEED_OFFSET, indices=rows)
-            returns[rows], costs[rows] = stats.returns, stats.costs
-            for r, s in zip(rows, stats.seeds):
-                seeds[r] = s
-        return EpisodeStats(returns, costs, self.speed_limit, seeds), lams
+        """Per-episode mixture of two λ on the same evaluation episodes as the other methods
+        (:func:`~fbconstrain.inference.calibration.mixing.deploy_mixture`, the tested function)."""
+        from fbconstrain.inference.calibration.mixing import deploy_mixture
+
+        def run_rows(lam: float, rows: list[int], s: int) -> EpisodeStats:
+            return self.run(self.z_lambda(lam), len(rows), s, indices=rows)
+
+        return deploy_mixture(run_rows, mix, episodes, seed + EVAL_SEED_OFFSET)
 
     def problem(self, search: SearchSpec) -> Any:
         """Algorithm 1's latent problem on this session's ρ0 batch (CRL_FB: κ in the λ slot, no search)."""

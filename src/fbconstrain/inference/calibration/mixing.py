@@ -19,17 +19,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Optional
+from typing import Any, Callable, Optional
 
 import numpy as np
 
 from fbconstrain.errors import SpecError
 from fbconstrain.evaluate import EpisodeStats
 from fbconstrain.inference.spec import check_budget
-from fbconstrain.inference.calibration.online import DeployFn, check_stats
+from fbconstrain.inference.calibration.online import check_stats
 from fbconstrain.inference.calibration.pooling import group_by_lambda
 from fbconstrain.records import Record
-from fbconstrain.seeds import MIXTURE_GROUP_OFFSET, episode_seed
 
 MODES = ("hull", "adjacent")
 
@@ -109,14 +108,25 @@ def mixture(history: Any, budget: float, mode: str = "hull") -> Mixture:
     return Mixture(eta, mode, "mixed", a[0], a[1], a[2], b[0], b[1], b[2], p, cost, value)
 
 
-def deploy_mixture(deploy: DeployFn, mix: Mixture, n: int, seed: int) -> tuple[EpisodeStats, np.ndarray]:
-    """Run n episodes of the mixture: draw the policy per episode, deploy each group, keep draw order."""
+#: ``run_rows(λ, rows, seed)``: the stats of episodes ``rows`` (indices into ``seed``'s episode stream) of π_{z_λ}.
+RowsDeployFn = Callable[[float, list[int], int], Any]
+
+
+def deploy_mixture(run_rows: RowsDeployFn, mix: Mixture, n: int, seed: int) -> tuple[EpisodeStats, np.ndarray]:
+    """Run n episodes of the mixture: draw the policy of each episode (``mix.draw(n, seed)``), run each policy on
+    its episodes — episode i is the i-th episode of ``seed``'s stream, the one every other method meets there —
+    and return the stats in draw order (seeds and speed limit kept when the runs report them) with the λ's."""
     if n < 1:
         raise SpecError(f"need at least one episode, got {n}")
     lams = mix.draw(n, seed)
     returns, costs = np.empty(n), np.empty(n)
-    for k, lam in enumerate(sorted(set(lams.tolist()))):
-        rows = np.flatnonzero(lams == lam)
-        r, c = check_stats(deploy(float(lam), int(rows.size), episode_seed(seed, MIXTURE_GROUP_OFFSET + k)), int(rows.size))
-        returns[rows], costs[rows] = r, c
-    return EpisodeStats(returns=returns, costs=costs), lams
+    seeds: list[int] = [0] * n
+    limit = float("nan")
+    for lam in sorted(set(lams.tolist())):
+        rows = np.flatnonzero(lams == lam).tolist()
+        stats = run_rows(float(lam), rows, seed)
+        returns[rows], costs[rows] = check_stats(stats, len(rows))
+        for r, s in zip(rows, getattr(stats, "seeds", None) or []):
+            seeds[r] = s
+        limit = float(getattr(stats, "speed_limit", limit))
+    return EpisodeStats(returns, costs, limit, seeds), lams
