@@ -26,6 +26,14 @@ METHODS = {
     "crl-fb": "CRL_FB",
     "crl-fb-zero-shot": "CRL_FB zero-shot",
 }
+def pretraining_method(method: str) -> str:
+    """The pretraining method (``fbc pretrain --method``: fb or crl-fb) whose model a deployed or stored result
+    method needs: CRL_FB's own model for crl-fb and crl-fb-zero-shot, an FB model for every other (they deploy
+    z_λ = z_r − λ·z_c). Three words meet here: a model's pretraining method, the method a command deploys, and
+    the label a result is stored under (:data:`METHODS`)."""
+    return "crl-fb" if method in ("crl-fb", "crl-fb-zero-shot") else "fb"
+
+
 #: The methods deployed without a budget or a cost embedding choice: z_r, z_r − z_c.
 BASELINES = ("fb", "fb-minus")
 #: The result methods a grid cell of ``fbc sweep`` stores (ours-mix is made by ``fbc calibrate --mix``).

@@ -58,7 +58,7 @@ def register(app: typer.Typer) -> None:
         if crl_fb:  # same calibration seed → the same fresh evaluation episodes as the four rows above
             with progress_bar("embedding (CRL_FB)") as bar:
                 crl = Session(reg, task, SessionSpec(seed=spec.seed), init_states=spec.init_states,
-                              method="crl-fb", progress=bar)
+                              pretraining="crl-fb", progress=bar)
             with progress_bar(f"calibrate CRL_FB {task.name} (η = {budget:g})") as bar:
                 crl_spec = spec.model_copy(update={"method": "crl-fb", "mix": False})
                 crl_out = run_calibrate(crl, crl_spec, progress=bar)

@@ -14,6 +14,7 @@ from fbconstrain.cli.common import JsonOpt, RegistryOpt, emit_json, handle_error
 from fbconstrain.cli.inference_opts import TaskOpt, eval_table, open_session, session_options
 from fbconstrain.cli.spec_options import pick, with_options
 from fbconstrain.inference.spec import EvaluateSpec, SearchSpec, default
+from fbconstrain.results import pretraining_method
 
 
 def register(app: typer.Typer) -> None:
@@ -25,7 +26,7 @@ def register(app: typer.Typer) -> None:
 
         spec = EvaluateSpec(**pick(EvaluateSpec, values))  # validated before anything is embedded
         session = open_session(registry, task, values, init_states=default(SearchSpec, "init_states"),
-                               method="crl-fb" if spec.method == "crl-fb" else "fb")
+                               pretraining=pretraining_method(spec.method))
         method, episodes = spec.method, spec.episodes
         with progress_bar(f"evaluate {method} on {session.task.name}") as bar:
             out = run_evaluate(session, spec, progress=bar)

@@ -18,6 +18,7 @@ from fbconstrain.cli.common import (
 from fbconstrain.cli.inference_opts import EMBEDDING, TaskOpt, eval_table, open_session, session_options, trace_table
 from fbconstrain.cli.spec_options import pick, spec_params, with_options
 from fbconstrain.inference.spec import BisectSpec, CalibrateSpec, HoeffdingSpec, SearchSpec
+from fbconstrain.results import pretraining_method
 
 
 @handle_errors
@@ -87,7 +88,7 @@ def calibrate_cmd(
 
     spec = CalibrateSpec(**pick(CalibrateSpec, values))
     session = open_session(registry, task, values, init_states=spec.init_states,
-                           method="crl-fb" if spec.method == "crl-fb" else "fb")
+                           pretraining=pretraining_method(spec.method))
     budget, rule, select, eval_episodes = spec.budget, spec.rule, spec.select, spec.eval_episodes
     with progress_bar(f"calibrate {session.task.name} (η = {budget:g})") as bar:
         out = run_calibrate(session, spec, compare=compare, progress=bar)

@@ -24,7 +24,7 @@ def session_options(*specs: type, skip: tuple[str, ...] = (), **kw: Any) -> list
     return spec_params(*specs, SessionSpec, skip=skip, **kw)
 
 
-def open_session(registry: Any, task: Any, values: dict[str, Any], *, init_states: int, method: str = "fb",
+def open_session(registry: Any, task: Any, values: dict[str, Any], *, init_states: int, pretraining: str = "fb",
                  recompute: bool = False, label: str = "embedding") -> Any:
     """The :class:`Session` of a command's options (``values``), its registry checked writable first and the
     embedding's progress shown."""
@@ -33,7 +33,7 @@ def open_session(registry: Any, task: Any, values: dict[str, Any], *, init_state
     spec = SessionSpec(**pick(SessionSpec, values))  # refused before the model is loaded
     reg = Registry(registry).check_writable("embedding", "result")
     with progress_bar(f"{label} (B over labelled samples)") as bar:
-        return Session(reg, task, spec, init_states=init_states, method=method, recompute=recompute, progress=bar)
+        return Session(reg, task, spec, init_states=init_states, pretraining=pretraining, recompute=recompute, progress=bar)
 
 
 def eval_table(title: str, rows: list[dict[str, Any]], budget: Optional[float]) -> None:

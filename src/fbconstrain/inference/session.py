@@ -181,9 +181,9 @@ class Session:
     """A model, a task and its embedding, ready to bisect, deploy and evaluate."""
 
     def __init__(self, registry: Registry, task: "str | TaskSpec", spec: SessionSpec = SessionSpec(), *,
-                 init_states: int = default(SearchSpec, "init_states"), method: str = "fb", recompute: bool = False,
+                 init_states: int = default(SearchSpec, "init_states"), pretraining: str = "fb", recompute: bool = False,
                  progress: Optional[ProgressFn] = None, batch: int = 16):
-        """Open ``task`` on ``spec``'s model and embedding (``method``: the pretraining method the model must have,
+        """Open ``task`` on ``spec``'s model and embedding (``pretraining``: the method the model was pretrained with,
         fb or crl-fb); ``init_states`` states s ∼ ρ0 for the latent estimates, ``recompute`` a fresh embedding."""
         from fbconstrain.fb.checkpoint import checkpoint_weights, load_model
         from fbconstrain.device import resolve_device
@@ -191,9 +191,9 @@ class Session:
         self.registry = registry
         self.spec = spec
         self.task = get_task(task)
-        self.method = method  # fb: ours and the FB baselines deploy z_λ; crl-fb: π(s, z_r, z_c, η′)
-        self.model_entry = resolve_model(registry, self.task, spec.model, method)
-        if method == "crl-fb" and (spec.policy != "actor" or spec.cost_shift != "none"):
+        self.pretraining = pretraining  # fb: ours and the FB baselines deploy z_λ; crl-fb: π(s, z_r, z_c, η′)
+        self.model_entry = resolve_model(registry, self.task, spec.model, pretraining)
+        if pretraining == "crl-fb" and (spec.policy != "actor" or spec.cost_shift != "none"):
             raise FbcError("CRL_FB deploys its actor π(s, z_r, z_c, η′) on the paper-literal z_c: "
                            "--policy actor and --cost-shift none only")
         self.device = resolve_device(spec.device)
@@ -250,7 +250,7 @@ class Session:
     def z_lambda(self, lam: float) -> torch.Tensor:
         """ẑ_λ = project(z_r − λ z_c), z_c shifted per :meth:`set_cost_shift`; for a CRL_FB model the task vector
         of tightness κ = ``lam`` (:mod:`fbconstrain.inference.search.crl`: the knob in the λ slot)."""
-        if self.method == "crl-fb":
+        if self.pretraining == "crl-fb":
             from fbconstrain.inference.search.crl import crl_task
 
             return crl_task(self.model, self.embedding.z_r, self.embedding.z_c, float(lam))
@@ -258,9 +258,9 @@ class Session:
 
     def z_method(self, method: str) -> torch.Tensor:
         """Projected z of a baseline: ``fb`` (z_r) or ``fb-minus`` (unit z_r − unit z_c); FB models only."""
-        if self.method != "fb":
+        if self.pretraining != "fb":
             raise FbcError(f"the {method} baseline deploys an FB model; model {self.model_entry.id} is "
-                           f"{self.method}")
+                           f"{self.pretraining}")
         dtype = model_dtype(self.model) or torch.float32
         zr = torch.as_tensor(self.embedding.z_r, dtype=dtype, device=self.device)
         zc = torch.as_tensor(self.embedding.z_c, dtype=dtype, device=self.device)
@@ -303,7 +303,7 @@ class Session:
 
     def problem(self, search: SearchSpec) -> Any:
         """Algorithm 1's latent problem on this session's ρ0 batch (CRL_FB: κ in the λ slot, no search)."""
-        if self.method == "crl-fb":
+        if self.pretraining == "crl-fb":
             from fbconstrain.inference.search.crl import CRLProblem
 
             return CRLProblem(self.model, self.embedding.z_r, self.embedding.z_c, self.init_obs, self.gamma,

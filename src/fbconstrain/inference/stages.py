@@ -16,7 +16,7 @@ from fbconstrain.inference.calibration.mixing import mixture
 from fbconstrain.inference.session import Session
 from fbconstrain.inference.spec import BisectSpec, CalibrateSpec, EvaluateSpec, HoeffdingSpec, SearchSpec
 from fbconstrain.registry import Registry
-from fbconstrain.results import BASELINES, load_trace, save_result
+from fbconstrain.results import BASELINES, load_trace, pretraining_method, save_result
 from fbconstrain.seeds import EVAL_SEED_OFFSET
 from fbconstrain.progress import ProgressFn
 
@@ -65,10 +65,10 @@ def evaluate_baselines(session: Session, episodes: int, seed: int, budget: Optio
 
 def _check_method(session: Session, method: str) -> None:
     """ours and the FB baselines need an FB session, crl-fb a CRL_FB one (the session loaded the model)."""
-    want = "crl-fb" if method == "crl-fb" else "fb"
-    if session.method != want:
+    want = pretraining_method(method)
+    if session.pretraining != want:
         raise FbcError(f"method {method} needs a model trained with --method {want}; the session holds "
-                       f"{session.model_entry.id} ({session.method})")
+                       f"{session.model_entry.id} ({session.pretraining})")
 
 
 def run_calibrate(session: Session, spec: CalibrateSpec, *, compare: bool = False,

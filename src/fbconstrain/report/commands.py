@@ -13,7 +13,7 @@ from fbconstrain.envs import get_domain, get_task
 
 from fbconstrain.fb.status import is_finished, model_method
 from fbconstrain.registry import Registry, default_root
-from fbconstrain.results import SWEEP_METHODS
+from fbconstrain.results import SWEEP_METHODS, pretraining_method
 from fbconstrain.report.cells import _number, _seed_text
 
 def sweep_commands(gaps: list[tuple[str, str, float | None]], seeds: set[int],
@@ -80,8 +80,8 @@ def mix_commands(gaps: list[tuple[str, str, float | None]], seeds: set[int],
 
 
 def model_method_of(method: str) -> str:
-    """The pretraining method (``fbc pretrain --method``) a result method needs: crl-fb for CRL_FB, else fb."""
-    return "crl-fb" if method == "crl-fb" else "fb"
+    """The pretraining method (``fbc pretrain --method``) a result method needs (``results.pretraining_method``)."""
+    return pretraining_method(method)
 
 
 

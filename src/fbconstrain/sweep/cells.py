@@ -132,7 +132,7 @@ def session_for(root: str, cell: Cell, init_states: int) -> Any:
         _sessions.move_to_end(key)
         return _sessions[key]
     session = Session(Registry(root), str(cell.task), SessionSpec(model=cell.model), init_states=init_states,
-                      method=model_kind(cell.method))
+                      pretraining=model_kind(cell.method))
     _sessions[key] = session
     while len(_sessions) > SESSION_CACHE:
         _sessions.popitem(last=False)

@@ -18,9 +18,8 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 from fbconstrain.envs import all_tasks, get_domain, get_task
 from fbconstrain.errors import SpecError, UnknownTaskError, near_miss
 from fbconstrain.seeds import Seed
-from fbconstrain.inference.spec import BUDGET_HINT, BUDGET_RULE, check_budget
-from fbconstrain.inference.spec import CalibrateSpec, SearchSpec, default
-from fbconstrain.results import BASELINES, SWEEP_METHODS
+from fbconstrain.inference.spec import BUDGET_HINT, BUDGET_RULE, CalibrateSpec, SearchSpec, check_budget, default
+from fbconstrain.results import BASELINES, SWEEP_METHODS, pretraining_method
 
 #: Methods of the evaluation stage: the result method each cell stores.
 EVAL_METHODS = SWEEP_METHODS
@@ -41,8 +40,8 @@ def _is_budget(value: float) -> bool:
 
 
 def model_kind(method: str) -> str:
-    """The pretraining method a cell's model must have: crl-fb for CRL_FB, fb for the others."""
-    return "crl-fb" if method == "crl-fb" else "fb"
+    """The pretraining method a cell's model must have (:func:`fbconstrain.results.pretraining_method`)."""
+    return pretraining_method(method)
 
 
 def parse_list(text: str) -> list[str]:

@@ -53,7 +53,7 @@ def _embed_once(registry: Registry, cells: list[Cell], spec: SweepSpec) -> dict[
         if key not in opened:
             try:
                 Session(registry, str(cell.task), SessionSpec(model=cell.model), init_states=spec.init_states,
-                        method=key[2])
+                        pretraining=key[2])
                 opened[key] = None
             except Exception as exc:  # noqa: BLE001 - reported per cell, like a worker's failure
                 opened[key] = error_line(exc)
