@@ -316,9 +316,11 @@ def train(
                     interval_start, t_interval = step, now
                     if registry is not None and model_id is not None:
                         _write_side_files(registry, model_id, rows, columns)
-                    info = {"fb": row[1], "ortho": row[4], "actor": row[5], "q": row[6], "upd/s": ups}
-                    if "lambda_mean" in names:
-                        info["λ"] = row[1 + names.index("lambda_mean")]
+                    named = dict(zip(names, row[1:]))  # the metrics of this row by name
+                    info = {"fb": named["fb_loss"], "ortho": named["ortho_loss"], "actor": named["actor_loss"],
+                            "q": named["q_mean"], "upd/s": ups}
+                    if "lambda_mean" in named:
+                        info["λ"] = named["lambda_mean"]
                     if progress is not None:
                         progress(step, total, dict(info))
                         next_report = time.perf_counter() + PROGRESS_INTERVAL_S
