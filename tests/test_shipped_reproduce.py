@@ -57,8 +57,15 @@ def test_calibrate_walker_run_reproduces_its_shipped_cell(registry):
 
 
 def test_evaluate_quadruped_fb_reproduces_its_shipped_cell(registry):
-    """The quadruped is the most chaotic domain: one last-bit difference in one action parts its episodes."""
+    """The quadruped is the most chaotic domain: one last-bit difference in one action parts its episodes.
+
+    A cell is (spec, model, embedding, seed): the sweep deploys every seed on the task's seed-0 embedding, while
+    ``--seed 1`` alone would sample a new one with seed 1 (another z_r, other episodes), so the stored
+    embedding is named."""
     entry, returns, costs = _shipped("quadruped_jump", "fb", None, 1)
-    out, new_returns, new_costs = _run(["evaluate", "--task", "quadruped_jump", "--seed", "1"], registry)
+    embedding = next(i for i in entry.inputs if i.startswith("emb-"))
+    out, new_returns, new_costs = _run(["evaluate", "--task", "quadruped_jump", "--seed", "1", "--embedding",
+                                        embedding], registry)
+    assert out["embedding"] == embedding
     assert out["return_mean"] == entry.meta["return_mean"] and out["cost_mean"] == entry.meta["cost_mean"]
     assert np.array_equal(new_returns, returns) and np.array_equal(new_costs, costs)

@@ -17,7 +17,7 @@ from the history (docs/inference.md §4 has the measured comparison, ``benchmark
   re-measure its ends (fewest episodes first). With ``safe`` the classification and the secant use the
   fit's upper bound, so the search aims where the selection will accept. "Λ tried, all infeasible" first
   probes Λ/10, Λ/100 and 0 once each, those below every tried λ (the measured cost need not fall with λ:
-  λ = Λ can cost more than FB, docs/results.md, "Table 5 as shipped"), then re-measures the λ with the lowest
+  λ = Λ can cost more than FB, docs/results.md, "Table 5 before issue 29"), then re-measures the λ with the lowest
   optimistic own bound.
 - ``bracket-lambda``: the same bracketing, but the refinement interpolates the measured cost directly in λ
   (the deployed policy is a function of λ only, so this never depends on the latent model's monotonicity).
