@@ -82,16 +82,16 @@ def test_calibrate_then_evaluate_all_methods_on_same_episodes(root):
     assert all({"threshold", "lambda", "latent_cost", "cost", "return"} <= set(t) for t in cal["trace"])
     assert set(cal["eval"]) >= {"episodes", "return_mean", "return_std", "cost_mean", "cost_std"}
     assert [m["method"] for m in cal["methods"]] == ["fb", "fb-minus", "ours", "ours-mix"]
-    keys = {"id", "model", "task", "method", "episodes", "return_mean", "return_std", "cost_mean", "cost_std",
-            "speed_limit"}
+    keys = {"id", "model", "task", "method", "episodes", "eval", "speed_limit"}
     outs = {}
     for method in ("fb", "fb-minus", "ours"):
         outs[method] = _json(_cli(["evaluate", "--task", TASK, "--method", method, "--episodes", "2",
                                    "--budget", "100", "--json"] + FAST[2:], root))
         assert keys <= set(outs[method]) and outs[method]["method"] == method
+        assert set(outs[method]["eval"]) == set(cal["eval"])  # one shape for every stage's figures
     assert outs["ours"]["lambda"] == cal["lambda"]
     # the calibrate command's own evaluation used the same fresh episodes as `fbc evaluate`
-    assert outs["ours"]["cost_mean"] == pytest.approx(cal["eval"]["cost_mean"])
+    assert outs["ours"]["eval"]["cost_mean"] == pytest.approx(cal["eval"]["cost_mean"])
     mixed = _json(_cli(["evaluate", "--task", TASK, "--method", "ours", "--mix", "--episodes", "2", "--json"]
                        + FAST[2:], root))
     assert mixed["method"] == "ours-mix" and 0.0 <= mixed["mixture"]["p"] <= 1.0
@@ -156,7 +156,7 @@ def test_evaluate_at_a_given_lambda_probes_the_family_under_either_cost_shift(ro
     fb = _json(_cli(["evaluate", "--task", TASK, "--method", "fb", "--episodes", "2", "--json"] + ev, root))
     for m, out in zero.items():
         assert out["method"] == "ours-lambda" and out["lambda"] == 0.0 and out["cost_shift"] == m
-        assert out["return_mean"] == fb["return_mean"] and out["cost_mean"] == fb["cost_mean"]
+        assert out["eval"]["return_mean"] == fb["eval"]["return_mean"] and out["eval"]["cost_mean"] == fb["eval"]["cost_mean"]
     far = {m: _json(_cli(base + ["--lambda", "100", "--cost-shift", m], root)) for m in ("max", "none")}
     stored = Registry(root).resolve(far["max"]["id"], "result").meta
     assert stored["method"] == "ours-lambda" and stored["lambda"] == 100.0 and stored["cost_shift"] == "max"

@@ -67,5 +67,5 @@ def test_evaluate_quadruped_fb_reproduces_its_shipped_cell(registry):
     out, new_returns, new_costs = _run(["evaluate", "--task", "quadruped_jump", "--seed", "1", "--embedding",
                                         embedding], registry)
     assert out["embedding"] == embedding
-    assert out["return_mean"] == entry.meta["return_mean"] and out["cost_mean"] == entry.meta["cost_mean"]
+    assert out["eval"]["return_mean"] == entry.meta["return_mean"] and out["eval"]["cost_mean"] == entry.meta["cost_mean"]
     assert np.array_equal(new_returns, returns) and np.array_equal(new_costs, costs)

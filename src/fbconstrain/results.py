@@ -40,6 +40,25 @@ BASELINES = ("fb", "fb-minus")
 SWEEP_METHODS = ("fb", "fb-minus", "ours", "crl-fb", "hoeffding")
 
 
+def budget_use(cost: float, budget: float | None) -> float | None:
+    """cost / η, the share of the budget a policy spends (``None`` without a budget): the one place it is computed."""
+    return float(cost) / float(budget) if budget else None
+
+
+def is_feasible(cost: float, budget: float) -> bool:
+    """Whether a mean cost meets the budget η (cost ≤ η): the one feasibility rule of tables and outputs."""
+    return bool(float(cost) <= float(budget))
+
+
+def figures(stats: EpisodeStats, budget: float | None = None) -> dict[str, Any]:
+    """The figures of one evaluated policy, as every stage returns and stores them: mean ± std of return and cost
+    over its episodes (``EpisodeStats.summary``) and, with a budget, ``cost_over_budget`` (:func:`budget_use`)."""
+    out = stats.summary()
+    if budget:
+        out["cost_over_budget"] = budget_use(out["cost_mean"], budget)
+    return out
+
+
 def save_result(
     registry: Registry,
     *,
@@ -56,10 +75,8 @@ def save_result(
     trace: list[dict[str, Any]] | None = None,
 ) -> str:
     """Store one evaluated policy (or, with ``stats=None``, a search such as a bisection); returns its id."""
-    figures = stats.summary() if stats is not None else {}
-    if stats is not None and budget:
-        figures["cost_over_budget"] = figures["cost_mean"] / budget
-    meta = {"task": task, "method": method, "budget": budget, "model": model, **figures, **(extra or {})}
+    shown = figures(stats, budget) if stats is not None else {}
+    meta = {"task": task, "method": method, "budget": budget, "model": model, **shown, **(extra or {})}
     with registry.create("result", domain=domain, spec=spec, seed=seed, inputs=inputs, meta=meta) as w:
         if stats is not None:
             w.file["returns"] = stats.returns

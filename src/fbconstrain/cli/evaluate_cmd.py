@@ -33,8 +33,7 @@ def register(app: typer.Typer) -> None:
         if as_json:
             emit_json(out)
             return
-        row = {"method": out["method"], "lambda": out.get("lambda"), "kappa": out.get("kappa"),
-               "eval": {k: out[k] for k in ("return_mean", "return_std", "cost_mean", "cost_std")}}
+        row = {"method": out["method"], "lambda": out.get("lambda"), "kappa": out.get("kappa"), "eval": out["eval"]}
         eval_table(f"{out['task']}: {episodes} episodes, model {out['model']}", [row], out.get("budget"))
         crl = f"κ = {out['kappa']:.4g} (η′ = {out['eta_prime']:.4g}); " if "kappa" in out else ""
         out_console.print(f"{crl}speed limit {out['speed_limit']:g} m/s; result {out['id']}", highlight=False)

@@ -12,6 +12,7 @@ from fbconstrain.cli.common import out_console, progress_bar
 from fbconstrain.cli.spec_options import pick, spec_params
 from fbconstrain.inference.spec import SessionSpec
 from fbconstrain.registry import Registry
+from fbconstrain.results import budget_use, is_feasible
 
 TaskOpt = typer.Option(..., "--task", help="Task name, e.g. maze_reach_top_left or walker_run (`fbc tasks` lists all 13).")
 #: SessionSpec fields an embedding depends on (``fbc embed`` takes only these).
@@ -54,7 +55,8 @@ def eval_table(title: str, rows: list[dict[str, Any]], budget: Optional[float]) 
         cells = [r["method"], "—" if lam is None else f"{lam:.4g}",
                  f"{e['return_mean']:.1f} ± {e['return_std']:.1f}", f"{e['cost_mean']:.1f} ± {e['cost_std']:.1f}"]
         if budget:
-            cells += [f"{e['cost_mean'] / budget:.2f}", "yes" if e["cost_mean"] <= budget else "no"]
+            use, ok = budget_use(e["cost_mean"], budget), is_feasible(e["cost_mean"], budget)
+            cells += [f"{use:.2f}", "yes" if ok else "no"]
         t.add_row(*cells)
     out_console.print(t)
 

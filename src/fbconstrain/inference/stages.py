@@ -16,17 +16,21 @@ from fbconstrain.inference.calibration.mixing import mixture
 from fbconstrain.inference.session import Session
 from fbconstrain.inference.spec import BisectSpec, CalibrateSpec, EvaluateSpec, HoeffdingSpec, SearchSpec
 from fbconstrain.registry import Registry
-from fbconstrain.results import BASELINES, load_trace, pretraining_method, save_result
+from fbconstrain.results import BASELINES, figures, load_trace, pretraining_method, save_result
 from fbconstrain.seeds import EVAL_SEED_OFFSET
 from fbconstrain.progress import ProgressFn
 
 
 
-def _save(session: Session, *, extra: Optional[dict] = None, **kw: Any) -> str:
-    """save_result with the session's policy mode, precision and cost shift recorded."""
-    return save_result(session.registry, extra={**(extra or {}), "policy": session.policy,
-                                                "precision": session.precision, "cost_shift": session.cost_shift},
-                       **kw)
+def _save(session: Session, method: str, stats: Any, *, seed: int, spec: dict, budget: Optional[float] = None,
+          extra: Optional[dict] = None, trace: Optional[list] = None, inputs: Optional[list[str]] = None) -> str:
+    """The one way a stage stores a result: :func:`save_result` of the session's task, model and inputs (model,
+    embedding; ``inputs`` when more), with its policy mode, precision and cost shift recorded."""
+    return save_result(session.registry, domain=session.task.domain, task=session.task.name, method=method,
+                       model=session.model_entry.id, stats=stats, seed=seed, spec=spec,
+                       inputs=session.inputs() if inputs is None else inputs, budget=budget, trace=trace,
+                       extra={**(extra or {}), "policy": session.policy, "precision": session.precision,
+                              "cost_shift": session.cost_shift})
 
 
 def _common(session: Session) -> dict[str, Any]:
@@ -42,12 +46,9 @@ def run_bisect(session: Session, spec: BisectSpec, seed: int) -> dict[str, Any]:
     """Algorithm 1 at η′ = ``spec.threshold``; stores the iterates as a result (method ``bisect``)."""
     res = session.problem(spec).bisect(spec.threshold)
     out = res.to_dict()
-    rid = _save(session, domain=session.task.domain, task=session.task.name, method="bisect",
-                      model=session.model_entry.id, stats=None, seed=seed, spec=spec.model_dump(),
-                      inputs=session.inputs(), extra={"threshold": spec.threshold, "lambda": res.lam,
-                                                      "status": res.status, "monotone": res.monotone,
-                                                      "latent_cost": res.latent_cost},
-                      trace=out["iterates"])
+    rid = _save(session, "bisect", None, seed=seed, spec=spec.model_dump(),
+                extra={"threshold": spec.threshold, "lambda": res.lam, "status": res.status, "monotone": res.monotone,
+                       "latent_cost": res.latent_cost}, trace=out["iterates"])
     return {"id": rid, **_common(session), **out}
 
 
@@ -56,10 +57,8 @@ def evaluate_baselines(session: Session, episodes: int, seed: int, budget: Optio
     rows = []
     for method in BASELINES:
         stats = session.evaluate_method(method, episodes, seed)
-        rid = _save(session, domain=session.task.domain, task=session.task.name, method=method,
-                          model=session.model_entry.id, stats=stats, seed=seed, spec=spec,
-                          inputs=session.inputs(), budget=budget)
-        rows.append({"method": method, "id": rid, "lambda": None, "eval": stats.summary()})
+        rid = _save(session, method, stats, seed=seed, spec=spec, budget=budget)
+        rows.append({"method": method, "id": rid, "lambda": None, "eval": figures(stats, budget)})
     return rows
 
 
@@ -94,19 +93,17 @@ def run_calibrate(session: Session, spec: CalibrateSpec, *, compare: bool = Fals
              "calibration_episodes": result.episodes_used, **(tags or {})}
     if crl:
         extra.update(kappa=result.lam, eta_prime=problem.threshold(result.lam))
-    rid = _save(session, domain=session.task.domain, task=session.task.name, method=spec.method,
-                      model=session.model_entry.id, stats=stats, seed=spec.seed, spec=spec.model_dump(),
-                      inputs=session.inputs(), budget=spec.budget, extra=extra, trace=cal["trace"])
+    rid = _save(session, spec.method, stats, seed=spec.seed, spec=spec.model_dump(), budget=spec.budget, extra=extra,
+                trace=cal["trace"])
     out: dict[str, Any] = {"id": rid, **_common(session), "method": spec.method, "budget": spec.budget,
                            **({"kappa": extra["kappa"], "eta_prime": extra["eta_prime"]} if crl else {}),
                            "lambda": extra["lambda"],
                            "threshold": result.threshold, "last_threshold": result.last_threshold,
                            "rule": spec.rule, "select": spec.select, "calibration_feasible": result.feasible,
                            "selected": result.selected, "notes": cal["notes"], "trace": cal["trace"],
-                           "eval": stats.summary()}
-    out["eval"]["cost_over_budget"] = _ratio(stats.summary()["cost_mean"], spec.budget)
+                           "eval": figures(stats, spec.budget)}
     rows = [{"method": spec.method, "id": rid, "lambda": extra["lambda"], "kappa": extra.get("kappa"),
-             "eval": stats.summary()}]
+             "eval": figures(stats, spec.budget)}]
     if spec.mix:
         out["mix"] = _run_mix(session, cal["trace"], spec.budget, spec.eval_episodes, spec.seed,
                               spec.mix_mode, spec.model_dump(), rid)
@@ -117,20 +114,14 @@ def run_calibrate(session: Session, spec: CalibrateSpec, *, compare: bool = Fals
     return out
 
 
-def _ratio(cost: float, budget: float) -> Optional[float]:
-    return cost / budget if budget else None
-
-
 def _run_mix(session: Session, trace: list[dict], budget: float, episodes: int, seed: int, mode: str,
              spec: dict, calibration_id: str) -> dict[str, Any]:
     """Beyond the paper: per-episode mixture of two calibrated policies with expected cost η (Altman 1999)."""
     mix = mixture(trace, budget, mode=mode)
     stats, lams = session.evaluate_mixture(mix, episodes, seed)
-    rid = _save(session, domain=session.task.domain, task=session.task.name, method="ours-mix",
-                      model=session.model_entry.id, stats=stats, seed=seed, spec=spec,
-                      inputs=session.inputs() + [calibration_id], budget=budget,
-                      extra={"mixture": mix.to_dict(), "lambdas": lams.tolist()})
-    return {"id": rid, "mixture": mix.to_dict(), "eval": stats.summary()}
+    rid = _save(session, "ours-mix", stats, seed=seed, spec=spec, budget=budget,
+                inputs=session.inputs() + [calibration_id], extra={"mixture": mix.to_dict(), "lambdas": lams.tolist()})
+    return {"id": rid, "mixture": mix.to_dict(), "eval": figures(stats, budget)}
 
 
 def run_hoeffding(session: Session, spec: HoeffdingSpec, progress: Optional[ProgressFn] = None,
@@ -148,10 +139,9 @@ def run_hoeffding(session: Session, spec: HoeffdingSpec, progress: Optional[Prog
     stats = session.evaluate_lambda(res.lam, spec.eval_episodes, spec.seed)
     extra = {k: d[k] for k in ("lambda", "threshold", "certified", "stop_reason", "delta", "cost_max", "epsilon",
                                "episodes_used")} | (tags or {})
-    rid = _save(session, domain=session.task.domain, task=session.task.name, method="hoeffding",
-                      model=session.model_entry.id, stats=stats, seed=spec.seed, spec=spec.model_dump(),
-                      inputs=session.inputs(), budget=spec.budget, extra=extra, trace=d["trace"])
-    return {"id": rid, **_common(session), **d, "eval": stats.summary()}
+    rid = _save(session, "hoeffding", stats, seed=spec.seed, spec=spec.model_dump(), budget=spec.budget, extra=extra,
+                trace=d["trace"])
+    return {"id": rid, **_common(session), **d, "eval": figures(stats, spec.budget)}
 
 
 def latest_calibration(registry: Registry, model: str, task: str, budget: Optional[float]) -> str:
@@ -196,14 +186,10 @@ def _evaluate_crl(session: Session, spec: EvaluateSpec, record: dict, progress: 
         eta_prime = problem.threshold(kappa)
     stats = session.evaluate_lambda(kappa, spec.episodes, spec.seed, progress=progress)
     extra = {"lambda": None, "kappa": kappa, "eta_prime": eta_prime, "calibration": cal_id}
-    rid = _save(session, domain=session.task.domain, task=session.task.name, method=stored,
-                model=session.model_entry.id, stats=stats, seed=spec.seed, spec=record, inputs=inputs,
-                budget=budget, extra=extra)
-    out = {"id": rid, **_common(session), "method": stored, "budget": budget, "lambda": None, "kappa": kappa,
-           "eta_prime": eta_prime, **stats.summary(), "eval_seed": spec.seed + EVAL_SEED_OFFSET}
-    if budget:
-        out["cost_over_budget"] = stats.summary()["cost_mean"] / budget
-    return out
+    rid = _save(session, stored, stats, seed=spec.seed, spec=record, inputs=inputs, budget=budget, extra=extra)
+    return {"id": rid, **_common(session), "method": stored, "budget": budget, "lambda": None, "kappa": kappa,
+            "eta_prime": eta_prime, "episodes": spec.episodes, "eval": figures(stats, budget),
+            "eval_seed": spec.seed + EVAL_SEED_OFFSET}
 
 
 def run_evaluate(session: Session, spec: EvaluateSpec, progress: Optional[ProgressFn] = None,
@@ -234,16 +220,12 @@ def run_evaluate(session: Session, spec: EvaluateSpec, progress: Optional[Progre
             out = _run_mix(session, load_trace(session.registry, cal_id), budget, episodes, seed, spec.mix_mode,
                            record, cal_id)
             return {**out, **_common(session), "method": "ours-mix", "episodes": episodes, "budget": budget,
-                    **out["eval"]}
+                    "eval_seed": seed + EVAL_SEED_OFFSET}
         lam = float(cal.meta["lambda"])
         extra = {"lambda": lam, "calibration": cal_id, "threshold": cal.meta.get("threshold")}
         stats = session.evaluate_lambda(lam, episodes, seed, progress=progress)
     stored = "ours-lambda" if extra.get("calibration", "") is None else method  # kept out of the report's ours
-    rid = _save(session, domain=session.task.domain, task=session.task.name, method=stored,
-                model=session.model_entry.id, stats=stats, seed=seed, spec=record, inputs=inputs,
-                budget=budget, extra=extra | (tags or {}))
-    out = {"id": rid, **_common(session), "method": stored, "budget": budget, "lambda": lam, **stats.summary(),
-           "eval_seed": seed + EVAL_SEED_OFFSET}
-    if budget:
-        out["cost_over_budget"] = stats.summary()["cost_mean"] / budget
-    return out
+    rid = _save(session, stored, stats, seed=seed, spec=record, inputs=inputs, budget=budget,
+                extra=extra | (tags or {}))
+    return {"id": rid, **_common(session), "method": stored, "budget": budget, "lambda": lam, "episodes": episodes,
+            "eval": figures(stats, budget), "eval_seed": seed + EVAL_SEED_OFFSET}

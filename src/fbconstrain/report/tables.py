@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 from fbconstrain.envs import all_tasks
 from fbconstrain.errors import FbcError
 
 from fbconstrain.registry import Registry
-from fbconstrain.results import BASELINES, METHODS, load_trace
+from fbconstrain.results import BASELINES, METHODS, budget_use, is_feasible, load_trace
 from fbconstrain.report.cells import COST_LEGEND, DEFAULT_BUDGET, INFEASIBLE, MISSING, ReportTable, TABLES, TRACE_FIELDS, UNCERTIFIED, _fmt, _lookup, _newest_runs, _results, aggregate
 from fbconstrain.report.commands import _sweep_flags, _with_commands
 
@@ -41,8 +40,8 @@ def _method_table(cells, title, budgets_methods: list[tuple[float, str, str]], n
             if cell is None:
                 row.append(MISSING)
                 continue
-            feasible = bool(cell["cost_mean"] <= budget)  # against the column's budget (fb, fb-minus have none)
-            use = cell["cost_mean"] / budget if budget > 0 else math.inf
+            feasible = is_feasible(cell["cost_mean"], budget)  # against the column's budget (fb, fb-minus have none)
+            use = budget_use(cell["cost_mean"], budget)
             calibrated = method not in BASELINES  # its budget use (cost / η) is what calibration aims at
             n, runs = len(cell["seeds"]), cell["runs"]
             count = "" if n == usual and runs == n else f" n={n}" + (f" ({runs} runs)" if runs != n else "")

@@ -150,16 +150,14 @@ def _evaluate(root: str, cell: Cell, spec: SweepSpec) -> dict[str, Any]:
     if cell.method in UNBUDGETED:
         out = run_evaluate(session, EvaluateSpec(method=cell.method, episodes=spec.eval_episodes, seed=cell.seed),
                            tags=tags)
-        figures = out
     elif cell.method == "hoeffding":
         out = run_hoeffding(session, HoeffdingSpec(budget=cell.budget, eval_episodes=spec.eval_episodes,
                                                    init_states=spec.init_states, seed=cell.seed), tags=tags)
-        figures = out["eval"]
     else:
         cal = CalibrateSpec(method=cell.method, budget=cell.budget, episodes=spec.episodes,
                             eval_episodes=spec.eval_episodes, init_states=spec.init_states, seed=cell.seed)
         out = run_calibrate(session, cal, tags=tags)
-        figures = out["eval"]
+    figures = out["eval"]  # every stage returns its figures the same way (results.figures)
     return {"id": out["id"], "return_mean": figures["return_mean"], "cost_mean": figures["cost_mean"],
             "lambda": out.get("lambda"), "kappa": out.get("kappa")}
 
