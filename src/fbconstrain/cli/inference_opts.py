@@ -26,15 +26,16 @@ def session_options(*specs: type, skip: tuple[str, ...] = (), **kw: Any) -> list
 
 
 def open_session(registry: Any, task: Any, values: dict[str, Any], *, init_states: int, pretraining: str = "fb",
-                 recompute: bool = False, label: str = "embedding") -> Any:
+                 recompute: bool = False) -> Any:
     """The :class:`Session` of a command's options (``values``), its registry checked writable first and the
     embedding's progress shown."""
     from fbconstrain.inference.session import Session
 
     spec = SessionSpec(**pick(SessionSpec, values))  # refused before the model is loaded
     reg = Registry(registry).check_writable("embedding", "result")
-    with progress_bar(f"{label} (B over labelled samples)") as bar:
-        return Session(reg, task, spec, init_states=init_states, pretraining=pretraining, recompute=recompute, progress=bar)
+    with progress_bar("embedding (B over labelled samples)") as bar:
+        return Session(reg, task, spec, init_states=init_states, pretraining=pretraining, recompute=recompute,
+                       progress=bar)
 
 
 def eval_table(title: str, rows: list[dict[str, Any]], budget: Optional[float]) -> None:

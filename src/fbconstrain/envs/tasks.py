@@ -37,16 +37,11 @@ def default_limits_text() -> str:
     return ", ".join(f"{d.short} {d.speed_limit}" for d in DOMAINS.values())
 
 
-def did_you_mean(name: object, choices: list[str]) -> str:
-    """`` (did you mean 'walker_run'?)`` for a near miss among ``choices`` (difflib), else ``""``."""
-    return near_miss(name, choices)
-
-
 def get_domain(name: str) -> DomainSpec:
     """Domain by name or short name (``maze``); raises :class:`UnknownTaskError`."""
     key = _ALIASES.get(str(name).strip().lower())
     if key is None:
-        raise UnknownTaskError(f"unknown domain {name!r}{did_you_mean(name, list(_ALIASES))}; choose one of "
+        raise UnknownTaskError(f"unknown domain {name!r}{near_miss(name, list(_ALIASES))}; choose one of "
                                "walker, quadruped, maze")
     return DOMAINS[key]
 
@@ -75,7 +70,7 @@ def get_task(name: "str | TaskSpec") -> TaskSpec:
         if dom.name != dom.short and key.startswith(dom.name + "_"):
             key = dom.short + key[len(dom.name):]
     if key not in _TASKS:
-        raise UnknownTaskError(f"unknown task {name!r}{did_you_mean(key, list(_TASKS))}; run `fbc tasks` to list "
+        raise UnknownTaskError(f"unknown task {name!r}{near_miss(key, list(_TASKS))}; run `fbc tasks` to list "
                                "the 13 tasks")
     return _TASKS[key]
 

@@ -33,7 +33,6 @@ from fbconstrain.report.cells import (
 )
 from fbconstrain.report.commands import (
     mix_commands,
-    model_method_of,
     sweep_commands,
 )
 from fbconstrain.report.tables import (
@@ -77,7 +76,6 @@ __all__ = [
     "aggregate",
     "run_key",
     "mix_commands",
-    "model_method_of",
     "sweep_commands",
     "build",
     "table1",

@@ -79,17 +79,12 @@ def mix_commands(gaps: list[tuple[str, str, float | None]], seeds: set[int],
     return out
 
 
-def model_method_of(method: str) -> str:
-    """The pretraining method (``fbc pretrain --method``) a result method needs (``results.pretraining_method``)."""
-    return pretraining_method(method)
-
-
 
 
 def _pretrain_commands(registry: Registry | None, gaps: list[dict[str, Any]], flag: str) -> dict[tuple, str]:
     """``fbc pretrain`` for each (domain, model method) that a missing cell needs and the registry has no finished
     model of: the command to run before the cell's fill command (which would refuse without it)."""
-    needed = {(get_task(g["task"]).domain, model_method_of(g["method"])) for g in gaps
+    needed = {(get_task(g["task"]).domain, pretraining_method(g["method"])) for g in gaps
               if g["method"] in SWEEP_METHODS or g["method"] == "ours-mix"}
     if registry is None or not needed:
         return {}
@@ -119,7 +114,7 @@ def _with_commands(gaps: list[dict[str, Any]], seeds: set[int], flags: str,
     out = []
     for g, k in zip(gaps, keys):
         cell = {**g, "command": commands.get(k)}
-        need = pretrain.get((get_task(g["task"]).domain, model_method_of(g["method"])))
+        need = pretrain.get((get_task(g["task"]).domain, pretraining_method(g["method"])))
         if need and cell["command"]:
             cell["requires"] = need
         out.append(cell)

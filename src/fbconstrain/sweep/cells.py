@@ -14,7 +14,8 @@ from collections import OrderedDict
 from typing import Any, Callable
 
 from fbconstrain.errors import FbcError, validation_message
-from fbconstrain.sweep.grid import UNBUDGETED, Cell, SweepSpec, model_kind
+from fbconstrain.results import pretraining_method
+from fbconstrain.sweep.grid import UNBUDGETED, Cell, SweepSpec
 
 #: Sessions kept per worker process (each holds a model and a rollout pool).
 SESSION_CACHE = 4
@@ -127,12 +128,12 @@ def session_for(root: str, cell: Cell, init_states: int) -> Any:
     from fbconstrain.inference.spec import SessionSpec
     from fbconstrain.registry import Registry
 
-    key = (root, cell.task, cell.model, model_kind(cell.method), init_states)
+    key = (root, cell.task, cell.model, pretraining_method(cell.method), init_states)
     if key in _sessions:
         _sessions.move_to_end(key)
         return _sessions[key]
     session = Session(Registry(root), str(cell.task), SessionSpec(model=cell.model), init_states=init_states,
-                      pretraining=model_kind(cell.method))
+                      pretraining=pretraining_method(cell.method))
     _sessions[key] = session
     while len(_sessions) > SESSION_CACHE:
         _sessions.popitem(last=False)

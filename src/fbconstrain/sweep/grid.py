@@ -19,7 +19,7 @@ from fbconstrain.envs import all_tasks, get_domain, get_task
 from fbconstrain.errors import SpecError, UnknownTaskError, near_miss
 from fbconstrain.seeds import Seed
 from fbconstrain.inference.spec import BUDGET_HINT, BUDGET_RULE, CalibrateSpec, SearchSpec, check_budget, default
-from fbconstrain.results import BASELINES, SWEEP_METHODS, pretraining_method
+from fbconstrain.results import BASELINES, SWEEP_METHODS
 
 #: Methods of the evaluation stage: the result method each cell stores.
 EVAL_METHODS = SWEEP_METHODS
@@ -37,11 +37,6 @@ def _is_budget(value: float) -> bool:
     except SpecError:
         return False
     return True
-
-
-def model_kind(method: str) -> str:
-    """The pretraining method a cell's model must have (:func:`fbconstrain.results.pretraining_method`)."""
-    return pretraining_method(method)
 
 
 def parse_list(text: str) -> list[str]:

@@ -19,7 +19,8 @@ from fbconstrain.envs import get_domain, get_task
 from fbconstrain.errors import SpecError
 from fbconstrain.inference.spec import DEFAULT_PRECISION
 from fbconstrain.registry import Entry, Registry
-from fbconstrain.sweep.grid import UNBUDGETED, Cell, SweepSpec, expand, model_kind
+from fbconstrain.results import pretraining_method
+from fbconstrain.sweep.grid import UNBUDGETED, Cell, SweepSpec, expand
 
 #: The precision of a result that does not record one: fp32, in which such results were made — not the cell a
 #: sweep at the default precision would make.
@@ -94,7 +95,7 @@ def plan_evaluate(registry: Registry, spec: SweepSpec) -> list[PlannedCell]:
     cells = []
     for cell in expand(spec):
         task = get_task(str(cell.task))
-        key = (task.domain, model_kind(cell.method))
+        key = (task.domain, pretraining_method(cell.method))
         if key not in models:
             models[key] = resolve_model(registry, task.name, explicit.get(key), key[1], flag="--models").id
         cells.append(replace(cell, model=models[key]))

@@ -12,7 +12,8 @@ from fbconstrain.progress import ProgressFn
 from fbconstrain.registry import Registry
 from fbconstrain.sweep.backends import check_address, require_ray, run_local, run_ray
 from fbconstrain.sweep.cells import CellFn, error_line, run_cell
-from fbconstrain.sweep.grid import Cell, SweepSpec, model_kind
+from fbconstrain.results import pretraining_method
+from fbconstrain.sweep.grid import Cell, SweepSpec
 from fbconstrain.sweep.plan import SKIP, PlannedCell, plan
 
 
@@ -49,7 +50,7 @@ def _embed_once(registry: Registry, cells: list[Cell], spec: SweepSpec) -> dict[
     failures: dict[Cell, str] = {}
     opened: dict[tuple, Optional[str]] = {}
     for cell in cells:
-        key = (cell.task, cell.model, model_kind(cell.method))
+        key = (cell.task, cell.model, pretraining_method(cell.method))
         if key not in opened:
             try:
                 Session(registry, str(cell.task), SessionSpec(model=cell.model), init_states=spec.init_states,
