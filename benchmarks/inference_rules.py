@@ -23,6 +23,7 @@ import torch
 from fbconstrain.inference.search.bisect import LatentProblem
 from fbconstrain.evaluate import EpisodeStats
 from fbconstrain.inference.calibration.calibrate import calibrate
+from fbconstrain.inference.spec import CalibrateSpec
 from fbconstrain.inference.calibration.pooling import select_point
 from fbconstrain.inference.embed import embed
 from fbconstrain.inference.search.latent import policy_z
@@ -65,7 +66,7 @@ def exact_cmdp() -> list[dict]:
                 return EpisodeStats(np.full(n, jr), np.full(n, g(jc)))
 
             for rule in RULES:
-                res = calibrate(eta, deploy, problem, episodes=30, rule=rule, seed=0)
+                res = calibrate(CalibrateSpec(budget=eta, episodes=30, rule=rule, seed=0), deploy, problem)
                 jr, jc = true(res.lam)
                 mix = mixture(res, eta)
                 sel_cost = res.trace[res.selected].cost
@@ -137,9 +138,11 @@ def synthetic(seeds: int, noise_levels=(0.0, 15.0, 40.0), families=("affine", "w
                     return EpisodeStats(rets, costs)
 
                 for rule in RULES:
-                    res = calibrate(eta, deploy, prob, episodes=30, rule=rule, seed=s, select="closest")
+                    res = calibrate(CalibrateSpec(budget=eta, episodes=30, rule=rule, seed=s, select="closest"),
+                                    deploy, prob)
                     # "safe" changes the bracket rules' search too, so it needs its own run there
-                    safe = calibrate(eta, deploy, prob, episodes=30, rule=rule, seed=s, select="safe") \
+                    safe = calibrate(CalibrateSpec(budget=eta, episodes=30, rule=rule, seed=s, select="safe"),
+                                     deploy, prob) \
                         if rule.startswith("bracket") else res
                     for sel in ("closest", "safe"):
                         run = safe if sel == "safe" else res

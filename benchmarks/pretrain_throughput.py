@@ -38,7 +38,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from baseline_fb import BaselineFB  # noqa: E402
 
 from fbconstrain.fb.agent import DeviceData, FBAgent  # noqa: E402
-from fbconstrain.fb.networks import FBModel  # noqa: E402
+from fbconstrain.fb.model import FBModel  # noqa: E402
 from fbconstrain.fb.spec import resolve_spec  # noqa: E402
 
 DIMS = {"point_mass_maze": (4, 2), "walker": (24, 6), "quadruped": (78, 12)}

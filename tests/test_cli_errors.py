@@ -30,10 +30,10 @@ def _one_line(args: list[str], *words: str, registry=None) -> str:
 
 
 @pytest.mark.parametrize("args, flag", [
-    (["collect", "--episodes", "0"], "'--episodes'"),
-    (["collect", "--workers", "0"], "'--workers'"),
+    (["collect", "--episodes", "zero"], "'--episodes'"),
+    (["collect", "--workers", "x"], "'--workers'"),
     (["calibrate", "--budget", "100"], "'--task'"),
-    (["sweep", "--workers", "0"], "'--workers'"),
+    (["sweep", "--workers", "x"], "'--workers'"),
     (["nosuchcommand"], "nosuchcommand"),
 ])
 def test_usage_errors_are_one_line(tmp_path, args, flag):
@@ -44,7 +44,7 @@ def test_usage_errors_are_one_line(tmp_path, args, flag):
 
 def test_usage_error_of_the_installed_command_is_one_line():
     """The same through ``fbc``'s entry point (``main()``), not only through the test runner."""
-    run = subprocess.run([sys.executable, "-m", "fbconstrain", "collect", "--episodes", "0"], capture_output=True,
+    run = subprocess.run([sys.executable, "-m", "fbconstrain", "collect", "--episodes", "zero"], capture_output=True,
                          text=True, env=dict(os.environ, FBC_NO_PROGRESS="1"), timeout=60)
     assert run.returncode == 2 and run.stdout == ""
     (line,) = run.stderr.strip().splitlines()

@@ -11,7 +11,8 @@ from fbconstrain.cli.app import app
 from fbconstrain.data.collect import CollectSpec, collect
 from fbconstrain.cli.demo_cmd import DEMO_BUDGET
 from fbconstrain.envs import get_domain
-from fbconstrain.inference.spec import DEFAULT_COST_SHIFT, SessionSpec
+from fbconstrain.inference.spec import SessionSpec
+from fbconstrain.results import DEFAULT_COST_SHIFT
 from fbconstrain.registry import Registry
 
 MAZE_LIMIT = get_domain("point_mass_maze").speed_limit

@@ -11,9 +11,11 @@ from fbconstrain.cli.app import app
 from fbconstrain.fb import losses as L
 from fbconstrain.fb.conditioning import CRL_METRICS, ConstrainedConditioning, eta_unit, task_vector
 from fbconstrain.fb.checkpoint import export_model, load_checkpoint, load_model, model_method, read_metrics
-from fbconstrain.fb.networks import FBModel, Multiplier
+from fbconstrain.fb.metrics import metric_columns
+from fbconstrain.fb.model import FBModel
+from fbconstrain.fb.networks import Multiplier
 from fbconstrain.fb.spec import resolve_spec
-from fbconstrain.fb.train import metric_columns, pretrain, resume
+from fbconstrain.fb.train import pretrain, resume
 from fbconstrain.fb.agent import METRIC_NAMES
 from fbconstrain.registry import Registry
 
@@ -36,7 +38,7 @@ def tiny(**changes):
 def test_the_spec_and_the_networks_know_the_same_methods():
     from typing import get_args
 
-    from fbconstrain.fb.networks import METHODS
+    from fbconstrain.fb.model import METHODS
     from fbconstrain.fb.spec import PretrainSpec
 
     assert get_args(PretrainSpec.model_fields["method"].annotation) == METHODS

@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from fbconstrain.inference.search.bisect import LatentProblem
+from fbconstrain.inference.spec import CalibrateSpec
 from fbconstrain.evaluate import EpisodeStats
 from fbconstrain.inference.calibration.calibrate import calibrate
 from fbconstrain.inference.embed import embed
@@ -75,7 +76,7 @@ def test_calibration_and_mixing_reach_the_lp_optimum(setup, budget: float, scale
     real_budget = scale * budget + offset
     deploy = _deploy(cmdp, model, emb, scale, offset)
 
-    cal = calibrate(real_budget, deploy, problem, episodes=30, episodes_per_iter=1, seed=0)
+    cal = calibrate(CalibrateSpec(budget=real_budget, episodes=30, episodes_per_iter=1, seed=0), deploy, problem)
     assert cal.feasible and cal.cost <= real_budget
     jr, jc = _true_values(cmdp, model, emb, cal.lam)
     assert jc <= budget + 1e-12  # the returned deterministic policy is feasible

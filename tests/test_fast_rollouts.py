@@ -13,7 +13,7 @@ from dm_control.suite import walker as dm_walker
 
 import fbconstrain.envs.walker as our_walker
 import fbconstrain.fb.fused_actor as fused
-from fbconstrain.fb.networks import FBModel, model_arch
+from fbconstrain.fb.model import FBModel, model_arch
 
 SMALL = dict(preprocessor_hidden=(32, 32), embed_dim=16, forward_hidden=(32, 32), backward_hidden=(32,),
              actor_hidden=(32, 32))

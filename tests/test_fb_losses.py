@@ -7,7 +7,8 @@ import torch
 
 from fbconstrain.fb import losses as L
 from fbconstrain.fb.agent import DeviceData, FBAgent
-from fbconstrain.fb.networks import BackwardNet, EnsembleHeads, FBModel
+from fbconstrain.fb.model import FBModel
+from fbconstrain.fb.networks import BackwardNet, EnsembleHeads
 from fbconstrain.fb.spec import resolve_spec
 from fbconstrain.inference.model import LatentModel
 

@@ -10,8 +10,9 @@ import torch
 from fbconstrain.data.dataset import Transitions, load_dataset
 from fbconstrain.errors import DataError, DomainMismatchError, SpecError, TrainingError
 from fbconstrain.fb.checkpoint import export_model, load_checkpoint, load_model, read_metrics
+from fbconstrain.fb.metrics import COLUMNS, metrics_paths
 from fbconstrain.fb.spec import PretrainSpec, load_spec_file, make_spec, resolve_spec
-from fbconstrain.fb.train import COLUMNS, metrics_paths, pretrain, resume, train
+from fbconstrain.fb.train import pretrain, resume, train
 from fbconstrain.inference.model import LatentModel
 from fbconstrain.registry import Registry
 
@@ -100,7 +101,8 @@ def test_spec_fields_are_grouped_and_the_shipped_flat_record_loads():
 
 
 def test_the_arch_dict_is_built_in_one_place():
-    from fbconstrain.fb.networks import HEADS, FBModel, fourier_frequencies, model_arch
+    from fbconstrain.fb.model import HEADS, FBModel, model_arch
+    from fbconstrain.fb.networks import fourier_frequencies
 
     spec = tiny(fourier_features=3, fourier_in="backward")
     w = fourier_frequencies(4, 3, spec.fourier_scale, spec.seed)
@@ -253,7 +255,7 @@ def test_slim_copy_thins_the_sample_to_the_same_seeded_rows_of_every_array(reg, 
 # ---------------------------------------------------------------------------------------------- averaged weights
 def test_averaged_weights_follow_the_polyak_rule_and_start_from_the_online_ones():
     from fbconstrain.fb.agent import FBAgent
-    from fbconstrain.fb.networks import FBModel
+    from fbconstrain.fb.model import FBModel
 
     spec = tiny(ema_tau=0.25, seed=1)
     torch.manual_seed(0)
@@ -339,7 +341,7 @@ def _resume_and_slim_copy_keep(reg, tmp_path, spec: PretrainSpec, model_id: str,
 
 
 def test_obs_norm_stores_the_dataset_statistics_and_inference_applies_them(reg, tmp_path):
-    from fbconstrain.fb.networks import FBModel
+    from fbconstrain.fb.model import FBModel
 
     ds = load_dataset(reg, reg.list("dataset")[0].id).transitions()
     spec = tiny(steps=20, log_every=5, save_every=10, seed=8, obs_norm=True)
@@ -402,7 +404,8 @@ def test_fourier_features_are_drawn_once_per_run_and_kept_by_resume_and_slim_cop
 
 
 def test_fourier_features_in_b_alone():
-    from fbconstrain.fb.networks import FBModel, fourier_frequencies
+    from fbconstrain.fb.model import FBModel
+    from fbconstrain.fb.networks import fourier_frequencies
 
     w = fourier_frequencies(4, 3, 2.0, seed=0)
     arch = dict(obs_dim=4, act_dim=2, d=4, preprocessor_hidden=(8,), embed_dim=8, forward_hidden=(8,),

@@ -9,7 +9,10 @@ import numpy as np
 import pytest
 import torch
 
+from pydantic import ValidationError
+
 from fbconstrain.errors import DataError, SpecError
+from fbconstrain.inference.spec import CalibrateSpec
 from fbconstrain.inference.search.bisect import LatentProblem
 from fbconstrain.evaluate import EpisodeStats
 from fbconstrain.inference.calibration.calibrate import TraceEntry, calibrate
@@ -76,7 +79,8 @@ def test_isotonic_fit_and_pooling() -> None:
 def test_every_rule_ends_feasible_on_a_distorted_monotone_cost(rule: str) -> None:
     # Real episode cost 600·e^{-λ} (so C_real = 100 at λ = ln 6), unrelated to the latent units.
     calls: list = []
-    res = calibrate(100.0, _deploy(lambda lam: 600.0 * math.exp(-lam), calls=calls), _problem(), episodes=30, rule=rule)
+    res = calibrate(CalibrateSpec(budget=100.0, episodes=30, rule=rule),
+                    _deploy(lambda lam: 600.0 * math.exp(-lam), calls=calls), _problem())
     assert res.feasible and res.cost <= 100.0
     assert len(res.trace) == 30 and res.episodes_used == 30 and all(n == 1 for _, n, _ in calls)
     assert len({s for _, _, s in calls}) == 30  # a fresh environment seed per iteration
@@ -89,31 +93,31 @@ def test_every_rule_ends_feasible_on_a_distorted_monotone_cost(rule: str) -> Non
 
 
 def test_bracket_rule_stops_moving_when_lambda_zero_is_feasible() -> None:
-    res = calibrate(100.0, _deploy(lambda lam: 50.0 * math.exp(-lam)), _problem(), episodes=6, rule="bracket")
+    res = calibrate(CalibrateSpec(budget=100.0, episodes=6, rule="bracket"),
+                    _deploy(lambda lam: 50.0 * math.exp(-lam)), _problem())
     assert res.lam == 0.0 and res.feasible
     assert [t.phase for t in res.trace][1:] == ["remeasure"] * 5
 
 
 def test_unreachable_budget_returns_cheapest_flagged() -> None:
-    res = calibrate(100.0, _deploy(lambda lam: 300.0 + 100 * math.exp(-lam)), _problem(), episodes=8, rule="bracket")
+    res = calibrate(CalibrateSpec(budget=100.0, episodes=8, rule="bracket"),
+                    _deploy(lambda lam: 300.0 + 100 * math.exp(-lam)), _problem())
     assert not res.feasible and res.cost == min(t.cost for t in res.trace)
     assert any(t.lam == 50.0 for t in res.trace)  # it tried λ = Λ ...
     assert any("no feasible" in n for n in res.notes) and any("unreachable" in n for n in res.notes)
 
 
 def test_bracket_rule_is_robust_to_episode_noise() -> None:
-    res = calibrate(
-        100.0, _deploy(lambda lam: 600.0 * math.exp(-lam), noise=10.0), _problem(), episodes=30, rule="bracket",
-        select="safe", seed=3,
-    )
+    res = calibrate(CalibrateSpec(budget=100.0, episodes=30, rule="bracket", select="safe", seed=3),
+                    _deploy(lambda lam: 600.0 * math.exp(-lam), noise=10.0), _problem())
     true_cost = 600.0 * math.exp(-res.lam)
     assert res.feasible and true_cost <= 115.0 and true_cost >= 60.0
 
 
 def test_episodes_per_iter_and_leftover() -> None:
     calls: list = []
-    res = calibrate(100.0, _deploy(lambda lam: 600.0 * math.exp(-lam), calls=calls), _problem(), episodes=10,
-                    episodes_per_iter=3, rule="paper")
+    res = calibrate(CalibrateSpec(budget=100.0, episodes=10, episodes_per_iter=3, rule="paper"),
+                    _deploy(lambda lam: 600.0 * math.exp(-lam), calls=calls), _problem())
     assert len(res.trace) == 3 and all(n == 3 for _, n, _ in calls) and res.episodes_used == 9
     assert any("unused" in n for n in res.notes)
 
@@ -123,28 +127,31 @@ def test_episodes_per_iter_and_leftover() -> None:
     [dict(budget=-1.0), dict(budget=float("inf")), dict(budget=float("nan")), dict(episodes=2, episodes_per_iter=3),
      dict(episodes_per_iter=0), dict(rule="nope"), dict(rule="paper-fixed"), dict(select="nope"), dict(select="pooled"), dict(step=-1.0)],
 )
-def test_bad_calibration_input_raises_spec_error(kw) -> None:
+def test_bad_calibration_input_is_refused_by_the_spec(kw) -> None:
+    """The engine takes a validated CalibrateSpec: a bad budget, count, rule or step never reaches it."""
     args = dict(budget=100.0, episodes=30, episodes_per_iter=1)
     args.update(kw)
-    with pytest.raises(SpecError):
-        calibrate(args.pop("budget"), _deploy(lambda lam: 1.0), _problem(), **args)
+    with pytest.raises(ValidationError) as info:
+        CalibrateSpec(**args)
+    assert len(info.value.errors()) == 1
 
 
 def test_bracket_rules_need_a_latent_function() -> None:
     fake = SimpleNamespace(lam=0.0, latent_cost=0.0, latent_reward=0.0, status="zero", monotone=True,
                            cost_at_zero=0.0, cost_at_max=-1.0, tol=1e-3)
     with pytest.raises(SpecError):
-        calibrate(1.0, _deploy(lambda lam: 0.0), lambda thr: fake, episodes=2, rule="bracket")
-    assert calibrate(1.0, _deploy(lambda lam: 0.0), lambda thr: fake, episodes=2, rule="paper").lam == 0.0
+        calibrate(CalibrateSpec(budget=1.0, episodes=2, rule="bracket"), _deploy(lambda lam: 0.0), lambda thr: fake)
+    assert calibrate(CalibrateSpec(budget=1.0, episodes=2, rule="paper"),
+                     _deploy(lambda lam: 0.0), lambda thr: fake).lam == 0.0
 
 
 def test_malformed_deploy_output_raises_data_error() -> None:
     bad = lambda lam, n, seed: EpisodeStats(returns=np.zeros(n + 1), costs=np.zeros(n))  # noqa: E731
     with pytest.raises(DataError):
-        calibrate(100.0, bad, _problem(), episodes=2)
+        calibrate(CalibrateSpec(budget=100.0, episodes=2), bad, _problem())
     nan = lambda lam, n, seed: EpisodeStats(returns=np.zeros(n), costs=np.full(n, np.nan))  # noqa: E731
     with pytest.raises(DataError):
-        calibrate(100.0, nan, _problem(), episodes=2)
+        calibrate(CalibrateSpec(budget=100.0, episodes=2), nan, _problem())
 
 
 def test_episode_seeds_differ_across_runs_and_iterations() -> None:
@@ -169,7 +176,8 @@ def test_cost_that_rises_with_lambda_keeps_the_cheap_lambda_zero() -> None:
     # With seed 0 the third λ = 0 episode costs 104, the search tries λ > 0, and the isotonic fit would pool
     # λ = 0 with the dearer λ's above it and return λ = Λ flagged infeasible; the per-λ estimates keep λ = 0.
     cost = lambda lam: 70.0 if lam == 0.0 else 200.0  # noqa: E731
-    res = calibrate(100.0, _deploy(cost, noise=25.0), _problem(), episodes=30, rule="bracket", select="safe", seed=0)
+    res = calibrate(CalibrateSpec(budget=100.0, episodes=30, rule="bracket", select="safe", seed=0),
+                    _deploy(cost, noise=25.0), _problem())
     assert any(t.lam > 0 for t in res.trace)
     assert res.lam == 0.0 and res.feasible
     assert any("rose with λ" in n for n in res.notes)
@@ -193,7 +201,8 @@ def test_unreachable_budget_keeps_measuring_the_cheap_lambda_zero(seed: int) -> 
     # isotonic fit pools λ = 0 with the dearer λ's, so a fit-only rule re-measured Λ and returned a dearer λ
     # (seeds 0–2 all did); judged by its own episodes λ = 0 keeps being re-measured and is returned.
     cost = lambda lam: 130.0 if lam == 0.0 else 150.0  # noqa: E731
-    res = calibrate(100.0, _deploy(cost, noise=25.0), _problem(), episodes=30, rule="bracket", select="safe", seed=seed)
+    res = calibrate(CalibrateSpec(budget=100.0, episodes=30, rule="bracket", select="safe", seed=seed),
+                    _deploy(cost, noise=25.0), _problem())
     assert not res.feasible and res.lam == 0.0
     assert sum(t.lam == 0.0 for t in res.trace) >= 10
     zero = [t.cost for t in res.trace if t.lam == 0.0]
@@ -228,7 +237,8 @@ def test_lambda_max_dearer_than_fb_probes_lower_lambdas(select: str) -> None:
     model = CurveModel(lambda lam: 100.0 * torch.exp(-lam) + 60.0, lambda lam: 500.0 / (1.0 + lam))
     problem = LatentProblem(model, model.z_r, model.z_c, CurveModel.initial_obs(), lambda_max=50.0, tol=1e-4)
     cost = lambda lam: 90.0 if lam < 0.3 else (40.0 if lam <= 6.0 else 190.0)  # noqa: E731
-    res = calibrate(50.0, _deploy(cost, noise=5.0), problem, episodes=30, rule="bracket", select=select, seed=0)
+    res = calibrate(CalibrateSpec(budget=50.0, episodes=30, rule="bracket", select=select, seed=0),
+                    _deploy(cost, noise=5.0), problem)
     assert res.trace[0].lam == 50.0 and [t.phase for t in res.trace[1:3]] == ["probe", "probe"]
     assert [t.lam for t in res.trace[1:3]] == [5.0, 0.5]
     assert res.feasible and 0.3 <= res.lam <= 6.0 and res.cost <= 50.0

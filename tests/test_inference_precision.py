@@ -3,7 +3,7 @@
 import pytest
 import torch
 
-from fbconstrain.fb.networks import FBModel
+from fbconstrain.fb.model import FBModel
 from fbconstrain.inference.search.latent import latent_estimates
 from fbconstrain.inference.search.precision import AutocastModel, with_precision
 

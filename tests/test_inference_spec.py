@@ -38,7 +38,7 @@ def test_every_spec_field_is_an_option_with_its_flag_default_and_help(command) -
     from pydantic_core import PydanticUndefined
 
     from fbconstrain.cli.app import app
-    from fbconstrain.inference.spec import field_flag
+    from fbconstrain.options import field_flag
 
     params = {p.opts[0]: p for p in typer.main.get_command(app).commands[command].params if p.opts}
     classes, left_out = COMMAND_SPECS[command]

@@ -18,8 +18,11 @@ from typer.testing import CliRunner
 from fbconstrain.cli.app import app
 from fbconstrain.fb.agent import FBAgent
 from fbconstrain.fb.checkpoint import is_finished, load_checkpoint
+from fbconstrain.fb.interrupts import Interrupted
+from fbconstrain.fb.metrics import metrics_paths
+from fbconstrain.fb.runs import unfinished_run
 from fbconstrain.fb.spec import resolve_spec
-from fbconstrain.fb.train import Interrupted, metrics_paths, pretrain, resume, unfinished_run
+from fbconstrain.fb.train import pretrain, resume
 from fbconstrain.registry import Registry
 
 from _maze_data import maze_rollouts
@@ -33,10 +36,33 @@ def _cli(args, root):
     return CliRunner().invoke(app, [*args, "--registry", str(root)], env={"FBC_NO_PROGRESS": "1"})
 
 
+_STARTED: list[subprocess.Popen] = []
+
+
+def _default_signals() -> None:
+    """In the child: SIGINT and SIGTERM at their defaults, as in a terminal's job (a suite started in the
+    background hands its children SIGINT ignored, which fbc rightly keeps ignored)."""
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, signal.SIG_DFL)
+
+
 def _fbc(*args: str, output: int = subprocess.PIPE, group: bool = False) -> subprocess.Popen:
     """``fbc ARGS`` in a subprocess (``group``: in a process group of its own, as a terminal's foreground job)."""
-    return subprocess.Popen([sys.executable, "-m", "fbconstrain", *args], env=ENV, stdout=output, stderr=output,
-                            text=True, start_new_session=group)
+    proc = subprocess.Popen([sys.executable, "-m", "fbconstrain", *args], env=ENV, stdout=output, stderr=output,
+                            text=True, start_new_session=group, preexec_fn=_default_signals)
+    _STARTED.append(proc)
+    return proc
+
+
+@pytest.fixture(autouse=True)
+def _no_stray_process():
+    """A failed test must not leave its fbc child training (it would hold a core for the rest of the suite)."""
+    yield
+    while _STARTED:
+        proc = _STARTED.pop()
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=30)
 
 
 def _wait_for(condition, timeout: float = 60.0, what: str = "condition"):

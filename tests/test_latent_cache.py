@@ -6,7 +6,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from fbconstrain.fb.networks import FBModel, model_arch
+from fbconstrain.fb.model import FBModel, model_arch
 from fbconstrain.inference.search.latent import latent_values
 
 

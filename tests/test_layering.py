@@ -22,7 +22,7 @@ LAYERS: list[set[str]] = [
     {"fb"},
     {"data"},
     {"envs"},
-    {"__init__", "registry", "errors", "device", "progress", "seeds", "oracle", "records"},  # __init__: version, MUJOCO_GL
+    {"__init__", "registry", "errors", "options", "device", "progress", "seeds", "oracle", "records"},  # __init__: version, MUJOCO_GL
 ]
 
 

@@ -20,7 +20,7 @@ import typer.main
 from typer.testing import CliRunner
 
 from fbconstrain.cli.app import app
-from fbconstrain.inference.spec import BUDGET_RULE
+from fbconstrain.results import BUDGET_RULE
 from fbconstrain.registry import Registry
 from fbconstrain.report import UNCERTIFIED
 

@@ -155,11 +155,11 @@ def test_sweep_commands_group_products_and_format_seeds() -> None:
 
 
 def test_bad_format_and_conflicts_are_one_line(reg) -> None:
-    assert "--format must be one of table, md, csv, latex, json" in _one_error_line(
+    assert "--format: Input should be 'table', 'md', 'csv', 'latex' or 'json'" in _one_error_line(
         _cli(reg, "--table", "2", "--format", "xml"))
-    _one_error_line(_cli(reg, "--table", "2", "--format", "md", "--json"))
-    _one_error_line(_cli(reg, "--plot", "grid", "--format", "csv"))
-    _one_error_line(_cli(reg, "--table", "2", "--task", LEFT))
+    assert "--json with --format md" in _one_error_line(_cli(reg, "--table", "2", "--format", "md", "--json"))
+    assert "--format is for tables" in _one_error_line(_cli(reg, "--plot", "grid", "--format", "csv"))
+    assert "--task is for --plot frontier" in _one_error_line(_cli(reg, "--table", "2", "--task", LEFT))
 
 
 def test_frontier_plot_of_a_task(reg, tmp_path) -> None:

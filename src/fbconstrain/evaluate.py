@@ -140,7 +140,7 @@ def latent_policy(model, z_projected, device=None) -> Policy:
     dtype = param.dtype if param.is_floating_point() else torch.float32  # fp64 inference: the observations too
     z = torch.as_tensor(z_projected, device=dev).to(dtype).reshape(1, -1)
     from fbconstrain.fb.fused_actor import fused_actor
-    from fbconstrain.fb.networks import FBModel
+    from fbconstrain.fb.model import FBModel
 
     if isinstance(model, FBModel):  # any device: plain ATen ops, no host sync inside the pass
         forward = fused_actor(model.actor)

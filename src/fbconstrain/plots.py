@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from fbconstrain.errors import FbcError, StorageError
+from fbconstrain.records import knob_of
 
 
 def _pyplot():
@@ -37,8 +38,9 @@ def calibration_plot(trace: list[dict[str, Any]], budget: float, out: Path, titl
     ax2.plot(it, [s["threshold"] for s in trace], "s-", color="tab:green", label="surrogate threshold η′")
     ax2.plot(it, [s["latent_cost"] for s in trace], "x:", color="tab:gray", label="latent cost F^T z_c")
     ax2b = ax2.twinx()
-    ax2b.plot(it, [s["lambda"] for s in trace], "d-", color="tab:purple", alpha=0.6, label="λ")
-    ax2b.set_ylabel("λ")
+    name = "κ" if trace and knob_of(trace[0])[0] == "kappa" else "λ"  # a CRL_FB trace walks its tightness κ
+    ax2b.plot(it, [knob_of(s)[1] for s in trace], "d-", color="tab:purple", alpha=0.6, label=name)
+    ax2b.set_ylabel(name)
     ax2.set_xlabel("calibration iteration")
     ax2.set_ylabel("model units")
     ax2.legend(loc="upper left")

@@ -26,6 +26,18 @@ def as_record(value: Any) -> Any:
     return value
 
 
+#: The knob of a deployed policy, by its own name: λ of z_λ = z_r − λ·z_c, or CRL_FB's tightness κ.
+KNOBS = ("lambda", "kappa")
+
+
+def knob_of(row: dict[str, Any]) -> tuple[str, Any]:
+    """(name, value) of the knob a record holds: ``lambda``, else ``kappa`` (a CRL_FB record), else (lambda, None)."""
+    for name in KNOBS:
+        if row.get(name) is not None:
+            return name, row[name]
+    return "lambda", None
+
+
 class Record:
     """Mixin of the result dataclasses: ``to_dict()`` is :func:`as_record`; ``derived()`` adds computed keys."""
 

@@ -9,12 +9,44 @@ there is one, the calibration trace.
 from __future__ import annotations
 
 import json
-from typing import Any
+import math
+from typing import Annotated, Any, Literal, get_args
 
 import numpy as np
+from pydantic import AfterValidator
 
+from fbconstrain.errors import SpecError
 from fbconstrain.evaluate import EpisodeStats
 from fbconstrain.registry import Registry
+
+CostShift = Literal["none", "max", "mean"]  # how ours treats the constant component of z_c (docs/inference.md)
+COST_SHIFTS = get_args(CostShift)
+DEFAULT_COST_SHIFT = "none"
+#: The one budget rule of every command and engine that takes a budget η: finite and > 0. A cost counts steps
+#: over the speed limit, so η = 0 would allow none and leave the budget use cost / η undefined.
+BUDGET_RULE = "must be > 0 and finite"
+BUDGET_HINT = "for almost no step over the speed limit, give a small η such as 1"
+
+
+def check_budget(budget: float) -> float:
+    """η must be finite and > 0 (:data:`BUDGET_RULE`); raises SpecError otherwise."""
+    b = float(budget)
+    if not math.isfinite(b) or b <= 0:
+        raise SpecError(f"budget {BUDGET_RULE}, got {budget:g} ({BUDGET_HINT})")
+    return b
+
+
+def _budget(value: float) -> float:
+    """:func:`check_budget` as a pydantic validator (a ValueError names the flag)."""
+    try:
+        return check_budget(value)
+    except SpecError as exc:
+        raise ValueError(str(exc).removeprefix("budget ")) from None
+
+
+#: A cost budget η per episode: the one rule (finite, > 0, :data:`BUDGET_RULE`) of
+#: every spec that takes one, and of the sweep's ``budgets``.
+Budget = Annotated[float, AfterValidator(_budget)]
 
 METHODS = {
     "fb": "FB (z_r)",
@@ -26,6 +58,8 @@ METHODS = {
     "crl-fb": "CRL_FB",
     "crl-fb-zero-shot": "CRL_FB zero-shot",
 }
+
+
 def pretraining_method(method: str) -> str:
     """The pretraining method (``fbc pretrain --method``: fb or crl-fb) whose model a deployed or stored result
     method needs: CRL_FB's own model for crl-fb and crl-fb-zero-shot, an FB model for every other (they deploy

@@ -21,6 +21,8 @@ from fbconstrain.errors import SpecError
 MAX_SEED = 2**32 - 1
 #: A run seed in a pydantic spec: 0 ≤ seed ≤ MAX_SEED.
 Seed = Annotated[int, Field(ge=0, le=MAX_SEED)]
+#: The help of every ``--seed``.
+SEED_HELP = f"Seed for numpy, torch and the environment (same seed → same numbers), 0 to 2**32 - 1 ({MAX_SEED})."
 
 
 def check_seed(seed: object, flag: str = "--seed") -> int:

@@ -20,10 +20,9 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
 from fbconstrain.errors import FbcError, StorageError, validation_message
-from fbconstrain.inference.spec import FLAGS
+from fbconstrain.options import custom_flags
 from fbconstrain.registry import Registry, check_id, json_default, storage_cause
 from fbconstrain.progress import ProgressFn
-from fbconstrain.seeds import MAX_SEED
 
 err_console = Console(stderr=True)
 #: errno values that only a write gives (a full disk, ``ulimit -f``, a quota, a read-only filesystem).
@@ -38,8 +37,6 @@ RegistryOpt = typer.Option(
     show_default=False,
 )
 JsonOpt = typer.Option(False, "--json", help="Print exactly one JSON object on stdout (ids and figures); logs go to stderr.")
-SeedOpt = typer.Option(0, "--seed", min=0, max=MAX_SEED,
-                       help="Seed for numpy, torch and the environment (same seed → same numbers), 0 to 2**32 - 1.")
 
 
 def registry_from(path: Optional[Path], writes: tuple[str, ...] = ()) -> Registry:
@@ -87,10 +84,22 @@ def fail(message: str, code: int = 2) -> None:
     raise typer.Exit(code)
 
 
+@functools.cache
+def _custom_flags() -> dict[str, str]:
+    """The fields of every command's specs whose flag is not derived from their name (``z`` is ``--safe-z``)."""
+    from fbconstrain.data.spec import CollectSpec
+    from fbconstrain.data.rnd import RNDConfig
+    from fbconstrain.inference.spec import SPECS
+    from fbconstrain.report.spec import ReportSpec
+    from fbconstrain.sweep.grid import SweepSpec
+
+    return custom_flags(*SPECS, CollectSpec, RNDConfig, SweepSpec, ReportSpec)
+
+
 def flag_name(field: str) -> str:
     """The option of a spec field: ``episodes_per_iter`` → ``--episodes-per-iter`` (the specs and flags share names,
-    but for the fields declared with another flag, :data:`fbconstrain.inference.spec.FLAGS`: ``z`` is ``--safe-z``)."""
-    return FLAGS.get(field) or "--" + field.replace("_", "-")
+    but for the fields declared with another flag: ``z`` is ``--safe-z``, ``warmup_steps`` ``--rnd-warmup``)."""
+    return _custom_flags().get(field) or "--" + field.replace("_", "-")
 
 
 def check_output_path(path: Optional[Path], default_name: str, suffix: str = ".png") -> Path:

@@ -8,7 +8,7 @@ from typing import Optional
 import typer
 
 from fbconstrain.envs.tasks import default_limits_text
-from fbconstrain.cli.common import JsonOpt, RegistryOpt, emit_json, handle_errors, out_console, registry_from
+from fbconstrain.cli.common import JsonOpt, RegistryOpt, handle_errors, registry_from
 
 
 def register(app: typer.Typer) -> None:
@@ -30,7 +30,7 @@ def register(app: typer.Typer) -> None:
         as_json: bool = JsonOpt,
     ) -> None:
         """Import ExORL episodes as one dataset; a bad file stops the import and nothing is written."""
-        from fbconstrain.cli.collect_cmd import render_summary
+        from fbconstrain.cli.collect_cmd import show_dataset
         from fbconstrain.cli.common import progress_bar
         from fbconstrain.data.exorl import import_exorl
         from fbconstrain.envs.cost import check_speed_limit
@@ -41,12 +41,7 @@ def register(app: typer.Typer) -> None:
             result = import_exorl(path, domain, reg, speed_limit=speed_limit, max_episodes=max_episodes,
                                   progress=progress)
         meta = result.meta
-        if as_json:
-            emit_json({"id": result.id, "domain": meta["domain"], "source_path": meta["source_path"],
-                       "files": meta["files"], "episodes": meta["episodes"], "transitions": meta["transitions"],
-                       "speed_limit": meta["speed_limit"], "wall_seconds": meta["wall_seconds"],
-                       "summary": result.summary})
-            return
-        out_console.print(f"dataset [bold]{result.id}[/]  ({meta['domain']}, {meta['files']} ExORL files from "
-                          f"{meta['source_path']}, {meta['wall_seconds']:.1f} s)", highlight=False)
-        render_summary(result.summary)
+        show_dataset(result, as_json, ("domain", "source_path", "files", "episodes", "transitions", "speed_limit",
+                                       "wall_seconds"),
+                     f"{meta['domain']}, {meta['files']} ExORL files from {meta['source_path']}, "
+                     f"{meta['wall_seconds']:.1f} s")

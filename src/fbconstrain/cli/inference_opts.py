@@ -11,6 +11,7 @@ from rich.table import Table
 from fbconstrain.cli.common import out_console, progress_bar
 from fbconstrain.cli.spec_options import pick, spec_params
 from fbconstrain.inference.spec import SessionSpec
+from fbconstrain.records import knob_of
 from fbconstrain.registry import Registry
 from fbconstrain.results import budget_use, is_feasible
 
@@ -51,8 +52,7 @@ def eval_table(title: str, rows: list[dict[str, Any]], budget: Optional[float]) 
         t.add_column("feasible", justify="center")
     for r in rows:
         e = r["eval"]
-        lam = r.get("lambda")
-        lam = r.get("kappa", lam) if lam is None else lam  # CRL_FB: its tightness κ in λ's column
+        lam = knob_of(r)[1]  # CRL_FB: its tightness κ in λ's column
         cells = [r["method"], "—" if lam is None else f"{lam:.4g}",
                  f"{e['return_mean']:.1f} ± {e['return_std']:.1f}", f"{e['cost_mean']:.1f} ± {e['cost_std']:.1f}"]
         if budget:
@@ -70,7 +70,7 @@ def trace_table(title: str, trace: list[dict[str, Any]], selected: Optional[int]
         t.add_column(col, justify="right")
     for i, s in enumerate(trace):
         mark = " ◀" if selected is not None and i == selected else ""
-        t.add_row(f"{i + 1}{mark}", _g(s.get("threshold")), _g(s.get("lambda")), _g(s.get("latent_cost")),
+        t.add_row(f"{i + 1}{mark}", _g(s.get("threshold")), _g(knob_of(s)[1]), _g(s.get("latent_cost")),
                   _g(s.get("cost"), 1), _g(s.get("return"), 1), str(s.get("phase", "")))
     out_console.print(t)
 

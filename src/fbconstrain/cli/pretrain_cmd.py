@@ -21,8 +21,10 @@ from fbconstrain.cli.common import (
 )
 from fbconstrain.cli.spec_options import field_option, with_options
 from fbconstrain.errors import SpecError
+from fbconstrain.fb.interrupts import Interrupted
 from fbconstrain.fb.presets import PRESETS, describe
 from fbconstrain.fb.spec import GROUPS, RESUMABLE_FIELDS, PretrainSpec, fields_by_group
+from fbconstrain.progress import ProgressFn
 
 #: Short aliases of spec options, by field.
 ALIASES: dict[str, tuple[str, ...]] = {"latent_dim": ("-d",)}
@@ -75,34 +77,39 @@ def _listing(words: list[str]) -> str:
     return ", ".join(words[:-1]) + f" and {words[-1]}" if len(words) > 1 else "".join(words)
 
 
+DomainOpt = typer.Option(None, "--domain", help="Domain to train: walker, quadruped or maze (= point_mass_maze). "
+                         "Uses the domain's newest dataset unless --dataset is given.", show_default=False,
+                         rich_help_panel=INPUT_PANEL)
+DatasetOpt = typer.Option(None, "--dataset", callback=id_callback, help="Dataset id to train on (default: the newest "
+                          "dataset of --domain).", show_default=False, rich_help_panel=INPUT_PANEL)
+ResumeOpt = typer.Option(
+    None, "--resume", callback=id_callback, help="Continue the run of this model id from its last checkpoint (only "
+    f"{_listing([flag_name(f) for f in RESUMABLE_FIELDS])} may change).", show_default=False,
+    rich_help_panel=INPUT_PANEL)
+PresetOpt = typer.Option(None, "--preset", metavar="<" + "|".join(PRESETS) + ">",
+                         help="paper = Table 3 of the paper (a GPU job); cpu = 2 CPU cores, ≈ 25 min for the maze; "
+                         "tiny = seconds, for tests. Default: paper with CUDA, else cpu.", show_default=False,
+                         rich_help_panel=INPUT_PANEL)
+SpecFileOpt = typer.Option(None, "--spec", help="TOML or JSON file of spec fields (flat, or under [pretrain]); flags "
+                           "override it.", show_default=False, rich_help_panel=INPUT_PANEL)
+CollectEpisodesOpt = typer.Option(
+    None, "--collect-episodes", min=1, show_default=False, rich_help_panel=INPUT_PANEL,
+    help="With no dataset of --domain in the registry, pretrain first collects the domain's default "
+    "dataset (the recipe of its shipped model, docs/data.md); this overrides that recipe's episode count.")
+ThreadsOpt = typer.Option(None, "--threads", help="CPU threads for torch in this process (default: torch's choice, "
+                          "usually all cores).", show_default=False, rich_help_panel=GROUPS["run"])
+
+
 def _command() -> Callable[..., None]:
     @handle_errors
     def pretrain(
-        domain: Optional[str] = typer.Option(None, "--domain", help="Domain to train: walker, quadruped or maze "
-                                             "(= point_mass_maze). Uses the domain's newest dataset unless --dataset "
-                                             "is given.", show_default=False, rich_help_panel=INPUT_PANEL),
-        dataset: Optional[str] = typer.Option(None, "--dataset", callback=id_callback, help="Dataset id to train on (default: the newest "
-                                              "dataset of --domain).", show_default=False,
-                                              rich_help_panel=INPUT_PANEL),
-        resume: Optional[str] = typer.Option(
-            None, "--resume", callback=id_callback, help="Continue the run of this model id from its last checkpoint (only "
-            f"{_listing([flag_name(f) for f in RESUMABLE_FIELDS])} may change).", show_default=False,
-            rich_help_panel=INPUT_PANEL),
-        preset: Optional[str] = typer.Option(None, "--preset", metavar="<" + "|".join(PRESETS) + ">",
-                                             help="paper = Table 3 of the paper (a GPU job); cpu = 2 CPU cores, "
-                                             "≈ 25 min for the maze; tiny = seconds, for tests. Default: paper "
-                                             "with CUDA, else cpu.", show_default=False,
-                                             rich_help_panel=INPUT_PANEL),
-        spec_file: Optional[Path] = typer.Option(None, "--spec", help="TOML or JSON file of spec fields (flat, or "
-                                                 "under [pretrain]); flags override it.", show_default=False,
-                                                 rich_help_panel=INPUT_PANEL),
-        collect_episodes: Optional[int] = typer.Option(
-            None, "--collect-episodes", min=1, show_default=False, rich_help_panel=INPUT_PANEL,
-            help="With no dataset of --domain in the registry, pretrain first collects the domain's default "
-            "dataset (the recipe of its shipped model, docs/data.md); this overrides that recipe's episode count."),
-        threads: Optional[int] = typer.Option(None, "--threads", help="CPU threads for torch in this process "
-                                              "(default: torch's choice, usually all cores).", show_default=False,
-                                              rich_help_panel=GROUPS["run"]),
+        domain: Optional[str] = DomainOpt,
+        dataset: Optional[str] = DatasetOpt,
+        resume: Optional[str] = ResumeOpt,
+        preset: Optional[str] = PresetOpt,
+        spec_file: Optional[Path] = SpecFileOpt,
+        collect_episodes: Optional[int] = CollectEpisodesOpt,
+        threads: Optional[int] = ThreadsOpt,
         registry: Optional[Path] = RegistryOpt,
         as_json: bool = JsonOpt,
         **fields: Any,
@@ -112,51 +119,17 @@ def _command() -> Callable[..., None]:
         With --method crl-fb, the paper's primal-dual baseline CRL_FB instead (F, B, actor and multiplier λ
         conditioned on z_r, z_c and the budget η; docs/pretraining.md).
         """
-        from fbconstrain.data.dataset import latest_dataset
-        from fbconstrain.envs import get_domain
-        from fbconstrain.fb import train as engine
-        from fbconstrain.fb.spec import resolve_spec
-        from fbconstrain.registry import Registry
-
-        if threads is not None:
-            if threads < 1:
-                raise SpecError(f"--threads must be ≥ 1, got {threads}")
-            import torch
-
-            torch.set_num_threads(threads)
+        _set_threads(threads)
         reg = registry_from(registry, writes=("model",))
         model_id: Optional[str] = None
         try:
             if resume is not None:
-                if dataset is not None or preset is not None or spec_file is not None:
-                    raise SpecError("--resume continues a run as it was; drop --dataset, --preset and --spec")
-                model_id = resume
-                with progress_bar(f"pretrain (resume {resume})") as progress:
-                    result = engine.resume(reg, resume, domain=domain, overrides=fields, progress=progress)
+                model_id, label, run = _resume_job(reg, resume, domain, dataset, preset, spec_file, fields)
             else:
-                if domain is None and dataset is None:
-                    raise SpecError("say what to train on: --domain NAME (newest dataset) or --dataset ID")
-                dom = get_domain(domain if domain is not None else reg.resolve(str(dataset), "dataset").domain)
-                spec = resolve_spec(dom.name, preset=preset, spec_file=spec_file, overrides=fields, name_flags=True)
-                if dataset is None and latest_dataset(reg, dom.name) is None:
-                    dataset = _collect_default(reg, dom.name, collect_episodes)
-                dataset = engine.find_dataset(reg, dom.name, dataset).id
-                earlier = engine.unfinished_run(reg, dom.name, spec, dataset)
-                if earlier is not None:  # the same command after an interrupt continues that run
-                    from fbconstrain.fb.checkpoint import training_progress
-
-                    model_id = earlier.id
-                    err_console.print(f"resuming unfinished model {earlier.id} ({training_progress(earlier)}, same "
-                                      f"dataset and spec)", highlight=False, soft_wrap=True)
-                    with progress_bar(f"pretrain {dom.short} (resume {earlier.id})") as progress:
-                        result = engine.resume(reg, earlier.id, overrides=engine.resume_overrides(spec),
-                                               progress=progress)
-                else:
-                    model_id = Registry.new_id("model", dom.name)
-                    with progress_bar(f"pretrain {dom.short} ({spec.preset})") as progress:
-                        result = engine.pretrain(reg, dom.name, spec, dataset=dataset, model_id=model_id,
-                                                 progress=progress)
-        except engine.Interrupted as stop:  # a checkpoint at the step reached was written
+                model_id, label, run = _domain_job(reg, domain, dataset, preset, spec_file, fields, collect_episodes)
+            with progress_bar(label) as progress:
+                result = run(progress)
+        except Interrupted as stop:  # a checkpoint at the step reached was written
             fail(f"{stop}; checkpoint saved there; resume with: fbc pretrain --resume {stop.model_id}",
                  stop.exit_code)
             return
@@ -167,6 +140,64 @@ def _command() -> Callable[..., None]:
         _render(result, reg, as_json)
 
     return with_options(pretrain, spec_options(), before="threads")
+
+
+#: What ``fbc pretrain`` runs: the model id, the progress bar's label and the engine call given the bar's callback.
+Job = tuple[str, str, Callable[[ProgressFn], Any]]
+
+
+def _set_threads(threads: Optional[int]) -> None:
+    """``--threads``: torch's CPU threads in this process (validated first)."""
+    if threads is None:
+        return
+    if threads < 1:
+        raise SpecError(f"--threads must be ≥ 1, got {threads}")
+    import torch
+
+    torch.set_num_threads(threads)
+
+
+def _resume_job(reg: Any, resume: str, domain: Optional[str], dataset: Optional[str], preset: Optional[str],
+                spec_file: Optional[Path], fields: dict[str, Any]) -> Job:
+    """``--resume ID``: continue that run as it was, with only the resumable fields changed."""
+    from fbconstrain.fb import train as engine
+
+    if dataset is not None or preset is not None or spec_file is not None:
+        raise SpecError("--resume continues a run as it was; drop --dataset, --preset and --spec")
+    return resume, f"pretrain (resume {resume})", lambda progress: engine.resume(
+        reg, resume, domain=domain, overrides=fields, progress=progress)
+
+
+def _domain_job(reg: Any, domain: Optional[str], dataset: Optional[str], preset: Optional[str],
+                spec_file: Optional[Path], fields: dict[str, Any], collect_episodes: Optional[int]) -> Job:
+    """A run of the spec on ``dataset`` (or the domain's newest, collected first if there is none); the same
+    command after an interrupt continues that run instead."""
+    from fbconstrain.data.dataset import latest_dataset
+    from fbconstrain.envs import get_domain
+    from fbconstrain.fb import train as engine
+    from fbconstrain.fb.datasets import find_dataset
+    from fbconstrain.fb.runs import resume_overrides, unfinished_run
+    from fbconstrain.fb.spec import resolve_spec
+    from fbconstrain.registry import Registry
+
+    if domain is None and dataset is None:
+        raise SpecError("say what to train on: --domain NAME (newest dataset) or --dataset ID")
+    dom = get_domain(domain if domain is not None else reg.resolve(str(dataset), "dataset").domain)
+    spec = resolve_spec(dom.name, preset=preset, spec_file=spec_file, overrides=fields, name_flags=True)
+    if dataset is None and latest_dataset(reg, dom.name) is None:
+        dataset = _collect_default(reg, dom.name, collect_episodes)
+    dataset = find_dataset(reg, dom.name, dataset).id
+    earlier = unfinished_run(reg, dom.name, spec, dataset)
+    if earlier is not None:  # the same command after an interrupt continues that run
+        from fbconstrain.fb.checkpoint import training_progress
+
+        err_console.print(f"resuming unfinished model {earlier.id} ({training_progress(earlier)}, same "
+                          f"dataset and spec)", highlight=False, soft_wrap=True)
+        return earlier.id, f"pretrain {dom.short} (resume {earlier.id})", lambda progress: engine.resume(
+            reg, earlier.id, overrides=resume_overrides(spec), progress=progress)
+    model_id = Registry.new_id("model", dom.name)
+    return model_id, f"pretrain {dom.short} ({spec.preset})", lambda progress: engine.pretrain(
+        reg, dom.name, spec, dataset=dataset, model_id=model_id, progress=progress)
 
 
 def register(app: typer.Typer) -> None:

@@ -10,14 +10,11 @@ from typing import Any, Optional
 import typer
 from rich.table import Table
 
-from fbconstrain.cli.common import (
-    JsonOpt, RegistryOpt, check_output_path, emit_json, handle_errors, id_callback, out_console,
-)
+from fbconstrain.cli.common import JsonOpt, RegistryOpt, check_output_path, emit_json, handle_errors, out_console
+from fbconstrain.cli.spec_options import spec_params, with_options
 from fbconstrain.errors import FbcError
 from fbconstrain.registry import Registry
-
-FIGURES = ("frontier", "grid")  # --plot names that are figures, not object ids
-
+from fbconstrain.report.spec import FIGURES, ReportSpec
 
 def _plot_object(reg: Registry, ref: str, out: Path) -> tuple[Path, dict[str, Any]]:
     """A calibration result's trace or a model's training curves."""
@@ -123,86 +120,32 @@ def _print_table(result: Any, fmt: str) -> None:
             out_console.print(line, soft_wrap=True, highlight=False, markup=False)
 
 
+@handle_errors
+def report(*, registry: Optional[Path] = RegistryOpt, as_json: bool = JsonOpt, **values: Any) -> None:
+    """Rebuild a paper table from the results stored in the registry, or plot a trace, training curves, a task's
+    return–cost frontier or the cost/η grid."""
+    from fbconstrain import report as rep
+
+    spec = ReportSpec(**values)
+    if as_json and spec.fmt not in ("table", "json"):
+        raise FbcError(f"--json is --format json: give one of them, not --json with --format {spec.fmt}")
+    reg = Registry(registry)
+    if spec.plot:
+        if spec.plot in FIGURES:
+            path, info = _plot_figure(reg, spec.plot, check_output_path(spec.out, f"{spec.plot}.png"), spec.task,
+                                      spec.budget, spec.where())
+        else:
+            path, info = _plot_object(reg, spec.plot, check_output_path(spec.out, "calibration.png"))
+        if as_json:
+            emit_json({"plot": str(path), **info})
+        else:
+            out_console.print(f"wrote {path}", highlight=False, soft_wrap=True)
+        return
+    assert spec.table is not None  # the spec's check: a table or a plot
+    result = rep.build(reg, spec.table, budget=rep.DEFAULT_BUDGET if spec.budget is None else spec.budget,
+                       **spec.where())
+    _print_table(result, "json" if as_json else spec.fmt)
+
+
 def register(app: typer.Typer) -> None:
-    @app.command("report")
-    @handle_errors
-    def report(
-        table: Optional[int] = typer.Option(
-            None, "--table", help="Paper table to rebuild: 1 (η′ vs latent and real cost), 2 (methods at one budget), "
-            "4 (ours at budgets 150/100/50), 5 (with/without Hoeffding). Cells not stored show — and the output "
-            "lists the `fbc sweep` commands that fill them (--json: the \"missing\" list)."),
-        fmt: str = typer.Option(
-            "table", "--format", help="How to print the table: table (rich, for the terminal), md (GitHub markdown), "
-            "csv (one line per stored cell with return_mean, return_std, cost_mean, cost_std, budget_use, … in "
-            "full precision; Table 1: one line per calibration iteration), latex (a booktabs tabular) or json "
-            "(the object of --json)."),
-        budget: Optional[float] = typer.Option(
-            None, "--budget", help="Budget η for tables 2 and 5 and for the baselines of --plot grid (default 100); "
-            "with --plot frontier, only the calibrations made for this budget (default: all).",
-            show_default=False),
-        model: Optional[str] = typer.Option(None, "--model", callback=id_callback, help="Only results of this model id (default: all)."),
-        domain: Optional[str] = typer.Option(None, "--domain", help="Only this domain (walker, quadruped, maze)."),
-        speed_limit: Optional[float] = typer.Option(None, "--speed-limit", help="Only results measured at this speed "
-                                                    "limit (m/s); a cell that mixes limits is refused.",
-                                                    show_default=False),
-        cost_shift: Optional[str] = typer.Option(None, "--cost-shift", help="Only results of ours made with this "
-                                                 "cost embedding (max, mean or none); a cell that mixes them is "
-                                                 "refused.", show_default=False),
-        plot: Optional[str] = typer.Option(
-            None, "--plot", callback=id_callback, help="Instead of a table, plot to --out: a calibration result's trace (give the result "
-            "id), a model's training curves (give the model id: every logged loss and Q estimate against the step), "
-            "frontier (return vs cost along λ for --task: calibration iterates, z_λ probes, calibrated policies, "
-            "fb at λ = 0 and fb-minus at λ = 1, the budget line) or grid (mean cost / η per task and method, "
-            "baselines against --budget; feasible below 1)."),
-        task: Optional[str] = typer.Option(None, "--task", help="Task of --plot frontier (e.g. maze_reach_top_left).",
-                                           show_default=False),
-        out: Optional[Path] = typer.Option(None, "--out", help="PNG file for --plot (default: calibration.png for an "
-                                           "id, frontier.png or grid.png).", show_default=False),
-        registry: Optional[Path] = RegistryOpt,
-        as_json: bool = JsonOpt,
-    ) -> None:
-        """Rebuild a paper table from the results stored in the registry, or plot a trace, training curves, a
-        task's return–cost frontier or the cost/η grid."""
-        from fbconstrain import report as rep
-        from fbconstrain.envs import get_domain
-        from fbconstrain.envs.cost import check_speed_limit
-        from fbconstrain.inference.spec import COST_SHIFTS
-
-        if fmt not in rep.FORMATS:
-            raise FbcError(f"--format must be one of {', '.join(rep.FORMATS)}, not {fmt!r}")
-        if as_json and fmt not in ("table", "json"):
-            raise FbcError(f"--json is --format json: give one of them, not --json with --format {fmt}")
-        if budget is not None:  # the budget rule of every command (also refuses nan and inf)
-            from fbconstrain.inference.spec import check_budget
-
-            try:
-                check_budget(budget)
-            except FbcError as exc:
-                raise FbcError("--" + str(exc)) from None
-        dom = get_domain(domain).name if domain else None
-        check_speed_limit(speed_limit, "--speed-limit")
-        if table is not None and table not in rep.TABLES:
-            raise FbcError(f"--table must be one of {', '.join(map(str, rep.TABLES))}, got {table}")
-        if cost_shift is not None and cost_shift not in COST_SHIFTS:
-            raise FbcError(f"--cost-shift must be one of {', '.join(COST_SHIFTS)}")
-        if task and plot != "frontier":
-            raise FbcError("--task is for --plot frontier")
-        reg = Registry(registry)
-        if plot:
-            if fmt != "table":
-                raise FbcError("--format is for tables; --plot writes a PNG (--json prints its path)")
-            where = {"model": model, "domain": dom, "speed_limit": speed_limit, "cost_shift": cost_shift}
-            if plot in FIGURES:
-                path, info = _plot_figure(reg, plot, check_output_path(out, f"{plot}.png"), task, budget, where)
-            else:
-                path, info = _plot_object(reg, plot, check_output_path(out, "calibration.png"))
-            if as_json:
-                emit_json({"plot": str(path), **info})
-            else:
-                out_console.print(f"wrote {path}", highlight=False, soft_wrap=True)
-            return
-        if table is None:
-            raise FbcError("choose --table 1, 2, 4 or 5 (or --plot RESULT_ID|MODEL_ID|frontier|grid)")
-        result = rep.build(reg, table, budget=rep.DEFAULT_BUDGET if budget is None else budget, model=model,
-                           domain=dom, speed_limit=speed_limit, cost_shift=cost_shift)
-        _print_table(result, "json" if as_json else fmt)
+    app.command("report")(with_options(report, spec_params(ReportSpec)))

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import inspect
 import types
+from pathlib import Path
 from typing import Annotated, Any, Callable, Literal, Optional, Union, get_args, get_origin
 
 import typer
@@ -17,12 +18,13 @@ from pydantic import BaseModel
 from pydantic_core import PydanticUndefined
 
 from fbconstrain.cli.common import id_callback
-from fbconstrain.inference.spec import field_flag
+from fbconstrain.options import field_flag, option_extra
 
 
 def option_type(annotation: Any) -> tuple[type, Optional[str]]:
     """The option type and metavar of a field annotation: ``Optional``/``Annotated`` unwrapped, a ``Literal`` a
-    string with its choices as metavar (the spec checks the choice, so a bad one is its one line)."""
+    string with its choices as metavar (the spec checks the choice, so a bad one is its one line); a list or a
+    tuple a comma-separated string that the spec parses."""
     while get_origin(annotation) is Annotated:
         annotation = get_args(annotation)[0]
     if get_origin(annotation) in (Union, types.UnionType):
@@ -31,31 +33,48 @@ def option_type(annotation: Any) -> tuple[type, Optional[str]]:
             return option_type(inner[0])
     if get_origin(annotation) is Literal:
         return str, "<" + "|".join(str(a) for a in get_args(annotation)) + ">"
-    if get_origin(annotation) is tuple:  # layer widths: a comma-separated string the spec parses
-        return str, "<int,int,...>"
+    if get_origin(annotation) in (tuple, list):
+        item = get_args(annotation)[0] if get_args(annotation) else str
+        while get_origin(item) is Annotated:
+            item = get_args(item)[0]
+        word = getattr(item, "__name__", "value")
+        return str, f"<{word},{word},...>"
     if annotation in (bool, int, float, str):
         return annotation, None
+    if annotation is Path:
+        return Path, None
     raise TypeError(f"no option type for spec annotation {annotation!r}")
 
 
-def _extra(info: Any) -> dict[str, Any]:
-    return info.json_schema_extra if isinstance(info.json_schema_extra, dict) else {}
+def _shown(value: Any) -> str:
+    """A default as ``--help`` shows it (a list comma-separated)."""
+    if isinstance(value, (list, tuple)):
+        return ",".join(f"{v:g}" if isinstance(v, float) else str(v) for v in value)
+    return f"{value:g}" if isinstance(value, float) else str(value)
 
 
 def field_option(cls: type[BaseModel], name: str, *, default: Any = PydanticUndefined, help: Optional[str] = None,
-                 panel: Optional[str] = None, aliases: tuple[str, ...] = ()) -> inspect.Parameter:
+                 panel: Optional[str] = None, aliases: tuple[str, ...] = (), unset: bool = False) -> inspect.Parameter:
     """One keyword parameter whose default is the ``typer.Option`` of field ``name`` of ``cls``; ``default`` and
     ``help`` override the field's (a command whose own default differs, as the demo's budget; pretrain's ``None``:
-    the preset's value), ``aliases`` are short flags."""
+    the preset's value), ``aliases`` are extra flags. ``unset``: the option defaults to ``None`` (= not given, so a spec file or the spec
+    decides) and its help names the field's default."""
     info = cls.model_fields[name]
+    extra = option_extra(cls, name)
     kind, metavar = option_type(info.annotation)
     flag = field_flag(cls, name)
-    value = info.default if default is PydanticUndefined else default
+    text = help or info.description or ""
+    if unset:
+        own = info.get_default(call_default_factory=True)
+        text += f" (default: {_shown(own)})" if own not in (None, [], (), PydanticUndefined) else ""
+        default = None
+    value = extra.get("shown", info.default) if default is PydanticUndefined else default
     required = value is PydanticUndefined
     decls = (f"{flag}/--no-{flag[2:]}",) if kind is bool else (flag,)
-    option = typer.Option(... if required else value, *decls, *aliases, help=help or info.description, metavar=metavar,
-                          show_default=not required and value is not None,
-                          callback=id_callback if _extra(info).get("id") else None, rich_help_panel=panel)
+    option = typer.Option(... if required else value, *decls, *extra.get("aliases", ()), *aliases, help=text,
+                          metavar=extra.get("metavar", metavar), show_default=not required and value is not None,
+                          callback=id_callback if extra.get("id") else None,
+                          rich_help_panel=panel or extra.get("group"))
     optional = not required and value is None
     return inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY, default=option,
                              annotation=Optional[kind] if optional else kind)
@@ -63,7 +82,7 @@ def field_option(cls: type[BaseModel], name: str, *, default: Any = PydanticUnde
 
 def spec_params(*specs: type[BaseModel], only: Optional[tuple[str, ...]] = None, skip: tuple[str, ...] = (),
                 defaults: Optional[dict[str, Any]] = None, helps: Optional[dict[str, str]] = None,
-                panel: Optional[str] = None) -> list[inspect.Parameter]:
+                panel: Optional[str] = None, unset: bool = False) -> list[inspect.Parameter]:
     """The options of the fields of ``specs`` (in their order, a spec's own fields before those it inherits; a name
     in two specs, e.g. ``seed``, once: the first spec's), ``only`` those or all but ``skip``."""
     params: dict[str, inspect.Parameter] = {}
@@ -73,7 +92,7 @@ def spec_params(*specs: type[BaseModel], only: Optional[tuple[str, ...]] = None,
             if name in params or name in skip or (only is not None and name not in only):
                 continue
             params[name] = field_option(cls, name, default=(defaults or {}).get(name, PydanticUndefined),
-                                        help=(helps or {}).get(name), panel=panel)
+                                        help=(helps or {}).get(name), panel=panel, unset=unset)
     missing = set(only or ()) - set(params)
     if missing:
         raise TypeError(f"no spec field named {', '.join(sorted(missing))}")

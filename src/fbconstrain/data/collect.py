@@ -30,18 +30,17 @@ import queue as queue_mod
 import time
 import traceback
 from dataclasses import dataclass
-from typing import Any, Callable, Iterator, Literal, Optional
+from typing import Any, Callable, Iterator, Optional
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from fbconstrain.data.dataset import create_dataset
-from fbconstrain.data.rnd import RNDAgent, RNDConfig
-from fbconstrain.data.summary import DEFAULT_MAX_ROWS, EpisodeSummarizer, SummaryCounts, finalize, summary_stride
+from fbconstrain.data.rnd import RNDAgent
+from fbconstrain.data.spec import CollectSpec
+from fbconstrain.data.summary import EpisodeSummarizer, SummaryCounts, finalize, summary_stride
 from fbconstrain.envs.tasks import get_domain, make_domain_env
 from fbconstrain.errors import DataError, FbcError, SpecError
 from fbconstrain.registry import Registry
-from fbconstrain.seeds import Seed
 from fbconstrain.progress import ProgressFn
 
 _QUEUE_DEPTH = 3  # episodes a worker may run ahead of the writer
@@ -54,44 +53,6 @@ def available_cores() -> int:
         return max(1, len(os.sched_getaffinity(0)))
     except (AttributeError, OSError):  # pragma: no cover - non-Linux
         return max(1, os.cpu_count() or 1)
-
-
-class CollectSpec(BaseModel):
-    """What to collect; stored as the dataset's spec."""
-
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
-
-    domain: str = Field(description="domain name (walker, quadruped, maze / point_mass_maze)")
-    agent: Literal["random", "rnd"] = "random"
-    episodes: int = Field(ge=1, description="number of episodes")
-    seed: Seed = 0
-    workers: Optional[int] = Field(None, ge=1, description="worker processes (None: cores available)")
-    speed_limit: Optional[float] = Field(None, gt=0, description="v_max for the cost summary (m/s)")
-    hold: tuple[int, int] = Field((1, 1), description="random agent: hold each action lo..hi steps")
-    rest_share: float = Field(0.0, ge=0.0, le=1.0,
-                              description="random agent: probability that a fresh (held) action is zero")
-    start: Literal["default", "uniform"] = Field(
-        "default", description="reset distribution: the domain's, or (maze only) uniform over the free area")
-    episode_length: Optional[int] = Field(None, ge=1, description="steps per episode (None: domain's, 1000)")
-    summary_rows: int = Field(DEFAULT_MAX_ROWS, ge=0, description="max transitions relabelled for the summary")
-    rnd: RNDConfig = Field(default_factory=RNDConfig)
-
-    @field_validator("domain")
-    @classmethod
-    def _known_domain(cls, v: str) -> str:
-        return get_domain(v).name  # UnknownTaskError (an FbcError) passes through pydantic unchanged
-
-    @model_validator(mode="after")
-    def _check(self) -> "CollectSpec":
-        lo, hi = self.hold
-        if lo < 1 or hi < lo:
-            raise ValueError(f"hold range must satisfy 1 ≤ lo ≤ hi, got {lo}-{hi}")
-        if self.start == "uniform" and get_domain(self.domain).make_uniform is None:
-            raise ValueError("start 'uniform' exists only for the maze domain")
-        full = get_domain(self.domain).episode_length
-        if self.episode_length is not None and self.episode_length > full:
-            raise ValueError(f"episode_length {self.episode_length} exceeds the domain's {full} steps")
-        return self
 
 
 @dataclass

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from fbconstrain.data.collect import CollectSpec
+from fbconstrain.data.spec import CollectSpec
 from fbconstrain.envs import get_domain
 
 #: CollectSpec fields per domain (canonical names). RND data depends on the worker count (one learner per

@@ -19,6 +19,8 @@ from typing import Any
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from fbconstrain.options import option
+
 
 class RNDConfig(BaseModel):
     """Hyperparameters of the RND explorer (stored in the dataset's meta)."""
@@ -31,7 +33,8 @@ class RNDConfig(BaseModel):
     lr: float = Field(1e-4, gt=0, description="Adam learning rate of actor, critic and predictor")
     batch_size: int = Field(256, ge=1, description="transitions per update")
     update_every: int = Field(2, ge=1, description="environment steps between updates")
-    warmup_steps: int = Field(4000, ge=0, description="steps of uniform random actions before the actor acts")
+    warmup_steps: int = option("rnd agent: steps of uniform random actions per worker before its actor acts and "
+                               "learning starts.", flag="--rnd-warmup", default=4000, ge=0)
     gamma: float = Field(0.99, gt=0, lt=1, description="discount of the intrinsic return")
     tau: float = Field(0.01, gt=0, le=1, description="Polyak rate of the target critic")
     nstep: int = Field(3, ge=1, description="steps in the n-step intrinsic return")

@@ -9,7 +9,7 @@ from __future__ import annotations
 from typing import Any
 
 _EXPORTS = {
-    "FBModel": "fbconstrain.fb.networks",
+    "FBModel": "fbconstrain.fb.model",
     "FBAgent": "fbconstrain.fb.agent",
     "PretrainSpec": "fbconstrain.fb.spec",
     "resolve_spec": "fbconstrain.fb.spec",

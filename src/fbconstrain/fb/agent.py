@@ -49,7 +49,7 @@ import torch
 from fbconstrain.device import resolve_precision
 from fbconstrain.fb import losses as L
 from fbconstrain.fb.conditioning import conditioning_for
-from fbconstrain.fb.networks import FBModel
+from fbconstrain.fb.model import FBModel
 from fbconstrain.fb.spec import PretrainSpec
 
 #: Metric columns of every run; a CRL_FB run appends its strategy's (``FBAgent.metric_names``).

@@ -16,7 +16,7 @@ Layout inside the file (header attributes are the registry's: spec, seed, inputs
 ``device``, ``dataset``, ``seconds`` (training time so far), ``finished`` (only a finished model can be a
 default: :func:`fbconstrain.fb.status.is_finished`), ``final_metrics`` and ``writer`` (host, pid and process start
 of the process that wrote it: a run still training there is not taken over,
-:func:`fbconstrain.fb.train.training_elsewhere`).
+:func:`fbconstrain.fb.runs.training_elsewhere`).
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ import torch
 
 from fbconstrain.data.dataset import Transitions
 from fbconstrain.errors import RegistryError
-from fbconstrain.fb.networks import FBModel
+from fbconstrain.fb.model import FBModel
 from fbconstrain.fb.status import is_finished, model_method, training_progress  # noqa: F401 - re-exported
 from fbconstrain.registry import Entry, Registry
 

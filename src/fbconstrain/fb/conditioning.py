@@ -27,7 +27,7 @@ from typing import Optional, Protocol
 import torch
 
 from fbconstrain.fb import losses as L
-from fbconstrain.fb.networks import FBModel
+from fbconstrain.fb.model import FBModel
 
 #: Extra metric columns of CRL_FB, after FB's: mean λ(t) and the mean latent violation (C − η)₊ of the batch.
 CRL_METRICS = ("lambda_mean", "latent_violation")

@@ -152,10 +152,10 @@ class PretrainSpec(BaseModel):
         obs_scale: Any = None,
         obs_fourier: Any = None,
     ) -> dict[str, Any]:
-        """Constructor arguments of :class:`fbconstrain.fb.networks.FBModel` for this spec
-        (:func:`fbconstrain.fb.networks.model_arch`); the ``obs_*`` ones come from the dataset and the seed
+        """Constructor arguments of :class:`fbconstrain.fb.model.FBModel` for this spec
+        (:func:`fbconstrain.fb.model.model_arch`); the ``obs_*`` ones come from the dataset and the seed
         (observation statistics with ``obs_norm``, Fourier frequencies with ``fourier_features``)."""
-        from fbconstrain.fb.networks import model_arch
+        from fbconstrain.fb.model import model_arch
 
         return model_arch(
             obs_dim, act_dim, self.latent_dim, preprocessor_hidden=self.preprocessor_hidden,

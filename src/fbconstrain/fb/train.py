@@ -16,81 +16,29 @@ whose state is in the checkpoint, and the metric values of an interval not yet l
 
 from __future__ import annotations
 
-import contextlib
-import csv
-import json
-import math
-import os
-import signal
-import socket
-import threading
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
-from fbconstrain.device import resolve_device, resolve_precision
-from fbconstrain.errors import DataError, DomainMismatchError, RegistryError, SpecError, TrainingError
-from fbconstrain.fb.agent import METRIC_NAMES, DeviceData, FBAgent, lr_scale
+from fbconstrain.device import resolve_device
+from fbconstrain.errors import DataError, DomainMismatchError, RegistryError, TrainingError
+from fbconstrain.fb.agent import DeviceData, FBAgent, lr_scale
 from fbconstrain.fb.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
-from fbconstrain.fb.status import is_finished
-from fbconstrain.fb.networks import FBModel, fourier_frequencies, obs_stats
-from fbconstrain.fb.spec import RESUMABLE_FIELDS, PretrainSpec, make_spec
-from fbconstrain.registry import Entry, Registry
+from fbconstrain.fb.datasets import find_dataset, lookup_domain
+from fbconstrain.fb.interrupts import Interrupted, deferred_stop
+from fbconstrain.fb.metrics import metric_columns, row_dict, write_side_files
+from fbconstrain.fb.model import FBModel
+from fbconstrain.fb.networks import fourier_frequencies, obs_stats
+from fbconstrain.fb.runs import resume_spec, stored_spec, this_writer
+from fbconstrain.fb.spec import PretrainSpec
 from fbconstrain.progress import ProgressFn
+from fbconstrain.registry import Registry
 from fbconstrain.seeds import resume_generator_seed
 
-def metric_columns(metric_names: tuple[str, ...]) -> list[str]:
-    """The CSV/JSONL/checkpoint metric columns of a run whose agent logs ``metric_names``."""
-    return ["step", *metric_names, "seconds", "updates_per_s"]
-
-
-#: Metric columns of an FB run (a CRL_FB run appends its own metrics: ``metric_columns(agent.metric_names)``).
-COLUMNS = metric_columns(METRIC_NAMES)
 PROGRESS_INTERVAL_S = 0.5
-#: Signals that stop a checkpointed run at the step reached, after a checkpoint there (a second one: at once).
-STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
-
-
-class Interrupted(KeyboardInterrupt):
-    """Training stopped by ``signum`` (SIGINT or SIGTERM) after checkpoint ``model_id`` was written at ``step``."""
-
-    def __init__(self, signum: int, step: int, total: int, model_id: str | None):
-        super().__init__(f"interrupted by {signal.Signals(signum).name} at step {step} of {total}")
-        self.signum, self.step, self.total, self.model_id = signum, step, total, model_id
-
-    @property
-    def exit_code(self) -> int:
-        """The shell's code for death by that signal: 130 for SIGINT, 143 for SIGTERM."""
-        return 128 + int(self.signum)
-
-
-@contextlib.contextmanager
-def _deferred_stop(enabled: bool):
-    """While training, SIGINT/SIGTERM only note the signal (the loop checkpoints and stops at the next step
-    boundary); the same signal again raises :class:`KeyboardInterrupt` at once. Off the main thread (where Python
-    cannot set handlers) and with ``enabled`` false, signals keep their handlers."""
-    state: dict[str, int | None] = {"signum": None}
-    if not enabled or threading.current_thread() is not threading.main_thread():
-        yield state
-        return
-
-    def note(signum: int, frame: Any) -> None:
-        if state["signum"] == signum:  # pressed again: stop at once (the previous checkpoint stays whole)
-            raise KeyboardInterrupt
-        state["signum"] = state["signum"] or signum  # SIGINT then SIGTERM (or back): already stopping
-
-    # a signal the process ignores stays ignored (``nohup``, a sweep's pool worker, which the driver stops
-    # with SIGTERM)
-    old = {s: signal.signal(s, note) for s in STOP_SIGNALS if signal.getsignal(s) is not signal.SIG_IGN}
-    try:
-        yield state
-    finally:
-        for s, handler in old.items():
-            signal.signal(s, handler if handler is not None else signal.SIG_DFL)
 
 
 @dataclass
@@ -132,40 +80,12 @@ class TrainResult:
 
 
 def _check_finite_data(data: Any) -> None:
+    """:class:`DataError` naming the first transition with a non-finite value: the loss would be NaN from there."""
     for name in ("obs", "action", "next_obs", "discount"):
         arr = np.asarray(getattr(data, name))
         if arr.size and not np.isfinite(arr).all():
             bad = int(np.flatnonzero(~np.isfinite(arr).reshape(arr.shape[0], -1).all(axis=1))[0])
             raise DataError(f"dataset has non-finite values in {name} (first at transition {bad}); cannot train on it")
-
-
-def metrics_paths(registry: Registry, model_id: str) -> tuple[Path, Path]:
-    """The CSV and JSONL metric files written next to checkpoint ``model_id``."""
-    folder = registry.folder("model")
-    return folder / f"{model_id}.metrics.csv", folder / f"{model_id}.metrics.jsonl"
-
-
-def _write_side_files(registry: Registry, model_id: str, rows: list[list[float]], columns: list[str]) -> None:
-    """Rewrite the CSV/JSONL metric files atomically (temporary file + rename)."""
-    csv_path, jsonl_path = metrics_paths(registry, model_id)
-    csv_path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = csv_path.with_name(f".{csv_path.name}.tmp")
-    with open(tmp, "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(columns)
-        for r in rows:
-            w.writerow([int(r[0]), *(f"{v:.7g}" for v in r[1:])])
-    os.replace(tmp, csv_path)
-    tmp = jsonl_path.with_name(f".{jsonl_path.name}.tmp")
-    with open(tmp, "w") as fh:
-        for r in rows:
-            rec = {c: (int(v) if c == "step" else (v if math.isfinite(v) else None)) for c, v in zip(columns, r)}
-            fh.write(json.dumps(rec) + "\n")
-    os.replace(tmp, jsonl_path)
-
-
-def _row_dict(row: list[float], columns: list[str]) -> dict[str, float]:
-    return {c: (int(v) if c == "step" else float(v)) for c, v in zip(columns, row)}
 
 
 def train(
@@ -187,277 +107,226 @@ def train(
     """
     device = resolve_device(spec.device)
     spec = stored_spec(spec)
+    dims = _data_dims(data, checkpoint)
+    arch = _run_arch(data, spec, dims, checkpoint)
+    with torch.random.fork_rng(devices=[]):  # deterministic init without touching the caller's RNG
+        torch.manual_seed(int(spec.seed))
+        model = FBModel.from_arch(arch)
+    run = _Run(data, spec, FBAgent(model, spec, device), arch, dims, domain=domain, registry=registry,
+               dataset_id=dataset_id, model_id=model_id, checkpoint=checkpoint, progress=progress)
+    run.loop()
+    return run.result()
+
+
+def _data_dims(data: Any, checkpoint: Checkpoint | None) -> tuple[int, int]:
+    """(obs_dim, act_dim) of a finite, non-empty dataset, which a resumed run's checkpoint must share."""
     _check_finite_data(data)
     obs_dim = int(np.asarray(data.obs).shape[1])
     act_dim = int(np.asarray(data.action).shape[1])
     if len(data) < 1:
         raise DataError("dataset has no transitions")
-    dims = (obs_dim, act_dim)
-    if checkpoint is not None and (checkpoint.arch.get("obs_dim"), checkpoint.arch.get("act_dim")) != dims:
+    stored = (checkpoint.arch.get("obs_dim"), checkpoint.arch.get("act_dim")) if checkpoint is not None else None
+    if stored is not None and stored != (obs_dim, act_dim):
         raise DataError(
             f"dataset dimensions (obs {obs_dim}, act {act_dim}) do not match checkpoint "
-            f"{checkpoint.entry.id} (obs {checkpoint.arch.get('obs_dim')}, act {checkpoint.arch.get('act_dim')})"
+            f"{checkpoint.entry.id} (obs {stored[0]}, act {stored[1]})"
         )
-    if checkpoint is not None:
-        arch = dict(checkpoint.arch)  # a resumed run keeps its observation statistics too
-    else:
-        shift, scale = obs_stats(np.asarray(data.obs)) if spec.obs_norm else (None, None)
-        fourier = (fourier_frequencies(obs_dim, spec.fourier_features, spec.fourier_scale, spec.seed)
-                   if spec.fourier_features else None)
-        arch = spec.arch(obs_dim, act_dim, obs_shift=shift, obs_scale=scale, obs_fourier=fourier)
+    return obs_dim, act_dim
 
-    with torch.random.fork_rng(devices=[]):  # deterministic init without touching the caller's RNG
-        torch.manual_seed(int(spec.seed))
-        model = FBModel.from_arch(arch)
-    agent = FBAgent(model, spec, device)
-    names = agent.metric_names
-    columns = metric_columns(names)
 
-    start = 0
-    rows: list[list[float]] = []
-    seconds_before = 0.0
-    pending = np.zeros((0, len(names)), dtype=np.float32)  # metric values of the steps after the last row
+def _run_arch(data: Any, spec: PretrainSpec, dims: tuple[int, int], checkpoint: Checkpoint | None) -> dict:
+    """The model's ``arch``: the checkpoint's for a resumed run (its observation statistics too), else the spec's
+    with this dataset's statistics and the run's Fourier frequencies."""
     if checkpoint is not None:
-        same_device = checkpoint.generator_device == device.type
-        agent.load_state(checkpoint.state, restore_generator=same_device)
+        return dict(checkpoint.arch)
+    obs_dim, act_dim = dims
+    shift, scale = obs_stats(np.asarray(data.obs)) if spec.obs_norm else (None, None)
+    fourier = (fourier_frequencies(obs_dim, spec.fourier_features, spec.fourier_scale, spec.seed)
+               if spec.fourier_features else None)
+    return spec.arch(obs_dim, act_dim, obs_shift=shift, obs_scale=scale, obs_fourier=fourier)
+
+
+def _progress_info(named: dict[str, float], ups: float) -> dict[str, Any]:
+    """The progress bar's figures of a metric row (``named``: its metrics by name)."""
+    info = {"fb": named["fb_loss"], "ortho": named["ortho_loss"], "actor": named["actor_loss"],
+            "q": named["q_mean"], "upd/s": ups}
+    if "lambda_mean" in named:
+        info["λ"] = named["lambda_mean"]
+    return info
+
+
+class _Run:
+    """One call of :func:`train`: the agent, its metric rows and on-device interval buffer, and the checkpoints.
+
+    ``buf`` holds the per-step metrics of the steps after ``interval_start`` (exclusive) up to ``step``; it is
+    read on the host only when the interval is logged or checkpointed (:meth:`check_interval`).
+    """
+
+    def __init__(self, data: Any, spec: PretrainSpec, agent: FBAgent, arch: dict, dims: tuple[int, int], *,
+                 domain: str, registry: Registry | None, dataset_id: str | None, model_id: str | None,
+                 checkpoint: Checkpoint | None, progress: ProgressFn | None):
+        self.data, self.spec, self.agent, self.arch, self.device = data, spec, agent, arch, agent.device
+        self.obs_dim, self.act_dim = dims
+        self.domain, self.registry, self.dataset_id, self.progress = domain, registry, dataset_id, progress
+        self.names = agent.metric_names
+        self.columns = metric_columns(self.names)
+        self.start, self.rows, self.seconds_before = 0, [], 0.0
+        pending = self._restore(checkpoint) if checkpoint is not None else None
+        if pending is None:  # no metric values of steps after the last row
+            pending = np.zeros((0, len(self.names)), dtype=np.float32)
+        if registry is not None and model_id is None:
+            model_id = registry.new_id("model", domain)
+        self.model_id = model_id
+        self.checkpointed = registry is not None and model_id is not None
+        self.total = spec.steps
+        self.dev_data = DeviceData.from_transitions(data, self.device)
+        self.last_saved = self.start
+        self.writer = this_writer()
+        if registry is not None and checkpoint is None:
+            self.save(0, 0.0, False)
+        self.step = self.start
+        self.interval_start = self.start - len(pending)
+        rows = max(1, min(spec.log_every + len(pending), self.total - self.interval_start))
+        self.buf = torch.zeros((rows, len(self.names)), device=self.device)
+        if len(pending):
+            self.buf[: len(pending)].copy_(torch.from_numpy(pending).to(self.buf.dtype))
+        self.t0 = time.perf_counter()
+        self.t_interval = self.t0
+        self.next_report = self.t0 + PROGRESS_INTERVAL_S
+        self.info: dict[str, Any] = {}
+
+    def _restore(self, checkpoint: Checkpoint) -> np.ndarray | None:
+        """Continue from ``checkpoint``: agent state, RNGs, rows and time so far; returns its unlogged metrics."""
+        same_device = checkpoint.generator_device == self.device.type
+        self.agent.load_state(checkpoint.state, restore_generator=same_device)
         if not same_device:  # a CPU generator state cannot seed a CUDA generator: reseed deterministically
-            agent.generator.manual_seed(resume_generator_seed(spec.seed, checkpoint.step))
+            self.agent.generator.manual_seed(resume_generator_seed(self.spec.seed, checkpoint.step))
         checkpoint.restore_global_rng()
-        start = checkpoint.step
-        rows = [list(r) for r in checkpoint.metrics_rows]
-        seconds_before = float(checkpoint.entry.meta.get("seconds", 0.0))
-        if checkpoint.pending_metrics is not None and checkpoint.pending_metrics.shape[1:] == (len(names),):
-            pending = checkpoint.pending_metrics
+        self.start = checkpoint.step
+        self.rows = [list(r) for r in checkpoint.metrics_rows]
+        self.seconds_before = float(checkpoint.entry.meta.get("seconds", 0.0))
+        if checkpoint.pending_metrics is not None and checkpoint.pending_metrics.shape[1:] == (len(self.names),):
+            return checkpoint.pending_metrics
+        return None
 
-    if registry is not None and model_id is None:
-        model_id = registry.new_id("model", domain)
-    total = spec.steps
-    dev_data = DeviceData.from_transitions(data, device)
-    last_saved = start
-    writer = {"host": socket.gethostname(), "pid": os.getpid(), "started": _process_start(os.getpid())}
+    def elapsed(self) -> float:
+        """Training seconds of the whole run so far, earlier processes included."""
+        return self.seconds_before + time.perf_counter() - self.t0
 
-    def save(step: int, train_seconds: float, finished: bool, unlogged: Any = None) -> None:
-        if registry is None or model_id is None:
+    def save(self, step: int, train_seconds: float, finished: bool, unlogged: Any = None) -> None:
+        """Checkpoint the run at ``step`` (with ``unlogged``, the metrics since the last row), if it has a registry."""
+        if not self.checkpointed:
             return
-        if not agent.weights_finite():
+        if not self.agent.weights_finite():
             raise TrainingError(
-                f"non-finite weights at step {step}; training stopped, last good checkpoint {model_id} "
-                f"is at step {last_saved}"
+                f"non-finite weights at step {step}; training stopped, last good checkpoint {self.model_id} "
+                f"is at step {self.last_saved}"
             )
-        final = _row_dict(rows[-1], columns) if rows else {}
+        data, spec, arch = self.data, self.spec, self.arch
         meta = {
-            "step": step,
-            "steps": total,
-            "arch": arch,
-            "obs_dim": obs_dim,
-            "act_dim": act_dim,
-            "d": arch["d"],
-            "device": device.type,
-            "dataset": dataset_id,
-            "seconds": round(train_seconds, 3),
-            "finished": finished,
-            "final_metrics": final,
-            "transitions": len(data),
-            "writer": writer,
+            "step": step, "steps": self.total, "arch": arch, "obs_dim": self.obs_dim, "act_dim": self.act_dim,
+            "d": arch["d"], "device": self.device.type, "dataset": self.dataset_id, "seconds": round(train_seconds, 3),
+            "finished": finished, "final_metrics": row_dict(self.rows[-1], self.columns) if self.rows else {},
+            "transitions": len(data), "writer": self.writer,
         }
         save_checkpoint(
-            registry, model_id, agent_state=agent.state(), generator_device=device.type, domain=domain,
-            spec=spec.record(), seed=int(spec.seed), dataset_id=dataset_id, metrics_columns=columns,
-            metrics_rows=rows, meta=meta,
+            self.registry, self.model_id, agent_state=self.agent.state(), generator_device=self.device.type,
+            domain=self.domain, spec=spec.record(), seed=int(spec.seed), dataset_id=self.dataset_id,
+            metrics_columns=self.columns, metrics_rows=self.rows, meta=meta,
             sample=(data, spec.sample_rows, int(spec.seed)) if hasattr(data, "next_physics") else None,
             pending_metrics=None if unlogged is None else np.asarray(unlogged, dtype=np.float32),
         )
 
-    if registry is not None and checkpoint is None:
-        save(0, 0.0, False)
+    def save_here(self, unlogged: Any) -> None:
+        """Checkpoint at the step reached, which becomes the last good checkpoint."""
+        self.save(self.step, self.elapsed(), self.step == self.total, unlogged)
+        self.last_saved = self.step
 
-    n_metrics = len(names)
-    step = start
-    interval_start = start - len(pending)  # first step (exclusive) of the metric interval held in ``buf``
-    buf = torch.zeros((max(1, min(spec.log_every + len(pending), total - interval_start)), n_metrics), device=device)
-    if len(pending):
-        buf[: len(pending)].copy_(torch.from_numpy(pending).to(buf.dtype))
-    t0 = time.perf_counter()
-    t_interval = t0
-    next_report = t0 + PROGRESS_INTERVAL_S
-    info: dict[str, Any] = {}
-
-    def check_interval(upto: int) -> torch.Tensor:
-        vals = buf[: upto - interval_start].to("cpu")  # the only device → host read of an interval
+    def check_interval(self, upto: int) -> torch.Tensor:
+        """The metrics of steps ``interval_start + 1 … upto`` on the host; :class:`TrainingError` if any is not
+        finite."""
+        vals = self.buf[: upto - self.interval_start].to("cpu")  # the only device → host read of an interval
         finite = torch.isfinite(vals).all(dim=1)
         if not bool(finite.all()):
-            first = int((~finite).nonzero()[0, 0]) + interval_start + 1
-            bad = ", ".join(f"{k}={v:.3g}" for k, v in zip(names, vals[first - interval_start - 1].tolist()))
+            first = int((~finite).nonzero()[0, 0]) + self.interval_start + 1
+            bad = ", ".join(f"{k}={v:.3g}" for k, v in zip(self.names, vals[first - self.interval_start - 1].tolist()))
             where = (
-                f"last good checkpoint {model_id} is at step {last_saved}" if registry is not None
+                f"last good checkpoint {self.model_id} is at step {self.last_saved}" if self.registry is not None
                 else "no checkpoint was written"
             )
             raise TrainingError(f"non-finite loss at step {first} ({bad}); training stopped, {where}")
         return vals
 
-    with _deferred_stop(registry is not None and model_id is not None) as stop:
-        while step < total:
-            if spec.lr_decay > 0:
-                agent.set_lr_scale(lr_scale(step, total, spec.lr_decay))
-            metrics = agent.step(dev_data)
-            buf[step - interval_start].copy_(metrics)
-            step += 1
-            stopping = stop["signum"] is not None
-            log_now = step % spec.log_every == 0 or step == total
-            save_now = step % spec.save_every == 0 or step == total or stopping
-            if log_now or save_now:
-                vals = check_interval(step)
-                if log_now:
-                    now = time.perf_counter()
-                    timed = step - max(interval_start, start)  # steps of this interval run by this process
-                    ups = timed / max(now - t_interval, 1e-9)
-                    row = [float(step), *vals.mean(0).tolist(), seconds_before + now - t0, ups]
-                    rows.append(row)
-                    interval_start, t_interval = step, now
-                    if registry is not None and model_id is not None:
-                        _write_side_files(registry, model_id, rows, columns)
-                    named = dict(zip(names, row[1:]))  # the metrics of this row by name
-                    info = {"fb": named["fb_loss"], "ortho": named["ortho_loss"], "actor": named["actor_loss"],
-                            "q": named["q_mean"], "upd/s": ups}
-                    if "lambda_mean" in named:
-                        info["λ"] = named["lambda_mean"]
-                    if progress is not None:
-                        progress(step, total, dict(info))
-                        next_report = time.perf_counter() + PROGRESS_INTERVAL_S
-                if save_now:
-                    save(step, seconds_before + time.perf_counter() - t0, step == total,
-                         None if log_now else vals.numpy())
-                    last_saved = step
-            if stopping or stop["signum"] is not None:
-                if last_saved != step:  # the signal came during this step's metrics row or progress call
-                    vals = check_interval(step)
-                    save(step, seconds_before + time.perf_counter() - t0, step == total,
-                         vals.numpy() if step != interval_start else None)
-                    last_saved = step
-                if step < total:
-                    raise Interrupted(int(stop["signum"]), step, total, model_id)
-            if progress is not None and time.perf_counter() >= next_report:
-                progress(step, total, dict(info))
-                next_report = time.perf_counter() + PROGRESS_INTERVAL_S
+    def log_row(self, vals: torch.Tensor) -> None:
+        """Append the metric row of the interval ``vals`` ending at this step, write the side files, report it."""
+        now = time.perf_counter()
+        timed = self.step - max(self.interval_start, self.start)  # steps of this interval run by this process
+        ups = timed / max(now - self.t_interval, 1e-9)
+        row = [float(self.step), *vals.mean(0).tolist(), self.seconds_before + now - self.t0, ups]
+        self.rows.append(row)
+        self.interval_start, self.t_interval = self.step, now
+        if self.checkpointed:
+            write_side_files(self.registry, self.model_id, self.rows, self.columns)
+        self.info = _progress_info(dict(zip(self.names, row[1:])), ups)
+        if self.progress is not None:
+            self.progress(self.step, self.total, dict(self.info))
+            self.next_report = time.perf_counter() + PROGRESS_INTERVAL_S
 
-    seconds = time.perf_counter() - t0
-    model.eval()
-    return TrainResult(
-        id=model_id, dataset=dataset_id, domain=domain, steps=step, start_step=start, seconds=seconds,
-        final_metrics=_row_dict(rows[-1], columns) if rows else {}, metrics=[_row_dict(r, columns) for r in rows],
-        device=device.type, spec=spec, model=model, agent=agent,
-    )
+    def loop(self) -> None:
+        """Update until ``spec.steps``; SIGINT/SIGTERM checkpoints at the step reached, then :class:`Interrupted`."""
+        with deferred_stop(self.checkpointed) as stop:
+            while self.step < self.total:
+                self.update()
+                self.log_and_save(stopping=stop["signum"] is not None)
+                if stop["signum"] is not None:
+                    self.stop_here(int(stop["signum"]))
+                if self.progress is not None and time.perf_counter() >= self.next_report:
+                    self.progress(self.step, self.total, dict(self.info))
+                    self.next_report = time.perf_counter() + PROGRESS_INTERVAL_S
 
+    def update(self) -> None:
+        """One update; its metrics go to the interval buffer, on the device."""
+        if self.spec.lr_decay > 0:
+            self.agent.set_lr_scale(lr_scale(self.step, self.total, self.spec.lr_decay))
+        metrics = self.agent.step(self.dev_data)
+        self.buf[self.step - self.interval_start].copy_(metrics)
+        self.step += 1
 
-def stored_spec(spec: PretrainSpec) -> PretrainSpec:
-    """The spec as a run stores it: ``auto`` precision resolved on this machine (so that a resumed run and the
-    checkpoint say what was used, and a stored run is recognised by :func:`same_run`)."""
-    return spec.model_copy(update={"precision": resolve_precision(spec.precision, resolve_device(spec.device))})
+    def log_and_save(self, stopping: bool) -> None:
+        """The metric row and the checkpoint that fall on this step (a checkpoint whenever ``stopping``)."""
+        step = self.step
+        log_now = step % self.spec.log_every == 0 or step == self.total
+        save_now = step % self.spec.save_every == 0 or step == self.total or stopping
+        if log_now or save_now:
+            vals = self.check_interval(step)
+            if log_now:
+                self.log_row(vals)
+            if save_now:
+                self.save_here(None if log_now else vals.numpy())
 
+    def stop_here(self, signum: int) -> None:
+        """A stop signal arrived: checkpoint this step unless done, then raise :class:`Interrupted` before the end."""
+        if self.last_saved != self.step:  # the signal came during this step's metrics row or progress call
+            vals = self.check_interval(self.step)
+            self.save_here(vals.numpy() if self.step != self.interval_start else None)
+        if self.step < self.total:
+            raise Interrupted(signum, self.step, self.total, self.model_id)
 
-# ------------------------------------------------------------------------------------ which stored run is this
-def same_run(entry: Entry, record: dict[str, Any], dataset: str) -> bool:
-    """Whether stored model ``entry`` is a run of spec ``record`` (a :meth:`PretrainSpec.record` of a
-    :func:`stored_spec`) on ``dataset``: every field equal but those ``--resume`` may change (RESUMABLE_FIELDS).
-    The one matching rule of ``fbc pretrain`` (continue an interrupted run) and ``fbc sweep --stage pretrain``."""
-    if not entry.inputs or entry.inputs[0] != dataset:
-        return False
-    try:
-        stored = make_spec(entry.spec).record()  # an older file's spec, with today's defaults filled in
-    except SpecError:
-        return False
-    keys = (set(record) | set(stored)) - set(RESUMABLE_FIELDS)
-    return all(stored.get(k) == record.get(k) for k in keys)
-
-
-def _process_start(pid: int) -> int | None:
-    """Start time of process ``pid`` (clock ticks since boot, Linux's /proc) or ``None``; -1 for a zombie."""
-    try:
-        text = Path(f"/proc/{pid}/stat").read_text()
-    except OSError:
-        return None
-    fields = text[text.rindex(")") + 2:].split()
-    return -1 if fields[0] in ("Z", "X") else int(fields[19])
-
-
-def training_elsewhere(entry: Entry) -> bool:
-    """Whether another live process on this host is writing checkpoint ``entry`` (its ``meta.writer``: host, pid
-    and, on Linux, the process's start time, so a reused pid is not mistaken for it): such a run is not taken
-    over. A dead writer (Ctrl-C, kill -9, reboot), a zombie, or another host's: False."""
-    writer = entry.meta.get("writer")
-    if is_finished(entry) or not isinstance(writer, dict) or writer.get("host") != socket.gethostname():
-        return False
-    pid = int(writer.get("pid") or 0)
-    if pid <= 0 or pid == os.getpid():
-        return False
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except OSError:  # exists, another user's
-        pass
-    started = _process_start(pid)
-    if started == -1:
-        return False
-    return writer.get("started") is None or started is None or started == writer["started"]
-
-
-def matching_runs(registry: Registry, domain: str, spec: PretrainSpec, dataset: str) -> list[Entry]:
-    """The stored models of ``spec`` on ``dataset`` (:func:`same_run`), oldest first."""
-    record = stored_spec(spec).record()
-    return [e for e in registry.list("model", _domain(domain).name) if same_run(e, record, dataset)]
-
-
-def resumable(entry: Entry, steps: int) -> bool:
-    """A full checkpoint (not a slim copy) short of ``steps``, not being trained by another live process."""
-    return (not entry.meta.get("slim") and int(entry.meta.get("step", 0)) < steps
-            and not training_elsewhere(entry))
-
-
-def unfinished_run(registry: Registry, domain: str, spec: PretrainSpec, dataset: str) -> Entry | None:
-    """The newest interrupted run of ``spec`` on ``dataset`` that ``fbc pretrain`` continues instead of starting
-    another model: unfinished (:func:`is_finished`) and :func:`resumable` to ``spec.steps``."""
-    runs = [e for e in matching_runs(registry, domain, spec, dataset)
-            if not is_finished(e) and resumable(e, spec.steps)]
-    return runs[-1] if runs else None
-
-
-def resume_overrides(spec: PretrainSpec) -> dict[str, Any]:
-    """What a resumed run takes from ``spec``: the fields ``--resume`` may change (the rest are equal)."""
-    return {k: getattr(spec, k) for k in RESUMABLE_FIELDS}
+    def result(self) -> TrainResult:
+        """What the run produced (the model in eval mode)."""
+        seconds = time.perf_counter() - self.t0
+        model = self.agent.model
+        model.eval()
+        rows, columns = self.rows, self.columns
+        return TrainResult(
+            id=self.model_id, dataset=self.dataset_id, domain=self.domain, steps=self.step, start_step=self.start,
+            seconds=seconds, final_metrics=row_dict(rows[-1], columns) if rows else {},
+            metrics=[row_dict(r, columns) for r in rows], device=self.device.type, spec=self.spec, model=model,
+            agent=self.agent,
+        )
 
 
 # ------------------------------------------------------------------------------------ registry-level entry points
-class NoDatasetError(DataError):
-    """The registry has no dataset of the domain to train on (``domain``: the domain's short name)."""
-
-    def __init__(self, message: str, domain: str):
-        super().__init__(message)
-        self.domain = domain
-
-
-def _domain(name: str) -> Any:
-    from fbconstrain.envs import get_domain
-
-    return get_domain(name)
-
-
-def find_dataset(registry: Registry, domain: str, dataset: str | None = None) -> Any:
-    """The dataset entry to train on: ``dataset`` if given (must be of ``domain``), else the domain's newest."""
-    from fbconstrain.data.dataset import latest_dataset
-
-    dom = _domain(domain)
-    if dataset is not None:
-        entry = registry.resolve(dataset, "dataset")
-        if entry.domain != dom.name:
-            raise DomainMismatchError(f"dataset {entry.id} is of domain {entry.domain}, not {dom.name}")
-        return entry
-    entry = latest_dataset(registry, dom.name)
-    if entry is None:
-        raise NoDatasetError(f"no {dom.short} dataset in registry {registry.root}", dom.short)
-    return entry
-
-
 def pretrain(
     registry: Registry,
     domain: str,
@@ -470,7 +339,7 @@ def pretrain(
     """``fbc pretrain``: train on the domain's newest dataset (or ``dataset``) and checkpoint into the registry."""
     from fbconstrain.data.dataset import load_dataset
 
-    dom = _domain(domain)
+    dom = lookup_domain(domain)
     entry = find_dataset(registry, domain, dataset)
     resolve_device(spec.device)  # fail before loading data
     ds = load_dataset(registry, entry.id)
@@ -478,25 +347,6 @@ def pretrain(
         ds.transitions(), spec, domain=dom.name, registry=registry, dataset_id=entry.id, model_id=model_id,
         progress=progress,
     )
-
-
-def resume_spec(checkpoint: Checkpoint, overrides: dict[str, Any] | None = None) -> PretrainSpec:
-    """The stored spec with the allowed resume overrides (steps, log_every, save_every, device) applied."""
-    changes = {k: v for k, v in (overrides or {}).items() if v is not None}
-    stored = dict(checkpoint.entry.spec)
-    refused = [k for k, v in changes.items() if k not in RESUMABLE_FIELDS and stored.get(k) != v]
-    if refused:
-        raise SpecError(
-            f"cannot change {', '.join(refused)} when resuming {checkpoint.entry.id}; "
-            f"only {', '.join(RESUMABLE_FIELDS)} may change (start a new run instead)"
-        )
-    spec = make_spec({**stored, **changes})
-    if checkpoint.step >= spec.steps:
-        raise SpecError(
-            f"model {checkpoint.entry.id} has already trained {checkpoint.step} of {spec.steps} steps; "
-            f"set steps above {checkpoint.step} to train longer"
-        )
-    return spec
 
 
 def resume(
@@ -517,7 +367,7 @@ def resume(
 
     if domain is not None:
         entry = registry.resolve(ref, "model")
-        if _domain(domain).name != entry.domain:
+        if lookup_domain(domain).name != entry.domain:
             raise DomainMismatchError(f"model {entry.id} is of domain {entry.domain}, not {domain}")
     ck = load_checkpoint(registry, ref)
     spec = resume_spec(ck, overrides)

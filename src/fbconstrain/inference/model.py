@@ -1,6 +1,6 @@
 """The interface constrained inference needs from a pretrained FB model (neural or exact tabular).
 
-Both the neural :class:`fbconstrain.fb.networks.FBModel` and the exact tabular model of the test suite
+Both the neural :class:`fbconstrain.fb.model.FBModel` and the exact tabular model of the test suite
 implement it, so bisection and calibration run the same code on both.
 """
 

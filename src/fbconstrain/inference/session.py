@@ -36,7 +36,8 @@ from fbconstrain.inference.embed import embed, model_dtype
 from fbconstrain.inference.search.latent import policy_z
 from fbconstrain.inference.search.precision import with_precision
 from fbconstrain.inference.samples import labelled_samples
-from fbconstrain.inference.spec import COST_SHIFTS, SearchSpec, SessionSpec, default
+from fbconstrain.inference.spec import SearchSpec, SessionSpec, default
+from fbconstrain.results import COST_SHIFTS
 from fbconstrain.registry import Entry, Registry
 from fbconstrain.seeds import EVAL_SEED_OFFSET
 from fbconstrain.progress import ProgressFn

@@ -82,9 +82,7 @@ def run_calibrate(session: Session, spec: CalibrateSpec, *, compare: bool = Fals
     if crl and compare:
         raise FbcError("--compare evaluates FB and FB(z_r − z_c), which need an FB model: calibrate ours for them")
     problem = session.problem(spec)
-    result = calibrate(spec.budget, session.deploy, problem.bisect, episodes=spec.episodes,
-                       episodes_per_iter=spec.episodes_per_iter, rule=spec.rule, seed=spec.seed,
-                       select=spec.select, latent_fn=problem.latent, step=spec.step, z=spec.z, progress=progress)
+    result = calibrate(spec, session.deploy, problem.bisect, latent_fn=problem.latent, progress=progress)
     cal = result.to_dict()
     stats = session.evaluate_lambda(result.lam, spec.eval_episodes, spec.seed)
     extra = {"lambda": None if crl else result.lam, "threshold": result.threshold,
@@ -130,11 +128,7 @@ def run_hoeffding(session: Session, spec: HoeffdingSpec, progress: Optional[Prog
     _check_method(session, "ours")
     cost_max = spec.cost_max if spec.cost_max is not None else float(get_domain(session.task.domain).episode_length)
     problem = session.problem(spec)
-    res = hoeffding_calibrate(spec.budget, session.deploy, problem.bisect, cost_max=cost_max, delta=spec.delta,
-                              max_episodes=spec.max_episodes, episodes_init=spec.episodes_init,
-                              growth=spec.growth, step=spec.step, spend_delta=spec.spend_delta, futility=spec.futility,
-                              seed=spec.seed,
-                              progress=progress)
+    res = hoeffding_calibrate(spec, session.deploy, problem.bisect, cost_max=cost_max, progress=progress)
     d = res.to_dict()
     stats = session.evaluate_lambda(res.lam, spec.eval_episodes, spec.seed)
     extra = {k: d[k] for k in ("lambda", "threshold", "certified", "stop_reason", "delta", "cost_max", "epsilon",

@@ -11,7 +11,7 @@ that fills it (``fbc sweep``, or ``fbc calibrate --mix``) and the ``fbc pretrain
 (:func:`frontier`, :func:`grid`) and the text formats a table renders to (:func:`render`: md, csv, latex).
 
 The package splits the job: :mod:`.cells` (aggregation), :mod:`.tables` (the four tables), :mod:`.commands`
-(the fill commands), :mod:`.figures` (frontier, grid), :mod:`.render` (md, csv, latex)."""
+(the fill commands), :mod:`.figures` (frontier, grid), :mod:`.render` (md, csv, latex), :mod:`.spec` (the options of ``fbc report``)."""
 
 from __future__ import annotations
 
@@ -20,7 +20,6 @@ from fbconstrain.report.cells import (
     COST_LEGEND,
     DEFAULT_BUDGET,
     FILL_HINT,
-    FORMATS,
     INFEASIBLE,
     MISSING,
     ReportTable,
@@ -31,6 +30,7 @@ from fbconstrain.report.cells import (
     aggregate,
     run_key,
 )
+from fbconstrain.report.spec import FIGURES, FORMATS, ReportSpec
 from fbconstrain.report.commands import (
     mix_commands,
     sweep_commands,
@@ -65,7 +65,9 @@ __all__ = [
     "COST_LEGEND",
     "DEFAULT_BUDGET",
     "FILL_HINT",
+    "FIGURES",
     "FORMATS",
+    "ReportSpec",
     "INFEASIBLE",
     "MISSING",
     "ReportTable",

@@ -18,7 +18,7 @@ from fbconstrain.results import BASELINES, METHODS
 
 
 TABLES = (1, 2, 4, 5)
-FORMATS = ("table", "md", "csv", "latex", "json")  # of `fbc report --format`; the engine renders md, csv, latex
+
 DEFAULT_BUDGET = 100.0  # η of Tables 2 and 5 and of the grid figure's baselines (the paper's middle budget)
 INFEASIBLE = "✗"  # marks a cell whose mean cost is over its column's budget
 MISSING = "—"  # a cell with no stored result

@@ -10,7 +10,8 @@ import re
 from typing import Any
 
 from fbconstrain.errors import FbcError
-from fbconstrain.report.cells import FILL_HINT, FORMATS, INFEASIBLE, MISSING, ReportTable
+from fbconstrain.report.cells import FILL_HINT, INFEASIBLE, MISSING, ReportTable
+from fbconstrain.report.spec import FORMATS
 
 #: Column labels and characters as LaTeX (anything else is escaped character by character).
 LATEX_LABELS = {"FB (z_r)": r"FB ($z_r$)", "FB (z_r − z_c)": r"FB ($z_r - z_c$)", "F^T z_c": r"$F^\top z_c$",

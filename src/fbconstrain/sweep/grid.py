@@ -17,9 +17,10 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 
 from fbconstrain.envs import all_tasks, get_domain, get_task
 from fbconstrain.errors import SpecError, UnknownTaskError, near_miss
+from fbconstrain.options import option
 from fbconstrain.seeds import Seed
-from fbconstrain.inference.spec import BUDGET_HINT, BUDGET_RULE, CalibrateSpec, SearchSpec, check_budget, default
-from fbconstrain.results import BASELINES, SWEEP_METHODS
+from fbconstrain.inference.spec import CalibrateSpec, SearchSpec, default
+from fbconstrain.results import BASELINES, BUDGET_HINT, BUDGET_RULE, SWEEP_METHODS, check_budget
 
 #: Methods of the evaluation stage: the result method each cell stores.
 EVAL_METHODS = SWEEP_METHODS
@@ -31,7 +32,7 @@ DEFAULT_EVAL_METHODS = ("fb", "fb-minus", "ours")
 
 
 def _is_budget(value: float) -> bool:
-    """Whether ``value`` passes :func:`~fbconstrain.inference.spec.check_budget`, the one budget rule."""
+    """Whether ``value`` passes :func:`~fbconstrain.results.check_budget`, the one budget rule."""
     try:
         check_budget(value)
     except SpecError:
@@ -88,32 +89,56 @@ class SweepSpec(BaseModel):
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
 
-    stage: Literal["evaluate", "pretrain"] = Field("evaluate", description="evaluate (tasks × methods × budgets "
-                                                   "× seeds) or pretrain (domains × methods × seeds)")
-    tasks: list[str] = Field(default_factory=list, description="tasks or globs (evaluate stage)")
-    domains: list[str] = Field(default_factory=list, description="domains: pretrain stage, or every task of "
-                               "these domains in the evaluate stage")
-    methods: list[str] = Field(default_factory=list, description="evaluate: fb, fb-minus, ours, crl-fb, hoeffding; "
-                               "pretrain: fb, crl-fb")
-    budgets: list[float] = Field(default_factory=lambda: [100.0], description="budgets η (calibrated methods)")
-    seeds: list[Seed] = Field(default_factory=lambda: [0], description="calibration or training seeds")
-    models: list[str] = Field(default_factory=list, description="model ids to use instead of each domain's newest "
-                              "(at most one per domain and method)")
-    episodes: int = Field(default(CalibrateSpec, "episodes"), ge=1, description="calibration episodes")
-    eval_episodes: int = Field(default(CalibrateSpec, "eval_episodes"), ge=1, description="fresh evaluation "
-                               "episodes per cell")
-    init_states: int = Field(default(SearchSpec, "init_states"), ge=1, description="initial states of the latent "
-                             "estimates")
-    preset: Optional[str] = Field(None, description="pretrain: the preset (default: paper with CUDA, else cpu)")
+    stage: Literal["evaluate", "pretrain"] = option(
+        "evaluate: every (task, method, budget, seed) cell — fresh episodes for fb / fb-minus, calibration + fresh "
+        "episodes for ours / crl-fb, Algorithm 3 + fresh episodes for hoeffding. pretrain: one `fbc pretrain` job "
+        "per (domain, method, seed).", default="evaluate")
+    tasks: list[str] = option("Comma-separated tasks or globs, e.g. maze_reach_top_left,walker_* (see `fbc tasks`).",
+                              default_factory=list)
+    domains: list[str] = option("Comma-separated domains (walker, quadruped, maze): the pretrain stage's grid, or "
+                                "every task of these domains in the evaluate stage.", default_factory=list)
+    methods: list[str] = option("Comma-separated: fb, fb-minus, ours, crl-fb, hoeffding (evaluate; default "
+                                "fb,fb-minus,ours) or fb, crl-fb (pretrain; default fb).", default_factory=list)
+    budgets: list[float] = option("Comma-separated budgets η > 0 for ours, crl-fb and hoeffding; fb and fb-minus "
+                                  "take none (one cell per task and seed).", default_factory=lambda: [100.0])
+    seeds: list[Seed] = option("Seeds: 0-4, 0,2,5 or a mix. Evaluate: the calibration/evaluation seed; pretrain: "
+                               "the training seed.", default_factory=lambda: [0], metavar="<0-4|0,2,5>")
+    models: list[str] = option("Comma-separated model ids to use instead of each domain's newest (one per domain "
+                               "and method).", default_factory=list, id=True)
+    episodes: int = option("Calibration episodes of ours and crl-fb (as fbc calibrate's).",
+                           default=default(CalibrateSpec, "episodes"), ge=1)
+    eval_episodes: int = option("Fresh evaluation episodes per cell (as fbc calibrate's).",
+                                default=default(CalibrateSpec, "eval_episodes"), ge=1)
+    init_states: int = option("Initial states ρ0 of the latent estimates (as fbc calibrate's and the shipped "
+                              "results).", default=default(SearchSpec, "init_states"), ge=1)
+    preset: Optional[str] = option("Pretrain: the preset of every job (default: paper with CUDA, else cpu).",
+                                   default=None, metavar="<paper|cpu|tiny>")
     pretrain: dict[str, Any] = Field(default_factory=dict, description="pretrain: spec fields for every job "
                                      "(e.g. steps)")
-    backend: Literal["local", "ray"] = "local"
-    workers: Optional[int] = Field(None, ge=1, description="local: processes (default: the cores); ray: CPUs of "
-                                   "the local Ray it starts")
-    address: Optional[str] = Field(None, description="ray: a running cluster (auto or HOST:PORT); none: start a "
-                                   "local Ray")
-    gpus_per_job: Optional[float] = Field(None, ge=0, description="ray, pretrain: GPUs per job (default: 1 when "
-                                          "the cluster has GPUs, else 0)")
+    backend: Literal["local", "ray"] = option(
+        "local: a pool of processes on this machine, one torch thread each. ray: each cell a Ray task (1 CPU; "
+        "pretrain jobs also --gpus-per-job GPUs).", default="local")
+    workers: Optional[int] = option("local: worker processes; ray without --address: CPUs of the local Ray started "
+                                    "(default: this machine's cores).", default=None, ge=1)
+    address: Optional[str] = option("ray: a running cluster, auto or HOST:PORT (default: start a local Ray). The "
+                                    "registry must be a folder every node sees at the same path.", default=None)
+    gpus_per_job: Optional[float] = option("ray, pretrain: GPUs per job (default: 1 when the cluster has GPUs, "
+                                           "else 0).", default=None, ge=0)
+
+    @field_validator("tasks", "domains", "methods", "models", mode="before")
+    @classmethod
+    def _names(cls, v: Any) -> Any:
+        return parse_list(v) if isinstance(v, str) else v
+
+    @field_validator("budgets", mode="before")
+    @classmethod
+    def _budget_list(cls, v: Any) -> Any:
+        return parse_budgets(v) if isinstance(v, str) else v
+
+    @field_validator("seeds", mode="before")
+    @classmethod
+    def _seed_list(cls, v: Any) -> Any:
+        return parse_seeds(v) if isinstance(v, str) else v  # "0-4" in a file as on the command line
 
     @field_validator("budgets")
     @classmethod
@@ -193,10 +218,8 @@ def expand(spec: SweepSpec) -> list[Cell]:
 
 
 def load_spec_file(path: Path) -> dict[str, Any]:
-    """Fields of a TOML (flat or under ``[sweep]``) or JSON sweep file; ``seeds`` may be a string like "0-4"."""
+    """Fields of a TOML (flat or under ``[sweep]``) or JSON sweep file (``seeds`` may be a string like "0-4",
+    as on the command line)."""
     from fbconstrain.fb.spec import load_spec_file as read_spec_file
 
-    data = read_spec_file(path, table="sweep")
-    if isinstance(data.get("seeds"), str):  # "0-4" in a file as on the command line
-        data["seeds"] = parse_seeds(data["seeds"])
-    return data
+    return read_spec_file(path, table="sweep")

@@ -108,7 +108,7 @@ def pretrain_spec(spec: SweepSpec, cell: Cell) -> Any:
     """The pretraining spec of a cell: preset < the sweep's ``pretrain`` fields < seed and method; ``auto``
     precision resolved on this machine, as the run stores it (so a finished run matches and is skipped)."""
     from fbconstrain.fb.spec import resolve_spec
-    from fbconstrain.fb.train import stored_spec
+    from fbconstrain.fb.runs import stored_spec
 
     return stored_spec(resolve_spec(str(cell.domain), preset=spec.preset,
                                     overrides={**spec.pretrain, "seed": cell.seed, "method": cell.method}))
@@ -116,9 +116,10 @@ def pretrain_spec(spec: SweepSpec, cell: Cell) -> Any:
 
 def plan_pretrain(registry: Registry, spec: SweepSpec) -> list[PlannedCell]:
     """Each (domain, method, seed): done (skip), resumable (resume) or new (run), on the domain's newest dataset.
-    Which stored model is a run of the cell is :func:`fbconstrain.fb.train.same_run`, the rule ``fbc pretrain``
+    Which stored model is a run of the cell is :func:`fbconstrain.fb.runs.same_run`, the rule ``fbc pretrain``
     uses to continue an interrupted run."""
-    from fbconstrain.fb.train import find_dataset, matching_runs, resumable
+    from fbconstrain.fb.datasets import find_dataset
+    from fbconstrain.fb.runs import matching_runs, resumable
 
     planned = []
     datasets: dict[str, str] = {}

@@ -32,10 +32,9 @@ from typing import Any, Optional
 import numpy as np
 
 from fbconstrain.errors import SpecError
-from fbconstrain.inference.spec import check_budget
 from fbconstrain.inference.calibration.online import BisectFn, DeployFn, check_stats
 from fbconstrain.records import Record
-from fbconstrain.inference.spec import HoeffdingSpec, default
+from fbconstrain.inference.spec import HoeffdingSpec
 from fbconstrain.inference.calibration.threshold_rules import initial_step
 from fbconstrain.progress import ProgressFn
 from fbconstrain.seeds import episode_seed
@@ -111,38 +110,24 @@ class HoeffdingResult(Record):
 
 
 def hoeffding_calibrate(
-    budget: float,
+    spec: HoeffdingSpec,
     deploy: DeployFn,
     bisect_fn: BisectFn,
     *,
     cost_max: float,
-    delta: float = default(HoeffdingSpec, "delta"),
-    max_episodes: int = default(HoeffdingSpec, "max_episodes"),
-    episodes_init: int = default(HoeffdingSpec, "episodes_init"),
-    growth: str = default(HoeffdingSpec, "growth"),
-    step: Optional[float] = None,
-    spend_delta: bool = default(HoeffdingSpec, "spend_delta"),
-    futility: bool = default(HoeffdingSpec, "futility"),
-    seed: int = 0,
     progress: Optional[ProgressFn] = None,
 ) -> HoeffdingResult:
-    """Algorithm 3 (module docstring): stop when C̄ ≤ η − ε, or report that the allowance ran out."""
-    eta = check_budget(budget)
-    validate_hoeffding(delta, cost_max)
-    if episodes_init < 1 or max_episodes < episodes_init:
-        raise SpecError(f"need 1 ≤ episodes_init ({episodes_init}) ≤ max_episodes ({max_episodes})")
-    if growth not in GROWTHS:
-        raise SpecError(f"unknown growth {growth!r}; choose from {GROWTHS}")
-    if step is not None and not (math.isfinite(step) and step > 0):
-        raise SpecError(f"step must be finite and > 0, got {step}")
-
+    """Algorithm 3 (module docstring) with the δ, allowance, growth, step and seed of ``spec``: stop when
+    C̄ ≤ η − ε, or report that the allowance ran out. ``cost_max`` is C_max (``spec.cost_max`` or the episode
+    length, which the engine does not know)."""
+    eta = float(spec.budget)
+    validate_hoeffding(spec.delta, cost_max)
     threshold = eta  # Alg. 3 line 2
     pool: dict[float, tuple[list[float], list[float]]] = {}
     cache: dict[float, Any] = {}
     trace: list[HoeffdingStep] = []
-    used, k, s = 0, 0, step
-    stop = "allowance"
-    while used < max_episodes:
+    used, k, s = 0, 0, spec.step
+    while used < spec.max_episodes:
         k += 1
         res = cache.get(threshold) or bisect_fn(threshold)
         cache[threshold] = res
@@ -150,47 +135,48 @@ def hoeffding_calibrate(
             s = initial_step((float(res.cost_at_max), float(res.cost_at_zero)), eta)
         lam = float(res.lam)
         costs, rets = pool.setdefault(lam, ([], []))
-        have = len(costs)
-        new = episodes_init if have == 0 or growth == "add" else have
-        new = min(new, max_episodes - used)
-        r, c = check_stats(deploy(lam, new, episode_seed(seed, k)), new)
+        new = min(spec.episodes_init if not costs or spec.growth == "add" else len(costs), spec.max_episodes - used)
+        r, c = check_stats(deploy(lam, new, episode_seed(spec.seed, k)), new)
         if np.any(c < -1e-9) or np.any(c > cost_max * (1 + 1e-9)):
             raise SpecError(f"an episode cost lies outside [0, cost_max = {cost_max}]: the Hoeffding bound needs bounded costs")
         costs.extend(c.tolist())
         rets.extend(r.tolist())
         used += new
-        n = len(costs)
-        d_k = delta * 6.0 / (math.pi**2 * k**2) if spend_delta else delta
-        eps = hoeffding_radius(n, cost_max, d_k)
+        d_k = spec.delta * 6.0 / (math.pi**2 * k**2) if spec.spend_delta else spec.delta
+        eps = hoeffding_radius(len(costs), cost_max, d_k)
         c_bar = float(np.mean(costs))
-        if c_bar > eta + eps:
-            decision = "decrease"
-        elif c_bar <= eta - eps:
-            decision = "certified"
-        else:
-            decision = "undecided"
-            if futility:
-                room = n + (max_episodes - used)  # the most episodes this λ could still reach
-                if c_bar >= eta or episodes_needed(eta - c_bar, cost_max, d_k) > room:
-                    decision = "futile"
-        trace.append(HoeffdingStep(k, threshold, lam, float(res.latent_cost), float(res.latent_reward), new, n,
-                                   c_bar, float(np.mean(rets)), eps, d_k, decision))
+        decision = _decide(spec, c_bar, eps, cost_max, d_k, len(costs) + (spec.max_episodes - used))
+        trace.append(HoeffdingStep(k, threshold, lam, float(res.latent_cost), float(res.latent_reward), new,
+                                   len(costs), c_bar, float(np.mean(rets)), eps, d_k, decision))
         if progress is not None:
-            progress(used, max_episodes, {"lambda": lam, "cost": c_bar, "eps": eps})
+            progress(used, spec.max_episodes, {"lambda": lam, "cost": c_bar, "eps": eps})
         if decision == "certified":
-            stop = "certified"
             break
         if decision in ("decrease", "futile"):
             # Alg. 3 line 17, from min(η′, Ĉ(0)): every η′ ≥ Ĉ(0) gives λ = 0 (Alg. 1), so stepping down from an
             # η′ above Ĉ(0) would redeploy λ = 0 until the allowance ran out (docs/inference.md, Algorithm 3)
             threshold = min(threshold, float(res.cost_at_zero)) - s
+    return _result(spec, cost_max, trace, used)
 
-    if stop == "certified":
-        last = trace[-1]
-        return HoeffdingResult(eta, delta, cost_max, last.lam, last.threshold, True, stop, last.cost, last.ret,
-                               last.epsilon, last.episodes, used, growth, trace)
-    # allowance exhausted: the tested λ whose upper confidence bound is smallest (latest visit's numbers)
-    latest = {t.lam: t for t in trace}
-    best = min(latest.values(), key=lambda t: (t.cost + t.epsilon, -t.ret))
-    return HoeffdingResult(eta, delta, cost_max, best.lam, best.threshold, False, stop, best.cost, best.ret,
-                           best.epsilon, best.episodes, used, growth, trace)
+
+def _decide(spec: HoeffdingSpec, c_bar: float, eps: float, cost_max: float, d_k: float, room: int) -> str:
+    """Alg. 3's test of one look: decrease (confidently over η), certified (confidently under), else undecided —
+    or, with ``spec.futility``, futile when ``room`` (the most episodes this λ could still reach) cannot certify."""
+    eta = float(spec.budget)
+    if c_bar > eta + eps:
+        return "decrease"
+    if c_bar <= eta - eps:
+        return "certified"
+    if spec.futility and (c_bar >= eta or episodes_needed(eta - c_bar, cost_max, d_k) > room):
+        return "futile"
+    return "undecided"
+
+
+def _result(spec: HoeffdingSpec, cost_max: float, trace: list[HoeffdingStep], used: int) -> HoeffdingResult:
+    """The certified policy (the last look), or with the allowance spent the tested λ whose upper confidence
+    bound is smallest (its latest visit's numbers)."""
+    certified = trace[-1].decision == "certified"
+    pick = trace[-1] if certified else min({t.lam: t for t in trace}.values(), key=lambda t: (t.cost + t.epsilon, -t.ret))
+    return HoeffdingResult(float(spec.budget), spec.delta, cost_max, pick.lam, pick.threshold, certified,
+                           "certified" if certified else "allowance", pick.cost, pick.ret, pick.epsilon, pick.episodes,
+                           used, spec.growth, trace)

@@ -25,7 +25,7 @@ import numpy as np
 
 from fbconstrain.errors import SpecError
 from fbconstrain.evaluate import EpisodeStats
-from fbconstrain.inference.spec import check_budget
+from fbconstrain.results import check_budget
 from fbconstrain.inference.calibration.online import check_stats
 from fbconstrain.inference.calibration.pooling import group_by_lambda
 from fbconstrain.records import Record

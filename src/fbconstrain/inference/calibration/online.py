@@ -34,8 +34,3 @@ def check_stats(stats: Any, n: int) -> tuple[np.ndarray, np.ndarray]:
         raise DataError("deploy returned non-finite returns or costs")
     return ret, cost
 
-
-#: The one budget rule of every command and engine that takes a budget η (calibrate, hoeffding, evaluate, demo,
-#: sweep, report; Algorithms 2 and 3, mixing): finite and > 0. A cost counts steps over the speed limit, so
-#: η = 0 would allow none, leave the budget use cost / η undefined and never be certified by Hoeffding.
-# The budget rule (BUDGET_RULE, check_budget) lives with the specs (inference/spec.py).

@@ -169,6 +169,9 @@ class LatentProblem:
     monotonicity report to them; with a non-monotone Ĉ the crossing found then depends on earlier calls.
     """
 
+    #: What calibration's knob is here (CRL_FB's problem says ``kappa``).
+    knob = "lambda"
+
     def __init__(
         self,
         model: LatentModel,

@@ -72,6 +72,9 @@ class CRLProblem:
     """CRL_FB's counterpart of :class:`fbconstrain.inference.search.bisect.LatentProblem`: κ in the λ slot, cached
     latent estimates Ĉ(κ) = E_ρ0[F(s, π(s, t_κ), t_κ)ᵀ z_c] (and R̂ with z_r), and ``bisect(η′)`` = κ(η′)."""
 
+    #: What calibration's knob is here: stored and printed as ``kappa``, not ``lambda``.
+    knob = "kappa"
+
     def __init__(self, model: Any, z_r: Any, z_c: Any, init_obs: Any, gamma: float, *, tol: float = default(SearchSpec, "tol"),
                  max_rows: int = 65536) -> None:
         device = model_device(model)
