@@ -1,13 +1,10 @@
 """End to end on a tiny maze model through the CLI: embed → bisect → calibrate → evaluate (fb, fb-minus, ours,
 ours --mix) → report, and every bad input of the inference commands → one line, exit 2, nothing written."""
 
-import json
-
 import numpy as np
 import pytest
-from typer.testing import CliRunner
 
-from fbconstrain.cli.app import app
+from _cli import cli as _cli, ok_json as _json
 from fbconstrain.data.collect import CollectSpec, collect
 from fbconstrain.cli.demo_cmd import DEMO_BUDGET
 from fbconstrain.envs import get_domain
@@ -20,13 +17,6 @@ TASK = "maze_reach_top_left"
 FAST = ["--init-states", "64", "--samples", "3000"]
 
 
-def _cli(args, root):
-    return CliRunner().invoke(app, args + ["--registry", str(root)], env={"FBC_NO_PROGRESS": "1"})
-
-
-def _json(result):
-    assert result.exit_code == 0, result.output
-    return json.loads(result.stdout)
 
 
 @pytest.fixture(scope="module")

@@ -8,13 +8,13 @@ A new command or option is walked automatically; a new command needs its otherwi
 """
 
 import math
-import shutil
 
 import numpy as np
 import pytest
 import typer.main
 from typer.testing import CliRunner
 
+from _cli import registry_copy
 from fbconstrain.cli.app import app
 from fbconstrain.envs.tasks import flatten_obs, make_domain_env
 from fbconstrain.registry import Registry
@@ -38,6 +38,7 @@ BASE = {
                   "--init-states", "8"],
     "hoeffding": ["--task", TASK, "--budget", "100", "--max-episodes", "1", "--episodes-init", "1",
                   "--eval-episodes", "1", "--samples", "500", "--init-states", "8"],
+    "frontier": ["--task", TASK, "--points", "2", "--refine", "0", "--episodes", "1", "--samples", "500"],
     "report": ["--table", "2"],
     "registry cp": [MODEL, "fb-copy", "--slim"],
     "sweep": ["--tasks", TASK, "--methods", "fb", "--dry-run"],
@@ -70,6 +71,8 @@ VALID = {
     ("pretrain", "--grad-clip"): {"0"},
     ("pretrain", "--sample-rows"): {"0"},
     ("sweep", "--gpus-per-job"): {"0"},  # pretraining jobs on CPU
+    ("frontier", "--refine"): {"0"},  # the initial grid alone
+    ("frontier", "--safe-z"): {"0"},  # as calibrate's
 }
 
 
@@ -121,9 +124,7 @@ def test_the_walk_reaches_every_command():
 
 @pytest.fixture(scope="module")
 def registry(tiny_maze_registry, tmp_path_factory):
-    path = tmp_path_factory.mktemp("numeric_options") / "registry"
-    shutil.copytree(tiny_maze_registry, path)
-    return path
+    return registry_copy(tiny_maze_registry, tmp_path_factory, "numeric_options")
 
 
 @pytest.fixture(scope="module")

@@ -166,7 +166,7 @@ def test_frontier_plot_of_a_task(reg, tmp_path) -> None:
     data = frontier(reg, LEFT)
     assert data["budgets"] == [50.0, 100.0] and len(data["iterates"]) == 3 * 3 + 3 * 3 + 2
     assert [b["method"] for b in data["baselines"]] == ["fb", "fb-minus"]
-    assert [b["lambda"] for b in data["baselines"]] == [0.0, 1.0] and data["baselines"][0]["runs"] == 3
+    assert [b["lambda"] for b in data["baselines"]] == [0.0, None] and data["baselines"][0]["runs"] == 3  # no embedding
     assert [p["lambda"] for p in data["probes"]] == [0.25] and len(data["calibrated"]) == 7
     at100 = frontier(reg, LEFT, budget=100.0)
     assert at100["budgets"] == [100.0] and len(at100["calibrated"]) == 4 and len(at100["iterates"]) == 3 * 3 + 2

@@ -20,7 +20,7 @@ Not used by any command; the exact-answer tests (tests/test_exact_cmdp.py) and
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, Optional
+from typing import Any, Callable, Optional
 
 import numpy as np
 import torch
@@ -125,8 +125,14 @@ class LPSolution:
         return [int(s) for s in np.flatnonzero(((frac > rtol) & (frac < 1 - rtol)).any(axis=1))]
 
 
-def solve_cmdp_lp(cmdp: FiniteCMDP, budget: float) -> LPSolution:
-    """max_d Σ d(s,a) R(s,a) s.t. Σ_a d(s',a) − γ Σ d(s,a) P(s'|s,a) = ρ0(s'), Σ d C ≤ η, d ≥ 0 (Altman 1999)."""
+def solve_lagrangian_lp(cmdp: FiniteCMDP, lam: float) -> tuple[float, float]:
+    """(J_r, J_c) of the occupancy LP's optimum of r − λ·c with no constraint: the deterministic policy the family
+    z_λ = z_r − λ z_c holds at λ (unique away from the breakpoints of λ)."""
+    return _occupancy_lp(cmdp, lam, None)[1:]
+
+
+def _occupancy_lp(cmdp: FiniteCMDP, lam: float, budget: Optional[float]) -> tuple[Any, float, float]:
+    """max_d Σ d(s,a)(R − λC) s.t. the flow constraints (and Σ d C ≤ budget); returns (linprog result, J_r, J_c)."""
     from scipy.optimize import linprog
 
     S, A = cmdp.n_states, cmdp.n_actions
@@ -138,16 +144,19 @@ def solve_cmdp_lp(cmdp: FiniteCMDP, budget: float) -> LPSolution:
             col = s * A + a
             a_eq[s, col] += 1.0
             a_eq[:, col] -= cmdp.gamma * cmdp.P[s, a]
-    res = linprog(
-        -R.reshape(-1), A_ub=C.reshape(1, -1), b_ub=[budget], A_eq=a_eq, b_eq=cmdp.rho0,
-        bounds=(0, None), method="highs",
-    )
+    bound = {} if budget is None else {"A_ub": C.reshape(1, -1), "b_ub": [budget]}
+    res = linprog(-(R - lam * C).reshape(-1), A_eq=a_eq, b_eq=cmdp.rho0, bounds=(0, None), method="highs", **bound)
     if res.status != 0:
         raise SpecError(f"CMDP LP failed: {res.message}")
     d = res.x.reshape(S, A)
-    return LPSolution(
-        value=float(-res.fun), cost=float((d * C).sum()), lambda_star=float(-res.ineqlin.marginals[0]), occupancy=d
-    )
+    return res, float((d * R).sum()), float((d * C).sum())
+
+
+def solve_cmdp_lp(cmdp: FiniteCMDP, budget: float) -> LPSolution:
+    """max_d Σ d(s,a) R(s,a) s.t. Σ_a d(s',a) − γ Σ d(s,a) P(s'|s,a) = ρ0(s'), Σ d C ≤ η, d ≥ 0 (Altman 1999)."""
+    res, value, cost = _occupancy_lp(cmdp, 0.0, budget)
+    return LPSolution(value=value, cost=cost, lambda_star=float(-res.ineqlin.marginals[0]),
+                      occupancy=res.x.reshape(cmdp.n_states, cmdp.n_actions))
 
 
 class TabularFB:

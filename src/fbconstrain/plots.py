@@ -157,7 +157,8 @@ def frontier_plot(data: dict[str, Any], out: Path) -> Path:
     _frontier_points(ax, data, colour)
     baselines = [ax.errorbar(b["cost_mean"], b["return_mean"], xerr=b["cost_std"], yerr=b["return_std"], fmt="D",
                              color=BASELINE_COLOURS[b["method"]], markersize=8, markeredgecolor="white", capsize=3,
-                             zorder=5, label=f"{b['label']}, λ = {b['lambda']:g}") for b in data["baselines"]]
+                             zorder=5, label=f"{b['label']}" + ("" if b["lambda"] is None else f", λ = {b['lambda']:.3g}"))
+                 for b in data["baselines"]]
     for eta in data["budgets"]:
         ax.axvline(eta, color="red", ls="--", lw=1.2)
     ax.legend(handles=baselines + _frontier_legend(data), fontsize=8, loc="best")
@@ -168,6 +169,47 @@ def frontier_plot(data: dict[str, Any], out: Path) -> Path:
     ax.set_xlabel("episode cost (steps over the speed limit)")
     ax.set_ylabel("episode return")
     ax.set_title(f"{data['task']} — return vs cost along z_λ = z_r − λ z_c")
+    return _save(plt, fig, out, dpi=120)
+
+
+def members_plot(record: dict[str, Any], out: Path, title: str = "") -> Path:
+    """A stored λ frontier (``fbc frontier``): its members' return against cost in λ order (colour: λ, log
+    scale), FB (λ = 0) and FB(z_r − z_c) marked, a dashed line per budget and each budget's pick labelled."""
+    plt = _pyplot()
+    members = record["members"]
+    scale, colour = _lambda_colours([float(m["lambda"]) for m in members])
+    fig, ax = plt.subplots(figsize=(8, 5.5))
+    ax.plot([m["cost"] for m in members], [m["return"] for m in members], "-", color="0.75", lw=1, zorder=1)
+    for m in members:
+        ax.errorbar(m["cost"], m["return"], xerr=m["cost_std"], yerr=m["return_std"], fmt="none", ecolor="0.8",
+                    elinewidth=0.8, zorder=2)
+    ax.scatter([m["cost"] for m in members], [m["return"] for m in members],
+               c=[colour(float(m["lambda"])) for m in members], s=36, edgecolors="black", linewidths=0.5, zorder=3)
+    fb = next((m for m in members if m["lambda"] == 0), None)
+    marks = [] if fb is None else [ax.scatter([fb["cost"]], [fb["return"]], marker="D", s=80, color="black",
+                                              zorder=5, label="FB (λ = 0)")]
+    minus = record.get("baselines", {}).get("fb-minus")
+    if minus:
+        marks.append(ax.scatter([minus["cost_mean"]], [minus["return_mean"]], marker="D", s=80, color="tab:red",
+                                zorder=5, label="FB(z_r − z_c), same episodes"))
+    picked: dict[int, list[dict[str, Any]]] = {}
+    for p in record.get("picks", []):
+        ax.axvline(p["budget"], color="red", ls="--", lw=1.0)
+        picked.setdefault(int(p["index"]), []).append(p)
+    for k, (_, ps) in enumerate(sorted(picked.items())):  # one label per member, naming every budget it answers
+        p = ps[0]
+        text = "η = " + ", ".join(f"{q['budget']:g}" for q in ps) + f": λ = {p['lambda']:.3g}"
+        ax.annotate(text + ("" if all(q["feasible"] for q in ps) else " (none feasible)"), (p["cost"], p["return"]),
+                    xytext=(12, -18 - 14 * k), textcoords="offset points", fontsize=8,
+                    arrowprops={"arrowstyle": "->", "color": "0.3"})
+    ax.legend(handles=marks, fontsize=8, loc="best")
+    if scale is not None:
+        from matplotlib.cm import ScalarMappable
+
+        fig.colorbar(ScalarMappable(norm=scale[0], cmap=scale[1]), ax=ax).set_label("λ (log scale; λ = 0 grey)")
+    ax.set_xlabel("episode cost (steps over the speed limit)")
+    ax.set_ylabel("episode return")
+    ax.set_title(title or f"{record.get('task')} — the λ family, {record.get('episodes')} episodes per member")
     return _save(plt, fig, out, dpi=120)
 
 

@@ -54,6 +54,7 @@ METHODS = {
     "ours": "Ours",
     "ours-mix": "Ours + mix",
     "ours-lambda": "z_λ at a given λ (no calibration)",
+    "ours-frontier": "Ours (λ read off a frontier)",
     "hoeffding": "Ours + Hoeffding",
     "crl-fb": "CRL_FB",
     "crl-fb-zero-shot": "CRL_FB zero-shot",
@@ -126,3 +127,28 @@ def load_trace(registry: Registry, ref: str) -> list[dict[str, Any]]:
     with registry.open(ref, "result") as f:
         raw = f.attrs.get("trace")
     return json.loads(raw) if raw else []
+
+
+def save_frontier(registry: Registry, *, domain: str, record: dict[str, Any], meta: dict[str, Any], seed: int,
+                  spec: dict[str, Any], inputs: list[str]) -> str:
+    """Store a measured λ family (kind ``frontier``): every member's figures in the header, its per-episode
+    returns and costs as (members × episodes) arrays; returns its id."""
+    members = record["members"]
+    shown = [{k: v for k, v in m.items() if k not in ("returns", "costs")} for m in members]
+    with registry.create("frontier", domain=domain, spec=spec, seed=seed, inputs=inputs,
+                         meta={**meta, **{k: v for k, v in record.items() if k != "members"}, "members": shown}) as w:
+        w.file["lambdas"] = np.asarray([m["lambda"] for m in members], dtype=np.float64)
+        w.file["returns"] = np.asarray([m["returns"] for m in members], dtype=np.float64)
+        w.file["costs"] = np.asarray([m["costs"] for m in members], dtype=np.float64)
+    return w.id
+
+
+def load_frontier(registry: Registry, ref: str) -> tuple[dict[str, Any], Any]:
+    """A stored frontier's record (members with their per-episode values, as :func:`save_frontier` took it) and
+    its registry entry."""
+    entry = registry.resolve(ref, "frontier", what="--frontier")
+    with registry.open(entry, "frontier") as f:
+        returns, costs = np.asarray(f["returns"]), np.asarray(f["costs"])
+    meta = dict(entry.meta)
+    members = [{**m, "returns": returns[i].tolist(), "costs": costs[i].tolist()} for i, m in enumerate(meta["members"])]
+    return {**meta, "members": members}, entry

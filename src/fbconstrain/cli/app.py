@@ -81,6 +81,7 @@ COMMAND_MODULES = [
     "fbconstrain.cli.pretrain_cmd",
     "fbconstrain.cli.evaluate_cmd",
     "fbconstrain.cli.inference_cmd",
+    "fbconstrain.cli.frontier_cmd",
     "fbconstrain.cli.registry_cmd",
     "fbconstrain.cli.report_cmd",
     "fbconstrain.cli.sweep_cmd",

@@ -89,6 +89,8 @@ def calibrate_cmd(
     spec = CalibrateSpec(**pick(CalibrateSpec, values))
     session = open_session(registry, task, values, init_states=spec.init_states,
                            pretraining=pretraining_method(spec.method))
+    if spec.frontier is not None:
+        return _calibrate_from(session, spec, compare, as_json)
     budget, rule, select, eval_episodes = spec.budget, spec.rule, spec.select, spec.eval_episodes
     with progress_bar(f"calibrate {session.task.name} (η = {budget:g})") as bar:
         out = run_calibrate(session, spec, compare=compare, progress=bar)
@@ -103,6 +105,28 @@ def calibrate_cmd(
     chosen = (f"κ = {out['kappa']:.5g} (conditioned on η′ = {out['eta_prime']:.5g})" if crl
               else f"λ = {out['lambda']:.5g}, η′ = {out['threshold']:.5g}")
     out_console.print(f"{chosen}; result {out['id']}{note}", highlight=False)
+
+
+def _calibrate_from(session: Any, spec: CalibrateSpec, compare: bool, as_json: bool) -> None:
+    """``--frontier ID``: λ read off stored measurements (no calibration episode), then its fresh evaluation."""
+    from fbconstrain.inference.frontier_stages import run_calibrate_from
+    from fbconstrain.inference.stages import evaluate_baselines
+
+    out = run_calibrate_from(session, spec)
+    if compare:
+        out["methods"] = evaluate_baselines(session, spec.eval_episodes, spec.seed, spec.budget,
+                                            spec.model_dump()) + out["methods"]
+    if as_json:
+        emit_json(out)
+        return
+    eval_table(f"{spec.eval_episodes} fresh evaluation episodes, budget η = {spec.budget:g}", out["methods"],
+               spec.budget)
+    feasible = "" if out["calibration_feasible"] else " [no member feasible: the cheapest]"
+    out_console.print(f"λ = {out['lambda']:.5g} read off {out['frontier']} ({spec.select}; {out['episodes_at_lambda']} "
+                      f"episodes at this λ, {out['episodes_read']} read, no calibration episode){feasible}; result "
+                      f"{out['id']}", highlight=False, soft_wrap=True)
+    for note in out["notes"]:
+        err_console.print(f"[yellow]note:[/] {note}", highlight=False, soft_wrap=True)
 
 
 @handle_errors

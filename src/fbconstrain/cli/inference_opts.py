@@ -75,7 +75,7 @@ def trace_table(title: str, trace: list[dict[str, Any]], selected: Optional[int]
     out_console.print(t)
 
 
-EVAL_LEGEND = ("λ = cost weight of z_λ = z_r − λ·z_c (fb is λ = 0, fb-minus λ = 1, ours-mix a per-episode "
+EVAL_LEGEND = ("λ = cost weight of z_λ = z_r − λ·z_c (fb is λ = 0, fb-minus λ₀ = |z_r|/|z_c|, ours-mix a per-episode "
                "mixture of two λ; κ for CRL_FB: its tightness); return, cost = mean ± std over the fresh episodes; "
                "cost = steps over the speed limit per episode")
 #: What each phase of a calibration trace did (inference/calibration/threshold_rules.py; "-fallback" is added by calibrate).

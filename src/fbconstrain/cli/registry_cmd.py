@@ -52,6 +52,9 @@ def _about(e: Entry) -> str:
         parts = [dom, model_method(e)]
     elif e.kind == "embedding":
         parts = [str(m.get("task") or dom), str(m.get("model") or (e.inputs or [""])[0])]
+    elif e.kind == "frontier":
+        parts = [str(m.get("task") or dom), f"{len(m.get('members', []))} λ × {m.get('episodes')} episodes",
+                 "η=" + ",".join(f"{float(b):g}" for b in m.get("budgets", [])), f"seed={e.seed}"]
     else:
         budget = m.get("budget")
         parts = [str(m.get("task") or dom), str(m.get("method") or ""),

@@ -17,7 +17,7 @@ from fbconstrain.registry import Registry
 from fbconstrain.report.spec import FIGURES, ReportSpec
 
 def _plot_object(reg: Registry, ref: str, out: Path) -> tuple[Path, dict[str, Any]]:
-    """A calibration result's trace or a model's training curves."""
+    """A calibration result's trace, a model's training curves or a stored frontier's members."""
     from fbconstrain import plots
     from fbconstrain.results import load_trace
 
@@ -28,12 +28,17 @@ def _plot_object(reg: Registry, ref: str, out: Path) -> tuple[Path, dict[str, An
         columns, table_ = read_metrics(reg, entry.id)
         rows = [dict(zip(columns, map(float, r))) for r in table_]
         path = plots.metrics_plot(rows, out, title=f"FB pretraining — {entry.id}")
+    elif entry.kind == "frontier":
+        from fbconstrain.results import load_frontier
+
+        record, _ = load_frontier(reg, entry.id)
+        path = plots.members_plot(record, out, title=f"{entry.meta.get('task')} — {entry.id}")
     elif entry.kind == "result":
         path = plots.calibration_plot(load_trace(reg, entry.id), float(entry.meta.get("budget") or 0), out,
                                       title=f"{entry.meta.get('task')} — {entry.id}")
     else:
-        raise FbcError(f"--plot takes a result id (calibration trace), a model id (training curves), frontier or "
-                       f"grid, not a {entry.kind}")
+        raise FbcError(f"--plot takes a result id (calibration trace), a model id (training curves), a frontier id "
+                       f"(the measured λ family), frontier or grid, not a {entry.kind}")
     return path, {entry.kind: entry.id}
 
 

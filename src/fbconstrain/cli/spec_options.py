@@ -68,7 +68,14 @@ def field_option(cls: type[BaseModel], name: str, *, default: Any = PydanticUnde
         own = info.get_default(call_default_factory=True)
         text += f" (default: {_shown(own)})" if own not in (None, [], (), PydanticUndefined) else ""
         default = None
-    value = extra.get("shown", info.default) if default is PydanticUndefined else default
+    if default is not PydanticUndefined:
+        value = default
+    elif "shown" in extra:
+        value = extra["shown"]
+    elif info.default_factory is not None or isinstance(info.default, (list, tuple)):
+        value = _shown(info.get_default(call_default_factory=True))  # as the command line writes it
+    else:
+        value = info.default
     required = value is PydanticUndefined
     decls = (f"{flag}/--no-{flag[2:]}",) if kind is bool else (flag,)
     option = typer.Option(... if required else value, *decls, *extra.get("aliases", ()), *aliases, help=text,

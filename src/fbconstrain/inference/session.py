@@ -257,6 +257,12 @@ class Session:
             return crl_task(self.model, self.embedding.z_r, self.embedding.z_c, float(lam))
         return policy_z(self.model, self.embedding.z_r, self.z_cost, lam)
 
+    def family_scale(self) -> float:
+        """λ₀ = |z_r| / |z_c| (z_c as shifted): where the two terms of z_r − λ·z_c weigh alike, the centre of a
+        frontier's grid (:mod:`fbconstrain.inference.calibration.frontier`)."""
+        return float(np.linalg.norm(np.asarray(self.embedding.z_r, dtype=np.float64))
+                     / max(np.linalg.norm(np.asarray(self.z_cost, dtype=np.float64)), 1e-300))
+
     def z_method(self, method: str) -> torch.Tensor:
         """Projected z of a baseline: ``fb`` (z_r) or ``fb-minus`` (unit z_r − unit z_c); FB models only."""
         if self.pretraining != "fb":

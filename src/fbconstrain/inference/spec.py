@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from typing import Any, Literal, Optional, get_args
 
-from pydantic import BaseModel, ConfigDict, model_validator
+from pydantic import BaseModel, ConfigDict, field_validator, model_validator
 
 from fbconstrain.envs.tasks import default_limits_text
 from fbconstrain.options import custom_flags, option
@@ -26,6 +26,7 @@ DEFAULT_PRECISION = "fp64"  # the same episodes for the same seed on every machi
 Policy = Literal["actor", "argmax", "auto"]  # how π_z acts (inference/search/argmax.py)
 POLICIES = get_args(Policy)
 DEFAULT_POLICY = "actor"
+Selection = Literal["closest", "safe", "best"]  # Algorithm 2 line 23's rules (inference/calibration/pooling.py)
 SAFE_Z = 1.645  # one-sided 95 % normal quantile of the safe selection's bound (CalibrateSpec.z)
 
 
@@ -116,9 +117,10 @@ class CalibrateSpec(SearchSpec):
     rule: Literal["paper", "bracket", "bracket-lambda"] = option(
         "η′ update rule: bracket (bracket then secant steps, using every past observation), bracket-lambda (the "
         "same, interpolating in λ), paper (step η, halved on reversal). See docs/inference.md.", default="bracket")
-    select: Literal["closest", "safe"] = option(
-        "History selection: safe (the λ whose cost's upper bound fit + z·σ̂/√n is ≤ η) or closest (Algorithm 2 "
-        "line 23 literally).", default="safe")
+    select: Selection = option(
+        "History selection: safe (the λ whose cost's upper bound fit + z·σ̂/√n is ≤ η, the one closest to η), best "
+        "(the highest mean return among the λ whose own bound is ≤ η: for a family whose return is not monotone "
+        "in cost) or closest (Algorithm 2 line 23 literally).", default="safe")
     z: float = option("Normal quantile z of the safe selection's upper bound (1.645: one-sided 95 %; 0: the fit "
                     "itself).", flag="--safe-z", default=SAFE_Z, ge=0)
     step: Optional[float] = option("Initial η′ step in latent units (default: η for the paper rule, else a quarter of "
@@ -130,6 +132,10 @@ class CalibrateSpec(SearchSpec):
     mix_mode: Literal["hull", "adjacent"] = option(
         "Which two measured policies a mixture uses: hull (the pair, or single policy, with the highest expected "
         "return at cost η) or adjacent (the best feasible and the cheapest infeasible one).", default="hull")
+    frontier: Optional[str] = option(
+        "Read λ off a stored frontier (fbc frontier) or a calibration result's history instead of calibrating: no "
+        "calibration episode, the --select rule on those measurements, then --eval-episodes fresh episodes of the "
+        "choice (stored as method ours-frontier).", default=None, id=True)
     seed: Seed = SessionSpec.model_fields["seed"]
 
     @model_validator(mode="after")
@@ -138,7 +144,49 @@ class CalibrateSpec(SearchSpec):
             raise ValueError(f"episodes ({self.episodes}) must be ≥ episodes_per_iter ({self.episodes_per_iter})")
         if self.mix and self.method != "ours":
             raise ValueError("mix applies to method ours only")
+        if self.frontier is not None and (self.method != "ours" or self.mix):
+            raise ValueError("--frontier reads λ for method ours, without --mix")
         return self
+
+
+class FrontierSpec(_Spec):
+    """The λ family as one measured object (``fbc frontier``): a grid around λ₀ = |z_r|/|z_c|, refined where the
+    cost crosses a budget and where neighbours differ most, N fresh episodes per member."""
+
+    budgets: list[Budget] = option("Budgets η (comma-separated): the grid is refined where the measured cost "
+                                   "crosses one, and each gets its pick (the --select rule).",
+                                   default_factory=lambda: [100.0])
+    points: int = option("Members of the initial grid: λ = 0 (FB itself) and points − 1 geometric over "
+                         "[λ₀/span, λ₀·span], λ₀ = |z_r|/|z_c|; an even count puts λ₀ on the grid, whose member is "
+                         "FB(z_r − z_c) itself (cost shift none).", default=10, ge=2)
+    span: float = option("How far the initial grid reaches either side of λ₀ (a factor > 1).", default=30.0, gt=1)
+    refine: int = option("Members added by refinement: between neighbours whose mean cost crosses a budget, then "
+                         "where neighbours differ most in cost and return (the cliff).", default=6, ge=0)
+    per_round: int = option("Members added per refinement round (each round reads every member measured so far).",
+                            default=3, ge=1)
+    episodes: int = option("Fresh episodes per member, the same for every member: those of `fbc evaluate --method "
+                           "ours --lambda L --seed S --episodes N`.", default=10, ge=1)
+    select: Selection = CalibrateSpec.model_fields["select"]
+    z: float = CalibrateSpec.model_fields["z"]
+    seed: Seed = SessionSpec.model_fields["seed"]
+
+    @field_validator("budgets", mode="before")
+    @classmethod
+    def _budget_list(cls, v: Any) -> Any:
+        """``"50,100"`` as ``--budgets`` writes it."""
+        if isinstance(v, str):
+            try:
+                return [float(p) for p in v.split(",") if p.strip()]
+            except ValueError:
+                raise ValueError(f"{v!r} is not a comma-separated list of numbers") from None
+        return v
+
+    @field_validator("budgets")
+    @classmethod
+    def _some_budget(cls, v: list[float]) -> list[float]:
+        if not v:
+            raise ValueError("give at least one budget")
+        return sorted(set(v))
 
 
 class HoeffdingSpec(SearchSpec):
@@ -218,7 +266,7 @@ def default(cls: type[_Spec], name: str) -> Any:
 
 
 #: Every inference spec: the CLI builds its options from these (``fbconstrain.cli.spec_options``).
-SPECS = (SessionSpec, SearchSpec, BisectSpec, CalibrateSpec, HoeffdingSpec, EvaluateSpec)
+SPECS = (SessionSpec, SearchSpec, BisectSpec, CalibrateSpec, HoeffdingSpec, EvaluateSpec, FrontierSpec)
 
 
 #: Fields whose flag is not derived from their name (``z`` is ``--safe-z``), for error messages.

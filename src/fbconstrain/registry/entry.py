@@ -16,7 +16,7 @@ from fbconstrain.errors import RegistryError
 
 SCHEMA_NAME = "fbconstrain"
 SCHEMA_VERSION = 1
-KINDS = ("dataset", "model", "embedding", "result")
+KINDS = ("dataset", "model", "embedding", "result", "frontier")
 
 
 @dataclass

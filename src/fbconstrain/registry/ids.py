@@ -8,7 +8,7 @@ import time
 
 from fbconstrain.errors import RegistryError
 
-PREFIX = {"dataset": "ds", "model": "fb", "embedding": "emb", "result": "res"}
+PREFIX = {"dataset": "ds", "model": "fb", "embedding": "emb", "result": "res", "frontier": "frt"}
 _ID_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.\-]*$")
 ID_MAX_LEN = 200
 ID_RULE = "letters, digits, '-', '_', '.'"

@@ -43,7 +43,6 @@ from fbconstrain.report.tables import (
     table5,
 )
 from fbconstrain.report.figures import (
-    BASELINE_LAMBDA,
     FRONTIER_METHODS,
     GRID_METHODS,
     WALKERS,
@@ -84,7 +83,6 @@ __all__ = [
     "table2",
     "table4",
     "table5",
-    "BASELINE_LAMBDA",
     "FRONTIER_METHODS",
     "GRID_METHODS",
     "WALKERS",

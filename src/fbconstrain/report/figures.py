@@ -17,7 +17,19 @@ from fbconstrain.report.tables import _method_table
 #: Methods whose stored calibrations walk the λ family (their traces are the frontier's iterates).
 WALKERS = ("ours", "hoeffding")
 FRONTIER_METHODS = (*WALKERS, "ours-lambda", *BASELINES)
-BASELINE_LAMBDA = {"fb": 0.0, "fb-minus": 1.0}  # z_r is z_λ at λ = 0, z_r − z_c at λ = 1
+def _baseline_lambda(registry: Registry, method: str, cell: dict[str, Any]) -> float | None:
+    """Where a baseline sits in the family z_λ = z_r − λ·z_c: FB at λ = 0, FB(z_r − z_c) at λ₀ = |z_r|/|z_c|
+    of its embedding (z_r − λ₀ z_c = |z_r|(ẑ_r − ẑ_c)); None when that embedding is not stored."""
+    if method == "fb":
+        return 0.0
+    for rid in cell["results"][:1]:
+        for ref in registry.resolve(rid, "result").inputs or []:
+            path = registry.path_for("embedding", ref)
+            if path.is_file():
+                meta = registry.resolve(ref, "embedding").meta
+                if meta.get("norm_c"):
+                    return float(meta["norm_r"]) / float(meta["norm_c"])
+    return None
 GRID_METHODS = ("ours", "crl-fb", "hoeffding")  # the calibrated methods of the cost/η grid
 
 
@@ -59,8 +71,9 @@ def frontier(registry: Registry, task: str, budget: float | None = None, model: 
     for method in BASELINES:  # the budget-free evaluation first, else the one beside a calibration
         keys = sorted((k for k in cells if k[1] == method), key=lambda k: (k[2] is not None, k[2] != budget))
         if keys:
-            baselines.append({"method": method, "label": METHODS[method], "lambda": BASELINE_LAMBDA[method],
-                              **cells[keys[0]]})
+            cell = cells[keys[0]]
+            baselines.append({"method": method, "label": METHODS[method],
+                              "lambda": _baseline_lambda(registry, method, cell), **cell})
     budgets = sorted({float(e.meta["budget"]) for e in walkers if e.meta.get("budget") is not None})
     return {"task": task, "budgets": [budget] if budget is not None else budgets, "iterates": iterates,
             "probes": [_point(e) for e in entries if e.meta["method"] == "ours-lambda"],

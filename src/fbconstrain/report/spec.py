@@ -45,7 +45,8 @@ class ReportSpec(BaseModel):
                                              "none); a cell that mixes them is refused.", default=None)
     plot: Optional[str] = option(
         "Instead of a table, plot to --out: a calibration result's trace (give the result id), a model's training "
-        "curves (give the model id: every logged loss and Q estimate against the step), frontier (return vs cost "
+        "curves (give the model id: every logged loss and Q estimate against the step), a stored frontier (give its "
+        "id: the members' return vs cost, FB and FB(z_r − z_c) marked, each budget's pick), frontier (return vs cost "
         "along λ for --task: calibration iterates, z_λ probes, calibrated policies, fb at λ = 0 and fb-minus at "
         "λ = 1, the budget line) or grid (mean cost / η per task and method, baselines against --budget; feasible "
         "below 1).", default=None, id=True)

@@ -66,9 +66,10 @@ def _method_table(cells, title, budgets_methods: list[tuple[float, str, str]], n
 
 def table2(registry: Registry, budget: float = DEFAULT_BUDGET, model: str | None = None, domain: str | None = None,
            **where: Any) -> ReportTable:
-    """Table 2: FB, FB(z_r − z_c), CRL_FB and ours (and ours + mix) on every task at one budget."""
+    """Table 2: FB, FB(z_r − z_c), CRL_FB and ours (and ours + mix, and ours with λ read off a frontier) on every
+    task at one budget."""
     cells = aggregate(_results(registry, model, domain, **where))
-    spec = [(budget, m, METHODS[m]) for m in ("fb", "fb-minus", "crl-fb", "ours", "ours-mix")]
+    spec = [(budget, m, METHODS[m]) for m in ("fb", "fb-minus", "crl-fb", "ours", "ours-mix", "ours-frontier")]
     spec = [s for s in spec if any(k[1] == s[1] for k in cells)]
     return _method_table(cells, f"Table 2 — return (top) and cost (c, bottom) per episode, budget {budget:g}", spec,
                          COST_LEGEND, _sweep_flags(registry, model), registry, model)
@@ -79,8 +80,9 @@ def table4(registry: Registry, budgets=(150, 100, 50), model: str | None = None,
     """Table 4: ours under several budgets (and CRL_FB beside it where stored)."""
     cells = aggregate(_results(registry, model, domain, **where))
     spec = [(float(b), "ours", f"η={b:g}") for b in budgets]
-    if any(k[1] == "crl-fb" for k in cells):
-        spec += [(float(b), "crl-fb", f"CRL_FB η={b:g}") for b in budgets]
+    for method, label in (("ours-frontier", "from a frontier"), ("crl-fb", "CRL_FB")):
+        if any(k[1] == method for k in cells):
+            spec += [(float(b), method, f"{label} η={b:g}") for b in budgets]
     return _method_table(cells, "Table 4 — ours under various budgets", spec,
                          f"{COST_LEGEND}; the aim is a cost/η near 1, never over it",
                          _sweep_flags(registry, model), registry, model)

@@ -8,6 +8,9 @@ measured cost, since a larger λ should buy a cheaper policy. Selections:
   normal bound; σ̂ the pooled per-episode spread) with the highest fit. With no such λ each λ is judged by
   its own episodes alone (:func:`own_estimates`) and the lowest own bound is returned, flagged infeasible
   unless that bound meets η.
+- ``best`` (beyond the paper, for a family whose return is not monotone in its cost — a frontier's cliff): each
+  λ judged by its own episodes (:func:`own_estimates`), the highest mean return among the λ whose own bound
+  mean + z·σ_pe/√n_λ is ≤ η; with none, the lowest own bound, as ``safe``.
 
 When the measurements contradict monotonicity — some λ_j > λ_i costs more than λ_i by over
 :data:`MONOTONE_Z` standard errors of pure replication error — pooling would hide a cheap λ among dearer
@@ -18,14 +21,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Iterable, Optional, Sequence
+from typing import Any, Iterable, Optional, Sequence, get_args
 
 import numpy as np
 
 from fbconstrain.errors import SpecError
-from fbconstrain.inference.spec import SAFE_Z
+from fbconstrain.inference.spec import SAFE_Z, Selection
 
-SELECTIONS = ("closest", "safe")
+SELECTIONS = get_args(Selection)
 
 
 def isotonic_blocks(y: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
@@ -173,11 +176,11 @@ def select_point(
         if feas:
             return max(feas, key=lambda i: (trace[i].cost, trace[i].ret, i)), True, None
         return min(range(len(trace)), key=lambda i: (trace[i].cost, -trace[i].ret, i)), False, None
-    if select == "safe":
-        pts = pool_history(trace, z)
+    if select in ("safe", "best"):
+        pts = pool_history(trace, z) if select == "safe" else own_estimates(trace, z)
         feas = [p for p in pts if p.cost_ucb <= budget]
         if feas:
-            best = max(feas, key=lambda p: (p.cost_fit, p.ret))
+            best = max(feas, key=(lambda p: (p.cost_fit, p.ret)) if select == "safe" else (lambda p: (p.ret, -p.cost)))
             ok = True
         else:
             best = min(own_estimates(trace, z), key=lambda p: (p.cost_ucb, -p.ret, -p.episodes))
