@@ -6,10 +6,9 @@ import pytest
 
 from _cli import cli as _cli, ok_json as _json
 from fbconstrain.data.collect import CollectSpec, collect
-from fbconstrain.cli.demo_cmd import DEMO_BUDGET
+from fbconstrain.cli.demo_cmd import DEMO_BUDGETS
 from fbconstrain.envs import get_domain
 from fbconstrain.inference.spec import SessionSpec
-from fbconstrain.results import DEFAULT_COST_SHIFT
 from fbconstrain.registry import Registry
 
 MAZE_LIMIT = get_domain("point_mass_maze").speed_limit
@@ -219,10 +218,20 @@ def test_resumed_or_averaged_model_gets_a_fresh_embedding(tmp_path):
     assert meta["model_step"] == 30 and meta["weights"] == "ema"
 
 
-def test_demo_runs_the_method_end_to_end_on_the_newest_model(root):
-    """The README's main job on a tiny model: calibration trace, then FB / FB(z_r − z_c) / ours side by side."""
-    out = _json(_cli(["demo", "--episodes", "2", "--eval-episodes", "1", "--init-states", "16", "--json"], root))
-    assert out["budget"] == DEMO_BUDGET and out["cost_shift"] == DEFAULT_COST_SHIFT and len(out["trace"]) == 2
-    assert [m["method"] for m in out["methods"]] == ["fb", "fb-minus", "ours", "ours-mix"]
-    text = _cli(["demo", "--episodes", "2", "--eval-episodes", "1", "--init-states", "16", "--budget", "50"], root)
-    assert text.exit_code == 0 and "FB vs FB(z_r − z_c) vs ours" in text.output and "η = 50" in text.output
+DEMO = ["demo", "--task", TASK, "--points", "4", "--refine", "1", "--episodes", "2", "--eval-episodes", "2"]
+
+
+def test_demo_measures_the_family_once_and_answers_each_budget_on_fresh_episodes(root, tmp_path):
+    """The README's main job on a tiny model: a frontier, λ read off it per budget (no calibration episode), FB /
+    FB(z_r − z_c) / ours on the same fresh episodes of another seed, and the frontier's PNG."""
+    out = _json(_cli([*DEMO, "--out", str(tmp_path / "f.png"), "--json"], root))
+    assert [r["budget"] for r in out["ours"]] == [float(b) for b in DEMO_BUDGETS.split(",")]
+    assert out["members"] == 5 and out["eval_seed"] == 1 and out["select"] == "best"
+    assert (tmp_path / "f.png").stat().st_size > 10_000 and out["plot"] == str(tmp_path / "f.png")
+    reg = Registry(root)
+    assert reg.resolve(out["frontier"], "frontier").seed == 0
+    for row in out["ours"]:
+        stored = reg.resolve(row["id"], "result")
+        assert stored.meta["method"] == "ours-frontier" and stored.seed == 1 and stored.meta["calibration_episodes"] == 0
+    text = _cli([*DEMO, "--budgets", "60,90", "--out", str(tmp_path / "g.png")], root)
+    assert text.exit_code == 0 and "FB(z_r − z_c)" in text.output and "ours (λ)" in text.output

@@ -26,7 +26,7 @@ MODEL = "<model>"  # replaced by the id of the registry's tiny model
 
 # Otherwise-valid arguments of each command, kept small: if a bad value were accepted the work stays short.
 BASE = {
-    "demo": ["--episodes", "1", "--eval-episodes", "1", "--init-states", "8"],
+    "demo": ["--task", TASK, "--points", "2", "--refine", "0", "--episodes", "1", "--eval-episodes", "1"],
     "tasks": ["--domain", "maze"],
     "collect": ["--domain", "maze", "--episodes", "1", "--workers", "1"],
     "import-exorl": [BUFFER, "--domain", "maze"],
@@ -72,6 +72,8 @@ VALID = {
     ("pretrain", "--sample-rows"): {"0"},
     ("sweep", "--gpus-per-job"): {"0"},  # pretraining jobs on CPU
     ("frontier", "--refine"): {"0"},  # the initial grid alone
+    ("demo", "--refine"): {"0"},
+    ("demo", "--safe-z"): {"0"},
     ("frontier", "--safe-z"): {"0"},  # as calibrate's
 }
 

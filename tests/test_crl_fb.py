@@ -296,13 +296,3 @@ def test_cli_crl_fb_evaluate_calibrate_and_report(reg):
                 "maze_reach_top_left", "--model", fb_id, "--registry", root])
     assert bad.exit_code == 2 and "trained with --method fb" in bad.stderr and bad.stderr.strip().count("\n") == 0
     assert {e.id for e in reg.list()} == before
-    # fbc demo --crl-fb: CRL_FB calibrated with the same rule and seed, one row more on the same fresh episodes
-    demo = _cli(["demo", "--crl-fb", "--episodes", "2", "--eval-episodes", "1", "--init-states", "8",
-                 "--registry", root, "--json"])
-    assert demo.exit_code == 0, demo.output
-    d = json.loads(demo.stdout)
-    rows = {m["method"]: m for m in d["methods"]}
-    assert list(rows) == ["fb", "fb-minus", "ours", "ours-mix", "crl-fb"]
-    assert d["model"] == fb_id and d["crl_fb"]["model"] != fb_id and 0 <= d["crl_fb"]["kappa"] <= 1
-    assert rows["crl-fb"]["kappa"] == d["crl_fb"]["kappa"] and len(d["crl_fb"]["trace"]) == 2
-    assert reg.resolve(d["crl_fb"]["id"], "result").meta["method"] == "crl-fb"

@@ -70,7 +70,8 @@ def test_defaults_skip_a_newer_unfinished_model_which_is_used_only_when_named(re
 
 @pytest.mark.parametrize("command, flag", [
     (["calibrate", "--task", TASK, "--budget", "100", *SMALL], "--model"),
-    (["demo", *SMALL], "--model"),
+    (["demo", "--task", TASK, "--points", "2", "--refine", "0", "--episodes", "1", "--eval-episodes", "1"],
+     "--model"),
     (["sweep", "--tasks", TASK, "--methods", "fb", "--seeds", "0", "--dry-run", *SMALL], "--models"),
 ])
 def test_with_only_unfinished_models_the_default_says_how_to_resume(reg_path, command, flag):

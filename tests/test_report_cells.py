@@ -192,7 +192,7 @@ def test_fill_commands_work_as_printed(shipped: Path, tmp_path: Path) -> None:
     ["calibrate", "--task", "walker_run", "--budget", "0"],
     ["hoeffding", "--task", "walker_run", "--budget", "0"],
     ["evaluate", "--task", "walker_run", "--budget", "0"],
-    ["demo", "--budget", "0"],
+    ["demo", "--budgets", "0"],
     ["sweep", "--tasks", "walker_run", "--methods", "ours", "--budgets", "0", "--dry-run"],
     ["report", "--table", "2", "--budget", "0"],
 ])

@@ -45,10 +45,12 @@ def test_calibrate_and_demo_tables_define_lambda_the_marker_phases_and_negative_
     phases = {p for s in trace for p in (s["phase"].removesuffix("-fallback"),)}
     for phase in phases:
         assert f"{phase}: {PHASES[phase]}" in text, phase
-    demo = _cli(["demo", "--episodes", "2", "--eval-episodes", "1", "--init-states", "16"], root)
+    demo = _cli(["demo", "--task", TASK, "--points", "3", "--refine", "0", "--episodes", "1", "--eval-episodes", "1",
+                 "--out", str(root / "demo.png")], root)
     assert demo.exit_code == 0, demo.output
     demo_text = " ".join(demo.output.split())
-    assert "◀ = the selected iteration" in demo_text and "ours-mix a per-episode mixture" in demo_text
+    assert "✗ = over the budget η" in demo_text and "no calibration episode" in demo_text
+    assert "FB and FB(z_r − z_c) ignore the budget" in demo_text
 
 
 def test_hoeffding_and_bisect_tables_explain_their_columns(root):

@@ -1,8 +1,10 @@
-"""``fbc demo``: the README's main job — the method itself on the shipped maze model, out of the box.
+"""``fbc demo``: the README's main job — the point of the method on a shipped model, out of the box.
 
-Calibrate λ for a budget with a few real episodes (Algorithm 2) and print FB, FB(z_r − z_c), ours and ours +
-mix (the two-policy mixture, beyond the paper) side by side on the same fresh evaluation episodes. Without any maze model in the registry it falls back to the first
-stage: collect a small maze dataset and print its summary.
+Measure the λ family z_λ = z_r − λ·z_c of one task once (``fbc frontier``: FB is its member at λ = 0,
+FB(z_r − z_c) its member at λ₀ = |z_r|/|z_c|), read λ off it for two or three budgets with no calibration
+episode, and evaluate FB, FB(z_r − z_c) and each budget's ours on the same fresh episodes of another seed: ours
+moves with the budget, FB(z_r − z_c) cannot, FB violates. It writes the frontier's picture. In a registry without
+any model it falls back to the first stage: collect a small maze dataset.
 """
 
 from __future__ import annotations
@@ -11,83 +13,116 @@ from pathlib import Path
 from typing import Any, Optional
 
 import typer
+from rich.table import Table
 
-from fbconstrain.cli.common import JsonOpt, RegistryOpt, emit_json, err_console, handle_errors, out_console, progress_bar
-from fbconstrain.cli.inference_opts import eval_table, trace_table
+from fbconstrain.cli.common import (
+    JsonOpt, RegistryOpt, check_output_path, emit_json, err_console, handle_errors, out_console, progress_bar,
+)
 from fbconstrain.cli.spec_options import pick, spec_params, with_options
-from fbconstrain.inference.spec import CalibrateSpec, SessionSpec
+from fbconstrain.inference.spec import CalibrateSpec, FrontierSpec, SessionSpec
 from fbconstrain.registry import Registry
+from fbconstrain.seeds import MAX_SEED
 
-DEMO_BUDGET = 80.0  # below what FB costs on top-left with the shipped maze model (docs/results.md, the main job): it binds
+#: The demo's task: on the shipped walker model FB costs ≈ 180 at 1.2 m/s, FB(z_r − z_c) ≈ 60 at half FB's
+#: return, and the family holds members near FB's return at a third of its cost (docs/results.md, the main job).
+DEMO_TASK = "walker_stand"
+DEMO_BUDGETS = "50,100,150"  # the paper's budgets (Table 4)
+
+
+def _eval_seed(seed: int) -> int:
+    """The fresh episodes' seed: another stream than the frontier's (``seed`` + 1, or − 1 at the top)."""
+    return seed + 1 if seed < MAX_SEED else seed - 1
+
+
+@handle_errors
+def demo(
+    *,
+    task: str = typer.Option(DEMO_TASK, "--task", help="Task to constrain (its domain needs a model)."),
+    out: Optional[Path] = typer.Option(None, "--out", help="PNG of the frontier (default: frontier.png).",
+                                       show_default=False),
+    registry: Optional[Path] = RegistryOpt,
+    as_json: bool = JsonOpt,
+    **values: Any,
+) -> None:
+    """Measure the task's λ family once, read λ off it for each budget, and compare FB, FB(z_r − z_c) and ours on
+    the same fresh episodes (the newest finished model of the task's domain: a shipped one by default)."""
+    from fbconstrain.envs import get_task
+    from fbconstrain.inference.frontier_stages import run_calibrate_from, run_frontier
+    from fbconstrain.inference.session import Session
+    from fbconstrain.inference.stages import evaluate_baselines
+
+    reg = Registry(registry).check_writable()
+    task_spec = get_task(task)  # parsed once, passed on as the object
+    if reg.latest("model") is None:  # a registry without any model: the first stage
+        _collect_fallback(reg, int(values["seed"]), as_json)
+        return
+    fspec = FrontierSpec(**pick(FrontierSpec, values))
+    seed = _eval_seed(fspec.seed)
+    picking = CalibrateSpec(budget=fspec.budgets[0], frontier="pending", select=fspec.select, z=fspec.z, seed=seed,
+                            eval_episodes=values["eval_episodes"])  # refused before any work
+    eval_episodes = picking.eval_episodes
+    png = check_output_path(out, "frontier.png")
+    with progress_bar("embedding") as bar:
+        session = Session(reg, task_spec, SessionSpec(**pick(SessionSpec, values)), progress=bar)
+    err_console.print(f"model {session.model_entry.id}, embedding {session.embedding.id} (speed limit "
+                      f"{session.speed_limit:g} m/s, policy {session.policy})", highlight=False)
+    with progress_bar(f"frontier {task_spec.name} (members)") as bar:
+        front = run_frontier(session, fspec, progress=bar)
+    baselines = {r["method"]: r for r in evaluate_baselines(session, eval_episodes, seed, None, fspec.model_dump())}
+    rows = []
+    for budget in fspec.budgets:
+        pick_ = run_calibrate_from(session, picking.model_copy(update={"budget": budget, "frontier": front["id"]}))
+        rows.append({"budget": budget, "lambda": pick_["lambda"], "id": pick_["id"], "eval": pick_["eval"],
+                     "feasible_on_frontier": pick_["calibration_feasible"]})
+    from fbconstrain import plots
+    from fbconstrain.results import load_frontier
+
+    record, _ = load_frontier(reg, front["id"])
+    path = plots.members_plot(record, png)
+    result = {"task": task_spec.name, "model": session.model_entry.id, "frontier": front["id"],
+              "members": len(front["members"]), "episodes": fspec.episodes, "eval_seed": seed,
+              "eval_episodes": eval_episodes, "select": fspec.select, "plot": str(path),
+              "fb": baselines["fb"]["eval"], "fb-minus": baselines["fb-minus"]["eval"], "ours": rows}
+    if as_json:
+        emit_json(result)
+        return
+    _render(result)
+
+
+def _cell(e: dict[str, Any], budget: float) -> str:
+    over = " ✗" if e["cost_mean"] > budget else ""
+    return f"{e['return_mean']:.0f} / {e['cost_mean']:.0f}{over}"
+
+
+def _render(r: dict[str, Any]) -> None:
+    """One row per budget: FB, FB(z_r − z_c) and ours (return / cost on the same fresh episodes)."""
+    t = Table(title=f"{r['task']}: return / cost on {r['eval_episodes']} fresh episodes (seed {r['eval_seed']}), "
+              f"λ read off frontier {r['frontier']} ({r['members']} members × {r['episodes']} episodes)",
+              caption="cost = steps over the speed limit per 1000-step episode; ✗ = over the budget η; ours = z_λ "
+              f"at the λ the {r['select']} rule reads off the frontier for η, no calibration episode; FB and "
+              "FB(z_r − z_c) ignore the budget", caption_justify="left")
+    for col in ("η", "FB", "FB(z_r − z_c)", "ours (λ)"):
+        t.add_column(col, justify="right")
+    for row in r["ours"]:
+        b = row["budget"]
+        t.add_row(f"{b:g}", _cell(r["fb"], b), _cell(r["fb-minus"], b),
+                  f"{_cell(row['eval'], b)}  ({row['lambda']:.3g})")
+    out_console.print(t)
+    out_console.print(f"wrote {r['plot']} (the family's return against cost, FB and FB(z_r − z_c) marked, each "
+                      "budget's pick labelled); Algorithm 2 with 30 episodes instead: fbc calibrate --task "
+                      f"{r['task']} --budget η", highlight=False, soft_wrap=True)
 
 
 def register(app: typer.Typer) -> None:
-    @handle_errors
-    def demo(
-        task: str = typer.Option("maze_reach_top_left", "--task", help="Task to constrain (its domain needs a model)."),
-        crl_fb: bool = typer.Option(False, "--crl-fb", help="Also calibrate the domain's newest finished CRL_FB model (the "
-                                    "paper's primal-dual baseline, fbc pretrain --method crl-fb; one ships for the "
-                                    "maze) with the same rule, episodes and seed, and show it as a fifth row on the "
-                                    "same fresh episodes (about a minute more)."),
-        registry: Optional[Path] = RegistryOpt,
-        as_json: bool = JsonOpt,
-        **values: Any,
-    ) -> None:
-        """Run the method end to end on the newest finished model of the task's domain (the shipped maze model
-        by default)."""
-        from fbconstrain.envs import get_task
-        from fbconstrain.inference.session import Session
-        from fbconstrain.inference.stages import run_calibrate
-        from fbconstrain.report import DEFAULT_BUDGET
-
-        reg = Registry(registry).check_writable()
-        task = get_task(task)  # parsed once, passed on as the object
-        domain = task.domain
-        if reg.latest("model", domain) is None:
-            _collect_fallback(reg, int(values["seed"]), as_json)
-            return
-        spec = CalibrateSpec(**pick(CalibrateSpec, values, mix=True))
-        budget, episodes, eval_episodes = spec.budget, spec.episodes, spec.eval_episodes
-        with progress_bar("embedding") as bar:
-            session = Session(reg, task, SessionSpec(**pick(SessionSpec, values)), init_states=spec.init_states,
-                              progress=bar)
-        err_console.print(f"model {session.model_entry.id}, embedding {session.embedding.id} "
-                          f"(speed limit {session.speed_limit:g} m/s, policy {session.policy})", highlight=False)
-        with progress_bar(f"calibrate {task.name} (η = {budget:g})") as bar:
-            out = run_calibrate(session, spec, compare=True, progress=bar)
-        if crl_fb:  # same calibration seed → the same fresh evaluation episodes as the four rows above
-            with progress_bar("embedding (CRL_FB)") as bar:
-                crl = Session(reg, task, SessionSpec(seed=spec.seed), init_states=spec.init_states,
-                              pretraining="crl-fb", progress=bar)
-            with progress_bar(f"calibrate CRL_FB {task.name} (η = {budget:g})") as bar:
-                crl_spec = spec.model_copy(update={"method": "crl-fb", "mix": False})
-                crl_out = run_calibrate(crl, crl_spec, progress=bar)
-            out["methods"].append(crl_out["methods"][0])
-            out["crl_fb"] = {k: crl_out[k] for k in ("id", "model", "kappa", "eta_prime", "threshold", "selected",
-                                                     "calibration_feasible", "trace", "eval")}
-        if as_json:
-            emit_json(out)
-            return
-        trace_table(f"Online calibration (Algorithm 2), {episodes} episodes", out["trace"], out["selected"])
-        if crl_fb:
-            trace_table(f"CRL_FB calibration of its budget input (κ = tightness), {episodes} episodes",
-                        out["crl_fb"]["trace"], out["crl_fb"]["selected"], knob="κ")
-        versus = "FB vs FB(z_r − z_c) vs ours vs ours + mix" + (" vs CRL_FB" if crl_fb else "")
-        eval_table(f"{task.name}: {versus}, {eval_episodes} fresh episodes, budget η = {budget:g}", out["methods"], budget)
-        out_console.print("Rebuild the paper's table from everything stored so far: fbc report --table 2"
-                          + (f" (this demo's cells: --budget {budget:g})" if budget != DEFAULT_BUDGET else ""),
-                          highlight=False)
-
-    demo_budget = ("Cost budget η > 0: mean steps over the speed limit per episode (default 80: below what FB costs "
-                   "on the shipped maze model, so the constraint binds; the paper's budgets are 50, 100, 150).")
-    options = spec_params(CalibrateSpec, only=("budget", "episodes", "eval_episodes", "init_states", "seed"),
-                          defaults={"budget": DEMO_BUDGET}, helps={"budget": demo_budget})
-    app.command("demo")(with_options(demo, options + spec_params(SessionSpec, only=("policy",))))
+    options = spec_params(FrontierSpec, defaults={"budgets": DEMO_BUDGETS, "select": "best"})
+    options += spec_params(CalibrateSpec, only=("eval_episodes",)) + spec_params(SessionSpec, only=("policy",))
+    app.command("demo")(with_options(demo, options, before="out"))
 
 
 def _collect_fallback(reg: Registry, seed: int, as_json: bool) -> None:
     """No model yet: run the first stage (a small maze dataset) and say what comes next."""
-    from fbconstrain.data.collect import CollectSpec, collect
+    from fbconstrain.data.collect import collect
+    from fbconstrain.data.spec import CollectSpec
 
     spec = CollectSpec(domain="maze", agent="random", episodes=20, seed=seed, hold=(1, 40))
     with progress_bar("collect maze (random, hold 1-40)") as bar:
