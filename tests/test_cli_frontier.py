@@ -33,7 +33,7 @@ def test_frontier_is_stored_with_every_members_episodes(root, front):
     assert [m["round"] for m in record["members"]].count(0) == 6
     for m in record["members"]:
         assert len(m["returns"]) == len(m["costs"]) == 2 and m["cost"] == pytest.approx(np.mean(m["costs"]))
-    assert [p["budget"] for p in front["picks"]] == [60.0, 100.0]
+    assert [p["budget"] for p in front["picks"]] == [60.0, 100.0] and front["select"] == "best"
     assert set(front["baselines"]) == {"fb-minus"}
     shown = _cli(["registry", "list", "--kind", "frontier"], root)
     assert shown.exit_code == 0 and front["id"] in shown.output
@@ -94,3 +94,19 @@ def test_the_stored_frontier_plots(root, front, tmp_path):
     out = _json(_cli(["report", "--plot", front["id"], "--out", str(tmp_path / "f.png"), "--json"], root))
     assert out == {"plot": str(tmp_path / "f.png"), "frontier": front["id"]}
     assert (tmp_path / "f.png").stat().st_size > 10_000
+
+
+def test_a_corrupt_frontier_is_one_line(root, front, tmp_path):
+    """A frontier file that lost its episodes is refused in one line, exit 2, like every corrupt object."""
+    import h5py
+
+    bad = Registry(root).path_for("frontier", front["id"])
+    copy = bad.with_name("frt-maze-broken.h5")
+    copy.write_bytes(bad.read_bytes())
+    with h5py.File(copy, "r+") as f:
+        f.attrs["id"] = "frt-maze-broken"
+        del f["costs"]
+    result = _cli(["calibrate", "--task", TASK, "--budget", "80", "--frontier", "frt-maze-broken", *FAST], root)
+    lines = result.output.strip().splitlines()
+    assert result.exit_code == 2 and len(lines) == 1 and "corrupt" in lines[0], result.output
+    copy.unlink()

@@ -15,7 +15,7 @@ from typing import Annotated, Any, Literal, get_args
 import numpy as np
 from pydantic import AfterValidator
 
-from fbconstrain.errors import SpecError
+from fbconstrain.errors import RegistryError, SpecError
 from fbconstrain.evaluate import EpisodeStats
 from fbconstrain.registry import Registry
 
@@ -147,8 +147,13 @@ def load_frontier(registry: Registry, ref: str) -> tuple[dict[str, Any], Any]:
     """A stored frontier's record (members with their per-episode values, as :func:`save_frontier` took it) and
     its registry entry."""
     entry = registry.resolve(ref, "frontier", what="--frontier")
-    with registry.open(entry, "frontier") as f:
-        returns, costs = np.asarray(f["returns"]), np.asarray(f["costs"])
     meta = dict(entry.meta)
+    with registry.open(entry, "frontier") as f:
+        if "returns" not in f or "costs" not in f or "members" not in meta:
+            raise RegistryError(f"frontier {entry.id} is corrupt: it lacks its members' episodes")
+        returns, costs = np.asarray(f["returns"]), np.asarray(f["costs"])
+    if returns.shape != costs.shape or len(returns) != len(meta["members"]):
+        raise RegistryError(f"frontier {entry.id} is corrupt: {len(meta['members'])} members, episodes of "
+                            f"{returns.shape} and {costs.shape}")
     members = [{**m, "returns": returns[i].tolist(), "costs": costs[i].tolist()} for i, m in enumerate(meta["members"])]
     return {**meta, "members": members}, entry

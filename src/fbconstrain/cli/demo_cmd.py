@@ -114,7 +114,7 @@ def _render(r: dict[str, Any]) -> None:
 
 
 def register(app: typer.Typer) -> None:
-    options = spec_params(FrontierSpec, defaults={"budgets": DEMO_BUDGETS, "select": "best"})
+    options = spec_params(FrontierSpec, defaults={"budgets": DEMO_BUDGETS})
     options += spec_params(CalibrateSpec, only=("eval_episodes",)) + spec_params(SessionSpec, only=("policy",))
     app.command("demo")(with_options(demo, options, before="out"))
 

@@ -134,8 +134,9 @@ class CalibrateSpec(SearchSpec):
         "return at cost η) or adjacent (the best feasible and the cheapest infeasible one).", default="hull")
     frontier: Optional[str] = option(
         "Read λ off a stored frontier (fbc frontier) or a calibration result's history instead of calibrating: no "
-        "calibration episode, the --select rule on those measurements, then --eval-episodes fresh episodes of the "
-        "choice (stored as method ours-frontier).", default=None, id=True)
+        "calibration episode, the --select rule on those measurements (give --select best, fbc frontier's own "
+        "rule, for a frontier), then --eval-episodes fresh episodes of the choice (stored as method "
+        "ours-frontier).", default=None, id=True)
     seed: Seed = SessionSpec.model_fields["seed"]
 
     @model_validator(mode="after")
@@ -166,7 +167,11 @@ class FrontierSpec(_Spec):
                             default=3, ge=1)
     episodes: int = option("Fresh episodes per member, the same for every member: those of `fbc evaluate --method "
                            "ours --lambda L --seed S --episodes N`.", default=10, ge=1)
-    select: Selection = CalibrateSpec.model_fields["select"]
+    select: Selection = option(
+        "How each budget's pick is read off the members: best (the highest mean return among the members whose own "
+        "cost bound is ≤ η), safe or closest (as fbc calibrate --select). best is the default here: a frontier "
+        "measures every member alike, and the member closest to η is often not the one worth most "
+        "(docs/results.md, the λ frontier).", default="best")
     z: float = CalibrateSpec.model_fields["z"]
     seed: Seed = SessionSpec.model_fields["seed"]
 
