@@ -1,8 +1,8 @@
 """The λ family as one measured object: z_λ = z_r − λ·z_c deployed on a λ grid, N fresh episodes per member.
 
 The grid starts geometric around the family's own scale λ₀ = |z_r| / |z_c| (where the two terms weigh alike;
-the latent cost moves over λ₀/30 … 30·λ₀ on every shipped model, docs/inference.md §14) plus λ = 0, which is
-FB itself. It is then refined where one measurement calls for another: between neighbours whose measured mean
+on the shipped models the latent cost moves within about λ₀/100 … 2·λ₀, docs/inference.md §14) plus λ = 0, which
+is FB itself. It is then refined where one measurement calls for another: between neighbours whose measured mean
 cost crosses a budget asked for, and between the neighbours that differ most in cost and return (the family's
 cliff). Every member is deployed on the same episodes (common random numbers), so neighbours differ by their
 policy, not by their draws.
