@@ -15,39 +15,23 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from _oracle import exact_deploy, exact_family, true_values
 from fbconstrain.inference.search.bisect import LatentProblem
 from fbconstrain.inference.spec import CalibrateSpec
-from fbconstrain.evaluate import EpisodeStats
 from fbconstrain.inference.calibration.calibrate import calibrate
-from fbconstrain.inference.embed import embed
 from fbconstrain.inference.search.latent import policy_z
 from fbconstrain.inference.calibration.mixing import deploy_mixture, mixture
-from fbconstrain.oracle import TabularFB, gridworld_cmdp, solve_cmdp_lp
+from fbconstrain.oracle import solve_cmdp_lp
 
 TOL = 1e-4
 
 
 @pytest.fixture(scope="module")
 def setup():
-    cmdp = gridworld_cmdp()
-    model = TabularFB(cmdp)
-    obs, r, c = model.dataset()
-    emb = embed(model, obs, r, c)
+    cmdp, model, emb = exact_family()
     init, _ = cmdp.initial_obs()
     problem = LatentProblem(model, emb.z_r, emb.z_c, init, lambda_max=100.0, tol=TOL)
     return cmdp, model, emb, problem
-
-
-def _true_values(cmdp, model, emb, lam: float) -> tuple[float, float]:
-    return cmdp.evaluate(model.policy_actions(policy_z(model, emb.z_r, emb.z_c, lam)))
-
-
-def _deploy(cmdp, model, emb, scale: float, offset: float):
-    def deploy(lam: float, n: int, seed: int) -> EpisodeStats:
-        jr, jc = _true_values(cmdp, model, emb, lam)
-        return EpisodeStats(returns=np.full(n, jr), costs=np.full(n, scale * jc + offset))
-
-    return deploy
 
 
 @pytest.mark.parametrize("budget", [0.5, 1.5])
@@ -55,7 +39,7 @@ def test_bisection_brackets_the_lp_dual_and_is_feasible(setup, budget: float) ->
     cmdp, model, emb, problem = setup
     lp = solve_cmdp_lp(cmdp, budget)
     # The constraint is active and the LP optimum is strictly a mixture.
-    jr0, jc0 = _true_values(cmdp, model, emb, 0.0)
+    jr0, jc0 = true_values(cmdp, model, emb, 0.0)
     assert jc0 > budget and lp.lambda_star > 0 and lp.cost == pytest.approx(budget)
     assert lp.randomised_states()
 
@@ -63,7 +47,7 @@ def test_bisection_brackets_the_lp_dual_and_is_feasible(setup, budget: float) ->
     assert res.status == "bracketed" and res.monotone
     assert res.lambda_lo - 1e-9 <= lp.lambda_star <= res.lambda_hi + 1e-9
     assert res.lambda_hi - res.lambda_lo <= TOL
-    jr, jc = _true_values(cmdp, model, emb, res.lam)
+    jr, jc = true_values(cmdp, model, emb, res.lam)
     assert jc <= budget and res.latent_cost == pytest.approx(jc, rel=1e-9)
     assert jr < 0.99 * lp.value  # no deterministic Lagrangian policy reaches the constrained optimum
 
@@ -74,11 +58,11 @@ def test_calibration_and_mixing_reach_the_lp_optimum(setup, budget: float, scale
     cmdp, model, emb, problem = setup
     lp = solve_cmdp_lp(cmdp, budget)
     real_budget = scale * budget + offset
-    deploy = _deploy(cmdp, model, emb, scale, offset)
+    deploy = exact_deploy(cmdp, model, emb, scale, offset)
 
     cal = calibrate(CalibrateSpec(budget=real_budget, episodes=30, episodes_per_iter=1, seed=0), deploy, problem)
     assert cal.feasible and cal.cost <= real_budget
-    jr, jc = _true_values(cmdp, model, emb, cal.lam)
+    jr, jc = true_values(cmdp, model, emb, cal.lam)
     assert jc <= budget + 1e-12  # the returned deterministic policy is feasible
     assert jr <= lp.value + 1e-9
 

@@ -5,28 +5,18 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fbconstrain.evaluate import EpisodeStats
+from _oracle import exact_deploy, exact_family
 from fbconstrain.inference.calibration.frontier import (
     Member, frontier_from, initial_grid, measure_frontier, refinements, select_member,
 )
-from fbconstrain.inference.embed import embed
-from fbconstrain.inference.search.latent import policy_z
-from fbconstrain.oracle import TabularFB, gridworld_cmdp, solve_cmdp_lp, solve_lagrangian_lp
+from fbconstrain.oracle import solve_cmdp_lp, solve_lagrangian_lp
 
 
 @pytest.fixture(scope="module")
 def exact():
-    cmdp = gridworld_cmdp()
-    model = TabularFB(cmdp)
-    obs, r, c = model.dataset()
-    emb = embed(model, obs, r, c)
-
-    def deploy(lam: float, n: int, seed: int) -> EpisodeStats:
-        jr, jc = cmdp.evaluate(model.policy_actions(policy_z(model, emb.z_r, emb.z_c, lam)))
-        return EpisodeStats(returns=np.full(n, jr), costs=np.full(n, jc))
-
+    cmdp, model, emb = exact_family()
     scale = float(np.linalg.norm(np.asarray(emb.z_r)) / np.linalg.norm(np.asarray(emb.z_c)))
-    return cmdp, deploy, scale
+    return cmdp, exact_deploy(cmdp, model, emb), scale
 
 
 def _member(lam: float, cost: float, ret: float) -> Member:
