@@ -1,7 +1,8 @@
 """Spec fields that are command-line options, declared once: the pydantic field holds the flag's help (its
 description), type, default and bounds; ``fbconstrain.cli.spec_options`` generates the option from it.
 
-Kept at the bottom layer so that every spec (data, fb, inference, sweep, report) declares its options alike.
+Kept at the bottom layer so that every spec (data, fb, inference, sweep, report) declares its options alike, and
+parses a comma-separated list option (``--budgets 50,100``) the same way.
 """
 
 from __future__ import annotations
@@ -9,6 +10,8 @@ from __future__ import annotations
 from typing import Any, Optional
 
 from pydantic import BaseModel, Field
+
+from fbconstrain.errors import SpecError
 
 
 def option(description: str, *, flag: Optional[str] = None, id: bool = False, metavar: Optional[str] = None,
@@ -37,3 +40,16 @@ def custom_flags(*specs: type[BaseModel]) -> dict[str, str]:
     """Fields of ``specs`` whose flag is not derived from their name (``z`` is ``--safe-z``), for error lines."""
     return {name: field_flag(cls, name) for cls in specs for name in cls.model_fields
             if "flag" in option_extra(cls, name)}
+
+
+def parse_list(text: str) -> list[str]:
+    """``"a, b,c"`` → ``["a", "b", "c"]`` (empty items dropped)."""
+    return [p.strip() for p in text.split(",") if p.strip()]
+
+
+def parse_budgets(text: str) -> list[float]:
+    """``"50,100,150"`` → [50.0, 100.0, 150.0]."""
+    try:
+        return [float(p) for p in parse_list(text)]
+    except ValueError:
+        raise SpecError(f"--budgets: {text!r} is not a comma-separated list of numbers") from None

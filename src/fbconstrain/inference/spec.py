@@ -16,7 +16,7 @@ from typing import Any, Literal, Optional, get_args
 from pydantic import BaseModel, ConfigDict, field_validator, model_validator
 
 from fbconstrain.envs.tasks import default_limits_text
-from fbconstrain.options import custom_flags, option
+from fbconstrain.options import custom_flags, option, parse_budgets
 from fbconstrain.results import DEFAULT_COST_SHIFT, Budget, CostShift
 from fbconstrain.seeds import SEED_HELP, Seed
 
@@ -179,12 +179,7 @@ class FrontierSpec(_Spec):
     @classmethod
     def _budget_list(cls, v: Any) -> Any:
         """``"50,100"`` as ``--budgets`` writes it."""
-        if isinstance(v, str):
-            try:
-                return [float(p) for p in v.split(",") if p.strip()]
-            except ValueError:
-                raise ValueError(f"{v!r} is not a comma-separated list of numbers") from None
-        return v
+        return parse_budgets(v) if isinstance(v, str) else v
 
     @field_validator("budgets")
     @classmethod

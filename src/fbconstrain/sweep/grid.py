@@ -17,7 +17,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 
 from fbconstrain.envs import all_tasks, get_domain, get_task
 from fbconstrain.errors import SpecError, UnknownTaskError, near_miss
-from fbconstrain.options import option
+from fbconstrain.options import option, parse_budgets, parse_list
 from fbconstrain.seeds import Seed
 from fbconstrain.inference.spec import CalibrateSpec, SearchSpec, default
 from fbconstrain.results import BASELINES, BUDGET_HINT, BUDGET_RULE, SWEEP_METHODS, check_budget
@@ -40,11 +40,6 @@ def _is_budget(value: float) -> bool:
     return True
 
 
-def parse_list(text: str) -> list[str]:
-    """``"a, b,c"`` → ``["a", "b", "c"]`` (empty items dropped)."""
-    return [p.strip() for p in text.split(",") if p.strip()]
-
-
 def parse_seeds(text: str) -> list[int]:
     """``"0-4"`` → 0..4, ``"0,2,5-6"`` → [0, 2, 5, 6] (inclusive ranges, duplicates dropped, order kept)."""
     out: list[int] = []
@@ -58,14 +53,6 @@ def parse_seeds(text: str) -> list[int]:
             raise SpecError(f"--seeds: empty range {part!r}")
         out += [v for v in values if v not in out]
     return out
-
-
-def parse_budgets(text: str) -> list[float]:
-    """``"50,100,150"`` → [50.0, 100.0, 150.0]."""
-    try:
-        return [float(p) for p in parse_list(text)]
-    except ValueError:
-        raise SpecError(f"--budgets: {text!r} is not a comma-separated list of numbers") from None
 
 
 def expand_tasks(patterns: list[str]) -> list[str]:
