@@ -29,16 +29,30 @@ SHIPPED_BUDGETS = (None, 50.0, 100.0, 150.0)
 SHIPPED_MB = 48  # the whole tracked registry stays small, so `git clone` stays fast
 
 
+def _tracked_results() -> set[str] | None:
+    """File names of the results git tracks in ``checkpoints/results`` (None outside a git checkout)."""
+    import subprocess
+
+    try:
+        out = subprocess.run(["git", "-C", str(ROOT), "ls-files", "checkpoints/results"], capture_output=True,
+                             text=True, check=True, timeout=30).stdout
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return {Path(line).name for line in out.split()} or None
+
+
 @pytest.fixture(scope="module")
 def shipped(tmp_path_factory) -> Path:
-    """A copy of ``checkpoints/`` without the results a user made there (e.g. `fbc demo` of the quick start, at
-    budget 80): the shipped ones are at budgets 50 / 100 / 150 or none (the baselines)."""
+    """A copy of ``checkpoints/`` without the results a user made there (the quick start's `fbc demo` stores
+    its frontier picks and baselines at budgets 50 / 100 / 150 and none, like the shipped ones): the tracked
+    results in a git checkout, else those at the shipped budgets."""
     import shutil
 
     root = tmp_path_factory.mktemp("shipped") / "checkpoints"
     shutil.copytree(SHIPPED, root)
+    tracked = _tracked_results()
     for e in Registry(root).list("result"):
-        if e.meta.get("budget") not in SHIPPED_BUDGETS:
+        if (e.path.name not in tracked) if tracked is not None else (e.meta.get("budget") not in SHIPPED_BUDGETS):
             e.path.unlink()
     return root
 
