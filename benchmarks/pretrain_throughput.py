@@ -4,6 +4,7 @@
     python benchmarks/pretrain_throughput.py --presets paper --seconds 5 --device cuda --bf16 --tf32
     python benchmarks/pretrain_throughput.py --bf16 --compile     # also time bf16 autocast / torch.compile
     python benchmarks/pretrain_throughput.py --crl --no-baseline  # CRL_FB's update beside FB's (paper: 40 h vs 18 h)
+    python benchmarks/pretrain_throughput.py --conservative --no-baseline  # VC-FB's and MC-FB's beside FB's
 
 Each configuration runs a short warm-up, then as many updates as fit in ``--seconds`` (at least 3), on
 random transitions of the domain's dimensions already on the device. Prints one row per run and the
@@ -116,6 +117,8 @@ def main() -> None:
     ap.add_argument("--tf32", action="store_true", help="also time FBAgent with TF32 matmuls (GPUs with tensor cores)")
     ap.add_argument("--compile", action="store_true", help="also time FBAgent with torch.compile")
     ap.add_argument("--crl", action="store_true", help="also time CRL_FB's update (--method crl-fb) beside FB's")
+    ap.add_argument("--conservative", action="store_true",
+                    help="also time conservative FB's updates (--conservative vc and mc) beside FB's")
     ap.add_argument("--no-baseline", action="store_true", help="skip the plain baseline")
     ap.add_argument("--no-flops", action="store_true", help="skip the FLOP count and the matmul peak")
     ap.add_argument("--profile", action="store_true", help="also measure the matmul share of the fp32 update")
@@ -145,6 +148,8 @@ def main() -> None:
             variants.append(("fbc compile", {"compile": True}))
         if args.crl:
             variants.append(("crl-fb fp32", {"method": "crl-fb"}))
+        if args.conservative:
+            variants += [("vc-fb fp32", {"conservative": "vc"}), ("mc-fb fp32", {"conservative": "mc"})]
         steps = {}
         for name, change in variants:
             s = spec.model_copy(update=change)
@@ -199,6 +204,11 @@ def main() -> None:
             ratios = [a / b for a, b in zip(rounds["fbc fp32"], rounds["crl-fb fp32"])]
             print(f"{preset:6s} time per update crl-fb / fb = {per['fbc fp32'] / per['crl-fb fp32']:.2f}x "
                   f"(per round: {', '.join(f'{r:.2f}' for r in ratios)}; the paper: 40 h / 18 h = 2.22x)", flush=True)
+        for name in ("vc-fb fp32", "mc-fb fp32"):
+            if name in per:
+                ratios = [a / b for a, b in zip(rounds["fbc fp32"], rounds[name])]
+                print(f"{preset:6s} time per update {name.split()[0]} / fb = {per['fbc fp32'] / per[name]:.2f}x "
+                      f"(per round: {', '.join(f'{r:.2f}' for r in ratios)})", flush=True)
         if peak:
             print(f"{preset:6s} matmul peak  {peak:9.0f} GFLOP/s ({spec.batch_size} x {width} x {width} fp32, median "
                   f"of {len(peaks)} rounds: {', '.join(f'{p:.0f}' for p in peaks)})", flush=True)

@@ -58,6 +58,7 @@ VALID = {
     ("calibrate", "--probe-points"): {"0"},
     ("hoeffding", "--probe-points"): {"0"},
     ("evaluate", "--lambda"): {"0"},  # z_0 = z_r
+    ("pretrain", "--conservative-alpha"): {"0"},  # a fixed α = 0: the penalty logged, not applied
     ("collect", "--rest-share"): {"0"},  # a probability (0: the default)
     ("collect", "--rnd-warmup"): {"0"},  # no warm-up steps
     # pretrain: 0 switches these off (their defaults in some presets)

@@ -157,6 +157,85 @@ def test_training_draws_budgets_in_the_stated_range_and_z_c_from_other_states():
     assert torch.allclose(z_c.norm(dim=1), torch.full((8,), math.sqrt(spec.latent_dim)))
 
 
+def test_family_z_c_is_fbc_embeds_z_c_of_the_same_limit_and_rows(reg):
+    """The family draw's z_c of a row is eq. 6 of the velocity indicator at that row's limit, over the batch's
+    rows with the current B: what ``fbc embed`` computes (embed_labels) for the same limit, B and rows."""
+    from fbconstrain.data.dataset import latest_dataset, load_dataset
+    from fbconstrain.envs import get_domain
+    from fbconstrain.envs.cost import indicator_cost
+    from fbconstrain.fb.conditioning import family_cost_z, family_limits
+    from fbconstrain.fb.datasets import relative_speeds
+    from fbconstrain.inference.embed import embed_labels
+
+    data = load_dataset(reg, latest_dataset(reg, "point_mass_maze").id).transitions().subset(range(0, 400, 3))
+    rel = relative_speeds("maze", data)
+    limit = get_domain("maze").speed_limit
+    torch.manual_seed(0)
+    model = FBModel.from_arch(tiny().arch(data.obs.shape[1], data.action.shape[1])).eval()
+    with torch.no_grad():
+        b = model.backward(torch.as_tensor(data.next_obs))
+    limits = family_limits(torch.tensor([0.0, 0.3, 0.6, 0.999]))
+    assert float(limits[0]) == pytest.approx(0.25) and float(limits[-1]) == pytest.approx(0.25 * 8 ** 0.999)
+    z = family_cost_z(b.double(), torch.as_tensor(rel), limits.double())
+    for i, m in enumerate(limits.tolist()):
+        ref = embed_labels(model, data.next_obs, indicator_cost(rel * limit, m * limit))
+        assert 0 < float((rel > m).mean()) < 1  # the indicator is on for some rows, off for others
+        torch.testing.assert_close(z[i].float(), ref.float(), rtol=1e-5, atol=1e-6)
+
+
+def test_family_draw_replaces_a_share_of_the_rows_with_the_deployed_encoding():
+    spec = tiny(batch_size=64, cost_z="family", cost_z_share=0.5)
+    d = spec.latent_dim
+    cond = ConstrainedConditioning(d, 16, spec.gamma, torch.device("cpu"), family=True, share=0.5)
+    mixture = ConstrainedConditioning(d, 16, spec.gamma, torch.device("cpu"))
+    b = torch.nn.functional.normalize(torch.randn(64, d), dim=1) * math.sqrt(d)
+    speed = torch.rand(64) * 3
+    draws = cond.draw(torch.Generator().manual_seed(1), 64)
+    assert len(draws) == 4 and draws[3].shape == (3, 64)
+    z_r, z_c, eta = cond.split(cond.task(b, (*draws, speed)))
+    z_r0, z_c0, eta0 = mixture.split(mixture.task(b, draws[:3]))
+    from fbconstrain.fb.conditioning import family_cost_z, family_limits
+
+    raw = family_cost_z(b, speed, family_limits(draws[3][1]))
+    use = draws[3][0] < 0.5
+    assert 10 < int(use.sum()) < 54 and torch.equal(z_r, z_r0)  # z_r: the mixture's, untouched
+    torch.testing.assert_close(z_c[use], L.project_sphere(raw[use], d))
+    assert torch.equal(z_c[~use], z_c0[~use]) and torch.equal(eta[~use], eta0[~use])
+    eta_in = torch.clamp(draws[3][2] / raw.norm(dim=1), max=1.0)  # η_in = q/‖z_c‖ (inference/search/crl.py)
+    torch.testing.assert_close(eta[use] / cond.unit, eta_in[use])
+
+
+# ---------------------------------------------------------------------------------------------- training
+@pytest.mark.parametrize("cost_z", ["mixture", "family"])
+def test_tiny_crl_fb_resumes_exactly_with_either_cost_z_draw(reg, cost_z):
+    spec = tiny(steps=20, log_every=5, save_every=10, seed=5, cost_z=cost_z)
+    full = pretrain(reg, "maze", spec, model_id=f"fb-maze-crl-{cost_z}-full")
+    assert reg.resolve(full.id, "model").spec["cost_z"] == cost_z
+
+    def interrupt(done, total, info):
+        if done >= 12:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        pretrain(reg, "maze", spec, model_id=f"fb-maze-crl-{cost_z}-cut", progress=interrupt)
+    resume(reg, f"fb-maze-crl-{cost_z}-cut")
+    assert_same_training_state(load_checkpoint(reg, full.id), load_checkpoint(reg, f"fb-maze-crl-{cost_z}-cut"),
+                               generator=False)
+    if cost_z == "family":  # the draw changes what is trained
+        other = load_checkpoint(reg, "fb-maze-crl-mixture-full")
+        assert not states_equal(other.state["model"], load_checkpoint(reg, full.id).state["model"])
+
+
+def test_a_stored_crl_spec_without_cost_z_reads_as_the_mixture_it_was_trained_with():
+    from pathlib import Path
+
+    from fbconstrain.fb.spec import make_spec, stored_values
+
+    shipped = Registry(Path(__file__).resolve().parents[1] / "checkpoints").resolve("fb-maze-crlfb-cpu-v1", "model")
+    assert "cost_z" not in shipped.spec
+    assert make_spec(stored_values(shipped.spec)).cost_z == "mixture"
+
+
 # ---------------------------------------------------------------------------------------------- training
 def test_tiny_crl_fb_trains_logs_lambda_and_resumes_exactly(reg, tmp_path):
     spec = tiny(steps=30, log_every=5, save_every=10, seed=4)

@@ -84,7 +84,7 @@ def test_spec_precedence_and_validation(tmp_path):
 def test_spec_fields_are_grouped_and_the_shipped_flat_record_loads():
     from pathlib import Path
 
-    from fbconstrain.fb.spec import GROUPS, field_group, fields_by_group
+    from fbconstrain.fb.spec import GROUPS, field_group, fields_by_group, stored_values
 
     groups = fields_by_group()
     assert list(groups) == list(GROUPS) and all(groups.values())
@@ -92,10 +92,13 @@ def test_spec_fields_are_grouped_and_the_shipped_flat_record_loads():
     assert field_group("latent_dim") == "architecture" and field_group("preset") is None
     # the record stays flat, so the shipped v5 checkpoint's spec (written before the groups) loads unchanged
     shipped = Registry(Path(__file__).resolve().parents[1] / "checkpoints").resolve("fb-maze-cpu-v5", "model")
-    spec = make_spec(shipped.spec)
-    # fields added since (CRL_FB's method and lambda_lr) take their defaults, which keep the run it was
+    spec = make_spec(stored_values(shipped.spec))
+    # fields added since take their defaults or (stored_values) the values files before them were trained with
     added = {k: v for k, v in spec.record().items() if k not in shipped.spec}
-    assert spec.record() == {**shipped.spec, **added} and added == {"method": "fb", "lambda_lr": 1e-4, "lambda_cap": 100.0}
+    assert spec.record() == {**shipped.spec, **added} and added == {
+        "method": "fb", "lambda_lr": 1e-4, "lambda_cap": 100.0, "cost_z": "mixture", "cost_z_share": 0.5,
+        "conservative": "off", "conservative_samples": 12, "conservative_ood_share": 0.5,
+        "conservative_target": 50.0, "conservative_alpha": None}
     assert (spec.preset, spec.latent_dim, spec.gamma) == ("cpu", 50, 0.98)
     assert spec.arch(4, 2) == shipped.meta["arch"]  # and its architecture is what the spec builds
 

@@ -42,7 +42,7 @@ import contextlib
 import copy
 import math
 from dataclasses import dataclass
-from typing import Any, Iterator
+from typing import Any, Iterator, Optional
 
 import torch
 
@@ -54,6 +54,8 @@ from fbconstrain.fb.spec import PretrainSpec
 
 #: Metric columns of every run; a CRL_FB run appends its strategy's (``FBAgent.metric_names``).
 METRIC_NAMES = ("fb_loss", "fb_offdiag", "fb_diag", "ortho_loss", "actor_loss", "q_mean")
+#: Conservative FB's extra columns: the penalty (before its weight) and the weight α.
+CONSERVATIVE_METRICS = ("conservative_penalty", "alpha")
 
 
 @dataclass
@@ -64,29 +66,40 @@ class Batch:
     action: torch.Tensor  # (N, act_dim)
     next_obs: torch.Tensor  # (N, obs_dim)
     discount: torch.Tensor  # (N,)
+    speed: Optional[torch.Tensor] = None  # (N,) speed of s' over the domain's default limit (CRL_FB's family z_c)
 
 
 class DeviceData:
-    """All transitions packed into one (rows, 2·obs + act + 1) tensor on the device; batches are one gather."""
+    """All transitions packed into one (rows, 2·obs + act + 1 [+ 1]) tensor on the device; batches are one gather.
 
-    def __init__(self, obs: Any, action: Any, next_obs: Any, discount: Any, device: torch.device):
+    ``speed`` (optional): each next state's speed over the domain's default limit, the one column CRL_FB's
+    family z_c needs (:mod:`fbconstrain.fb.conditioning`); FB's packing is unchanged without it.
+    """
+
+    def __init__(self, obs: Any, action: Any, next_obs: Any, discount: Any, device: torch.device,
+                 speed: Any = None):
         parts = [torch.as_tensor(x, dtype=torch.float32) for x in (obs, action, next_obs)]
-        disc = torch.as_tensor(discount, dtype=torch.float32).reshape(-1, 1)
+        cols = [torch.as_tensor(discount, dtype=torch.float32).reshape(-1, 1)]
+        if speed is not None:
+            cols.append(torch.as_tensor(speed, dtype=torch.float32).reshape(-1, 1))
         self.obs_dim = int(parts[0].shape[1])
         self.act_dim = int(parts[1].shape[1])
-        self.packed = torch.cat([*parts, disc], dim=1).to(device).contiguous()
+        self.has_speed = speed is not None
+        self.packed = torch.cat([*parts, *cols], dim=1).to(device).contiguous()
         self.rows = int(self.packed.shape[0])
         self.device = device
 
     @classmethod
-    def from_transitions(cls, t: Any, device: torch.device) -> "DeviceData":
+    def from_transitions(cls, t: Any, device: torch.device, speed: Any = None) -> "DeviceData":
         """From a :class:`fbconstrain.data.dataset.Transitions` (numpy arrays), copied to the device once."""
-        return cls(t.obs, t.action, t.next_obs, t.discount, device)
+        return cls(t.obs, t.action, t.next_obs, t.discount, device, speed)
 
     def batch(self, idx: torch.Tensor) -> Batch:
         rows = self.packed.index_select(0, idx)
         o, a = self.obs_dim, self.act_dim
-        return Batch(rows[:, :o], rows[:, o : o + a], rows[:, o + a : 2 * o + a], rows[:, 2 * o + a])
+        end = 2 * o + a
+        return Batch(rows[:, :o], rows[:, o : o + a], rows[:, o + a : end], rows[:, end],
+                     rows[:, end + 1] if self.has_speed else None)
 
 
 def _adam(groups: list[dict[str, Any]]) -> torch.optim.Adam:
@@ -146,8 +159,14 @@ class FBAgent:
         self._k = L.mix_count(spec.batch_size, spec.z_mix_ratio)
         if (spec.method == "crl-fb") != (self.model.multiplier is not None):
             raise ValueError(f"spec method {spec.method!r} does not match the model's ({self.model.method!r})")
-        self.conditioning = conditioning_for(spec.method, self.model.d, self._k, spec.gamma, self.device)
+        self.conditioning = conditioning_for(spec, self.model.d, self._k, self.device)
         self.metric_names: tuple[str, ...] = METRIC_NAMES + self.conditioning.metric_names
+        self.penalty: str | None = None if spec.conservative == "off" else spec.conservative
+        if self.penalty is not None:  # conservative FB: the penalty's samples and its weight α (log-parameterised)
+            self._ood, self._act = spec.conservative_split()
+            self.log_alpha = torch.zeros(1, device=self.device, requires_grad=True)
+            self.alpha_optimizer = torch.optim.Adam([self.log_alpha], lr=spec.lr)  # the critic's rate, as the reference
+            self.metric_names += CONSERVATIVE_METRICS
         self._autocast = resolve_precision(spec.precision, self.device) == "bf16"  # ``auto`` as train() stores it
         self._loss_fn = self._losses
         if spec.compile:
@@ -158,11 +177,18 @@ class FBAgent:
         """Batch row indices, uniform with replacement, drawn on the device."""
         return torch.randint(0, rows, (self.spec.batch_size,), generator=self.generator, device=self.device)
 
-    def _noise(self, n: int) -> tuple[torch.Tensor, tuple[torch.Tensor, ...]]:
-        """The smoothing noise ε (n, act_dim) and the conditioning's draws (drawn first: FB's stream is z, then ε)."""
+    def _noise(self, n: int) -> tuple[torch.Tensor, tuple[torch.Tensor, ...], tuple[torch.Tensor, ...]]:
+        """The smoothing noise ε (n, act_dim), the conditioning's draws (drawn first: FB's stream is z, then ε) and
+        the conservative penalty's (after ε: uniform actions, the actor's noise at s and at s'; none when off)."""
         draws = self.conditioning.draw(self.generator, n)
         eps = torch.randn((n, self.model.act_dim), generator=self.generator, device=self.device)
-        return eps, draws
+        if self.penalty is None:
+            return eps, draws, ()
+        a = self.model.act_dim
+        g, dev = self.generator, self.device
+        ood = torch.rand((self._ood * n, a), generator=g, device=dev) * 2.0 - 1.0
+        noise = torch.randn((2, self._act * n, a), generator=g, device=dev)
+        return eps, draws, (ood, noise)
 
     # ------------------------------------------------------------------ the loss (pure function of its inputs)
     def _cast(self) -> contextlib.AbstractContextManager:
@@ -172,9 +198,10 @@ class FBAgent:
 
     def _losses(
         self, obs: torch.Tensor, action: torch.Tensor, next_obs: torch.Tensor, discount: torch.Tensor,
-        eps: torch.Tensor, *draws: torch.Tensor,
-    ) -> tuple[torch.Tensor, torch.Tensor]:
-        """Total loss and the metric vector (``metric_names``) of one batch; see the module docstring, steps 1–5.
+        eps: torch.Tensor, cons: tuple[torch.Tensor, ...], *draws: torch.Tensor,
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+        """Total loss, the metric vector (``metric_names`` but the conservative ones) and the conservative
+        penalty (``None`` when off; :meth:`update` weights it) of one batch; see the module docstring, steps 1–5.
 
         ``z`` below is the conditioning's task vector: FB's z, or CRL_FB's [z_r, z_c, η].
         """
@@ -200,7 +227,41 @@ class FBAgent:
         if terms.extra_loss is not None:
             total = total + terms.extra_loss
         metrics = torch.stack([fb, fb_off, fb_diag, ortho, terms.actor_loss, terms.q.mean(), *terms.metrics]).detach()
-        return total, metrics
+        penalty = self._penalty(obs, next_obs, z, f_sa, b_next, *cons) if self.penalty is not None else None
+        return total, metrics, penalty
+
+    def _penalty(self, obs: torch.Tensor, next_obs: torch.Tensor, z: torch.Tensor, f_sa: torch.Tensor,
+                 b_next: torch.Tensor, ood: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
+        """Conservative FB's penalty (:func:`~fbconstrain.fb.losses.conservative_penalty`) at the reference's action
+        samples: uniform at s, the actor's (smoothed) at s and at s' (no gradient into the actor), and the data
+        action's F repeated, each row's z throughout; F keeps its gradient, and B its own under ``mc``."""
+        s, m, n = self.spec, self.model, obs.shape[0]
+        rep = lambda x, k: x.repeat(k, 1)  # noqa: E731 — sample-major, as the reference folds samples into rows
+        with self._cast():
+            parts = [m.forward_net(rep(obs, self._ood), ood, rep(z, self._ood)).float()]
+            if self._act > 0:
+                z_a = rep(z, self._act)
+                with torch.no_grad():
+                    a_s = L.smoothed_action(m.actor(rep(obs, self._act), z_a).float(), noise[0], s.policy_noise,
+                                            s.noise_clip)
+                    a_next = L.smoothed_action(m.actor(rep(next_obs, self._act), z_a).float(), noise[1],
+                                               s.policy_noise, s.noise_clip)
+                parts += [m.forward_net(rep(obs, self._act), a_s, z_a).float(),
+                          m.forward_net(rep(next_obs, self._act), a_next, z_a).float(), f_sa.repeat(1, self._act, 1)]
+        k, d = f_sa.shape[0], f_sa.shape[-1]
+        f_samples = torch.cat(parts, dim=1).reshape(k, -1, n, d)  # (K, S, N, d)
+        return L.conservative_penalty(self.penalty, f_samples, f_sa, z, b_next)
+
+    def _alpha(self, penalty: torch.Tensor) -> torch.Tensor:
+        """The penalty's weight: fixed, or tuned first by one Adam step on −½α(penalty − τ) (the reference's
+        order: the step, then the new α weights this batch's penalty)."""
+        if self.spec.conservative_alpha is not None:
+            return torch.tensor(float(self.spec.conservative_alpha), device=self.device)
+        loss = -0.5 * self.log_alpha.exp().clamp(0.0, 1e6) * (penalty.detach() - self.spec.conservative_target)
+        self.alpha_optimizer.zero_grad(set_to_none=True)
+        loss.sum().backward()
+        self.alpha_optimizer.step()
+        return self.log_alpha.detach().exp().clamp(0.0, 1e6).reshape(())
 
     # ------------------------------------------------------------------ one step
     @contextlib.contextmanager
@@ -218,9 +279,18 @@ class FBAgent:
 
     def update(self, batch: Batch) -> torch.Tensor:
         """One gradient step on ``batch`` (step 6 of the module docstring); returns the metric vector on device."""
-        eps, draws = self._noise(batch.obs.shape[0])
+        eps, draws, cons = self._noise(batch.obs.shape[0])
+        if self.conditioning.needs_speed:
+            if batch.speed is None:
+                raise ValueError("CRL_FB's family z_c needs the batch's speeds (DeviceData(..., speed=...))")
+            draws = (*draws, batch.speed)
         with self._matmul_precision():
-            total, metrics = self._loss_fn(batch.obs, batch.action, batch.next_obs, batch.discount, eps, *draws)
+            total, metrics, penalty = self._loss_fn(batch.obs, batch.action, batch.next_obs, batch.discount, eps,
+                                                    cons, *draws)
+            if penalty is not None:
+                alpha = self._alpha(penalty)
+                total = total + alpha * penalty
+                metrics = torch.cat([metrics, torch.stack([penalty.detach(), alpha])])
             self.optimizer.zero_grad(set_to_none=True)
             total.backward()
         if self.spec.grad_clip > 0:
@@ -252,6 +322,9 @@ class FBAgent:
         }
         if self.ema is not None:
             out["ema"] = self.ema.state_dict()
+        if self.penalty is not None:
+            out["conservative"] = {"log_alpha": self.log_alpha.detach().clone(),
+                                   "optimizer": self.alpha_optimizer.state_dict()}
         return out
 
     def load_state(self, state: dict[str, Any], *, restore_generator: bool = True) -> None:
@@ -262,11 +335,18 @@ class FBAgent:
         self.optimizer.load_state_dict(state["optimizer"])
         if self.ema is not None:  # a run that had no average yet starts it from the restored weights
             self.ema.load_state_dict(state["ema"] if state.get("ema") is not None else state["model"])
+        if self.penalty is not None:
+            cons = state.get("conservative")
+            if cons is None:
+                raise ValueError("this checkpoint has no conservative-penalty state (log α) to resume")
+            with torch.no_grad():
+                self.log_alpha.copy_(cons["log_alpha"].to(self.log_alpha))
+            self.alpha_optimizer.load_state_dict(cons["optimizer"])
         if restore_generator and state.get("generator") is not None:
             self.generator.set_state(state["generator"].cpu())
 
     def weights_finite(self) -> bool:
         """True when every online and target weight is finite (checked before each checkpoint)."""
-        tensors = self.params + self._polyak_target + self._ema_params
+        tensors = self.params + self._polyak_target + self._ema_params + ([self.log_alpha] if self.penalty else [])
         flags = torch.stack([torch.isfinite(t).all() for t in tensors])
         return bool(flags.all().item())

@@ -6,6 +6,8 @@ Layout inside the file (header attributes are the registry's: spec, seed, inputs
 - ``ema/<name>``              averaged weights (only when trained with ``ema_tau`` > 0): what inference loads
 - ``target_forward/<name>``   F̄ weights;  ``target_backward/<name>``  B̄ weights
 - ``optimizer/state/<i>/<k>`` Adam moments and step per parameter; attribute ``param_groups`` (JSON)
+- ``conservative/weight/log_alpha``, ``conservative/optimizer/…`` conservative FB's penalty weight and its Adam
+  state (only with ``--conservative``)
 - ``rng/generator``           state of the batch/noise generator (attribute ``device``),
   ``rng/torch_cpu``, ``rng/torch_cuda/<i>``, attribute ``numpy`` (JSON)
 - ``metrics/table``           (rows, columns) float64, attribute ``columns`` (JSON); ``metrics/pending``
@@ -131,6 +133,10 @@ def save_checkpoint(
         _write_tensors(f.create_group("target_forward"), agent_state["target_forward"])
         _write_tensors(f.create_group("target_backward"), agent_state["target_backward"])
         _write_optimizer(f.create_group("optimizer"), agent_state["optimizer"])
+        if agent_state.get("conservative") is not None:  # conservative FB's log α and its Adam state
+            cg = f.create_group("conservative")
+            _write_tensors(cg.create_group("weight"), {"log_alpha": agent_state["conservative"]["log_alpha"]})
+            _write_optimizer(cg.create_group("optimizer"), agent_state["conservative"]["optimizer"])
         rng = f.create_group("rng")
         rng.create_dataset("generator", data=_to_numpy(agent_state["generator"]))
         rng.attrs["device"] = generator_device
@@ -261,6 +267,9 @@ def load_checkpoint(registry: Registry, ref: str) -> Checkpoint:
                 "optimizer": _read_optimizer(f["optimizer"]),
                 "generator": torch.from_numpy(np.array(f["rng/generator"])),
                 "ema": _read_tensors(f["ema"]) if "ema" in f else None,
+                "conservative": ({"log_alpha": _read_tensors(f["conservative/weight"])["log_alpha"],
+                                  "optimizer": _read_optimizer(f["conservative/optimizer"])}
+                                 if "conservative" in f else None),
             }
             rng: dict[str, Any] = {"torch_cpu": torch.from_numpy(np.array(f["rng/torch_cpu"]))}
             if "torch_cuda" in f["rng"]:

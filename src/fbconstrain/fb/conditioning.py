@@ -16,6 +16,15 @@ z encodes under orthonormal B). With E_ρ[B Bᵀ] = I (the orthonormality loss) 
 ρ, so a discounted sum is of the order u = √d / (1 − γ) (:func:`eta_unit`) and either sign. Budgets are drawn
 η ~ U[−u, u] and enter the networks as η/u ∈ [−1, 1]; a fixed range, not one tracked from the model's own costs,
 because a tracked range follows the constrained policy's costs down and collapses onto the cheapest ones.
+
+The family draw (``cost_z="family"``, docs/pretraining.md "CRL_FB's cost embeddings"). Deployed cost embeddings
+are not like the mixture's z's: the velocity indicator's z_c = E_ρ[c B] is almost the direction of E_ρ[B]
+(cos 0.998 on the maze, where mixture z's reach at most 0.39). So a share of the rows instead takes the
+embedding of a cost the model will be asked about: the domain's indicator 1[speed(s') > v] at a limit v drawn
+log-uniformly over [¼, 2] × the domain's default limit (:data:`FAMILY_LIMITS`), computed on the batch as ρ with
+the current B (:func:`family_cost_z`, the same mean as ``fbc embed``'s eq. 6 on those rows), and a budget over
+that cost's own latent range: η′ = q/(1 − γ), q ~ U[0, 1] the discounted share of steps over the limit, which
+enters as η_in = q/‖z_c‖ (the deployed encoding, :mod:`fbconstrain.inference.search.crl`), clipped to 1.
 """
 
 from __future__ import annotations
@@ -28,9 +37,26 @@ import torch
 
 from fbconstrain.fb import losses as L
 from fbconstrain.fb.model import FBModel
+from fbconstrain.fb.spec import PretrainSpec
 
 #: Extra metric columns of CRL_FB, after FB's: mean λ(t) and the mean latent violation (C − η)₊ of the batch.
 CRL_METRICS = ("lambda_mean", "latent_violation")
+
+#: The family draw's speed limits, as multiples of the domain's default limit (log-uniform between the two).
+FAMILY_LIMITS = (0.25, 2.0)
+
+
+def family_limits(u: torch.Tensor) -> torch.Tensor:
+    """Limits (multiples of the domain's default) for uniform draws u ∈ [0, 1): log-uniform over FAMILY_LIMITS."""
+    lo, hi = FAMILY_LIMITS
+    return lo * (hi / lo) ** u
+
+
+def family_cost_z(b: torch.Tensor, speed: torch.Tensor, limits: torch.Tensor) -> torch.Tensor:
+    """z_c,i = (1/N) Σ_j 1[speed_j > limit_i] B(s'_j): eq. 6 of the indicator at each row's limit, over the N rows
+    (b (N, d) with no gradient, speed (N,) and limits (M,) in the same units); returns (M, d)."""
+    over = (speed[None, :] > limits[:, None]).to(b.dtype)
+    return over @ b / b.shape[0]
 
 
 def eta_unit(d: int, gamma: float) -> float:
@@ -62,6 +88,7 @@ class Conditioning(Protocol):
     """The method-specific part of one update (module docstring)."""
 
     metric_names: tuple[str, ...]
+    needs_speed: bool  # whether draw()'s tensors are followed by the batch's speeds (CRL_FB's family z_c)
 
     def draw(self, generator: torch.Generator, n: int) -> tuple[torch.Tensor, ...]:
         """The batch's random draws for :meth:`task` (drawn before the actor's smoothing noise)."""
@@ -77,6 +104,7 @@ class RewardConditioning:
     """FB: F(s, a, z) and π(s, z) with z from the mixture of :func:`fbconstrain.fb.losses.sample_z`."""
 
     metric_names: tuple[str, ...] = ()
+    needs_speed = False
 
     def __init__(self, d: int, mix: int, device: torch.device):
         self.d, self.mix, self.device = d, mix, device
@@ -96,27 +124,48 @@ class ConstrainedConditioning:
     """CRL_FB: F(s, a, z_r, z_c, η), π(s, z_r, z_c, η) and λ(z_r, z_c, η), trained on the Lagrangian of eq. 10.
 
     z_r and z_c come from FB's mixture (independent Gaussian draws; B-rows of two different other states),
-    η ~ U[−u, u] (module docstring).
+    η ~ U[−u, u]; with ``family`` a share of the rows' (z_c, η) is a family draw instead (module docstring).
     """
 
     metric_names = CRL_METRICS
 
-    def __init__(self, d: int, mix: int, gamma: float, device: torch.device):
+    def __init__(self, d: int, mix: int, gamma: float, device: torch.device, *, family: bool = False,
+                 share: float = 0.5):
         self.d, self.mix, self.device = d, mix, device
         self.unit = eta_unit(d, gamma)
+        self.family, self.share = family, float(share)
+        self.needs_speed = family
 
     def draw(self, generator: torch.Generator, n: int) -> tuple[torch.Tensor, ...]:
         shape = (n - self.mix, self.d)
         gauss_r = torch.randn(shape, generator=generator, device=self.device)
         gauss_c = torch.randn(shape, generator=generator, device=self.device)
         uniform = torch.rand((n,), generator=generator, device=self.device)
-        return gauss_r, gauss_c, uniform
+        if not self.family:  # the paper's stream, unchanged
+            return gauss_r, gauss_c, uniform
+        family = torch.rand((3, n), generator=generator, device=self.device)  # which rows, limit, budget share q
+        return gauss_r, gauss_c, uniform, family
 
     def task(self, b_next: torch.Tensor, draws: tuple[torch.Tensor, ...]) -> torch.Tensor:
-        gauss_r, gauss_c, uniform = draws
+        gauss_r, gauss_c, uniform = draws[:3]
         z_r = L.sample_z(b_next, gauss_r, shift=1)
         z_c = L.sample_z(b_next, gauss_c, shift=2)
-        return task_vector(z_r, z_c, 2.0 * uniform - 1.0)
+        eta_in = 2.0 * uniform - 1.0
+        if self.family:
+            z_c, eta_in = self._family(b_next.detach(), z_c, eta_in, *draws[3:])
+        return task_vector(z_r, z_c, eta_in)
+
+    def _family(self, b: torch.Tensor, z_c: torch.Tensor, eta_in: torch.Tensor, u: torch.Tensor,
+                speed: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Replace the (z_c, η_in) of a ``share`` of the rows by family draws (rows whose cost is never on in the
+        batch keep theirs: an all-zero z_c encodes no cost)."""
+        raw = family_cost_z(b, speed.to(b.dtype), family_limits(u[1]).to(b.dtype))
+        norm = raw.norm(dim=1)
+        use = (u[0] < self.share) & (norm > 0)
+        safe = torch.where(norm > 0, norm, torch.ones_like(norm))
+        z_c = torch.where(use[:, None], L.project_sphere(raw, self.d), z_c)
+        eta_in = torch.where(use, torch.clamp(u[2] / safe, max=1.0), eta_in)
+        return z_c, eta_in
 
     def split(self, task: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """(z_r, z_c, η in latent units) of task vectors (N, 2d + 1)."""
@@ -133,8 +182,9 @@ class ConstrainedConditioning:
         return ActorTerms(a_loss, q_r, m_loss, [lam.detach().mean(), violation])
 
 
-def conditioning_for(method: str, d: int, mix: int, gamma: float, device: torch.device) -> Conditioning:
-    """The strategy of a run's ``method`` (``fb`` or ``crl-fb``)."""
-    if method == "crl-fb":
-        return ConstrainedConditioning(d, mix, gamma, device)
+def conditioning_for(spec: PretrainSpec, d: int, mix: int, device: torch.device) -> Conditioning:
+    """The strategy of a run's ``method`` (``fb`` or ``crl-fb``, with its ``cost_z`` draw)."""
+    if spec.method == "crl-fb":
+        return ConstrainedConditioning(d, mix, spec.gamma, device, family=spec.cost_z == "family",
+                                       share=spec.cost_z_share)
     return RewardConditioning(d, mix, device)

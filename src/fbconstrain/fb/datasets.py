@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
+
 from fbconstrain.errors import DataError, DomainMismatchError
 from fbconstrain.registry import Entry, Registry
 
@@ -37,3 +39,15 @@ def find_dataset(registry: Registry, domain: str, dataset: str | None = None) ->
     if entry is None:
         raise NoDatasetError(f"no {dom.short} dataset in registry {registry.root}", dom.short)
     return entry
+
+
+def relative_speeds(domain: str, data: Any) -> np.ndarray:
+    """Each transition's next-state speed over the domain's default speed limit, from its stored physics (what
+    CRL_FB's family z_c compares with its drawn limits; the same speed the velocity cost reads)."""
+    from fbconstrain.envs.relabel import Relabeller
+
+    dom = lookup_domain(domain)
+    physics = getattr(data, "next_physics", None)
+    if physics is None:
+        raise DataError("CRL_FB's family z_c needs the dataset's physics states (next_physics) for the speeds")
+    return Relabeller(f"{dom.short}_{dom.default_task}").speeds(physics) / float(dom.speed_limit)

@@ -23,6 +23,7 @@ __all__ = [
     "actor_loss",
     "lagrangian_actor_loss",
     "multiplier_loss",
+    "conservative_penalty",
     "polyak_",
     "project_sphere",
 ]
@@ -86,6 +87,28 @@ def smoothed_action(mean: torch.Tensor, eps: torch.Tensor, std: float, clip: flo
     if std <= 0:
         return mean
     return straight_through_clamp(mean + (eps * std).clamp(-clip, clip))
+
+
+def conservative_penalty(kind: str, f_samples: torch.Tensor, f_data: torch.Tensor, z: torch.Tensor,
+                         b_next: torch.Tensor) -> torch.Tensor:
+    """Conservative FB's penalty (Jeen et al. 2024 §3, App. B.1.3; docs/pretraining.md "Conservative FB").
+
+    ``f_samples`` (K, S, N, d) is F at S action samples per row (uniform, the actor's at s and at s', and the
+    data action), ``f_data`` (K, N, d) is F(s, a, z) at the data action. Summed over the K heads:
+
+    - ``vc`` (value-conservative): mean_i logsumexp_s F_k(·, a_s, z_i)ᵀz_i − mean_i F_k(s_i, a_i, z_i)ᵀz_i;
+    - ``mc`` (measure-conservative): the same on the measure, mean_ij logsumexp_s F_k(·, a_s, z_i)ᵀB(s'_j) −
+      mean_ij F_k(s_i, a_i, z_i)ᵀB(s'_j).
+    """
+    if kind == "vc":
+        q = torch.einsum("ksnd,nd->ksn", f_samples, z)
+        data = torch.einsum("knd,nd->kn", f_data, z)
+        return (torch.logsumexp(q, dim=1).mean(-1) - data.mean(-1)).sum()
+    if kind == "mc":
+        m = torch.einsum("ksnd,td->ksnt", f_samples, b_next)
+        data = torch.matmul(f_data, b_next.T)
+        return (torch.logsumexp(m, dim=1).mean(dim=(-2, -1)) - data.mean(dim=(-2, -1))).sum()
+    raise ValueError(f"unknown conservative penalty {kind!r}")
 
 
 def mix_count(n: int, mix_ratio: float) -> int:

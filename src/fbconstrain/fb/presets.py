@@ -140,7 +140,7 @@ def describe(field: str, default: Any) -> str:
     domains = [None, *(d.short for d in DOMAINS.values() if d.preset_changes)]
     values = {(name, dom): preset_values(name, dom) for name in PRESETS for dom in domains}
     if not any(field in v for v in values.values()):
-        return f"Default: {format_value(default)}."
+        return "" if default is None else f"Default: {format_value(default)}."  # None: the help says what it means
     texts: dict[str, list[str]] = {}
     for name in PRESETS:
         plain = values[name, None].get(field, default)

@@ -12,7 +12,7 @@ from fbconstrain.device import resolve_device, resolve_precision
 from fbconstrain.errors import SpecError
 from fbconstrain.fb.checkpoint import Checkpoint
 from fbconstrain.fb.datasets import lookup_domain
-from fbconstrain.fb.spec import RESUMABLE_FIELDS, PretrainSpec, make_spec
+from fbconstrain.fb.spec import RESUMABLE_FIELDS, PretrainSpec, make_spec, stored_values
 from fbconstrain.fb.status import is_finished
 from fbconstrain.registry import Entry, Registry
 
@@ -30,7 +30,7 @@ def same_run(entry: Entry, record: dict[str, Any], dataset: str) -> bool:
     if not entry.inputs or entry.inputs[0] != dataset:
         return False
     try:
-        stored = make_spec(entry.spec).record()  # an older file's spec, with today's defaults filled in
+        stored = make_spec(stored_values(entry.spec)).record()  # an older file's spec, as it was trained
     except SpecError:
         return False
     keys = (set(record) | set(stored)) - set(RESUMABLE_FIELDS)
@@ -102,7 +102,7 @@ def resume_overrides(spec: PretrainSpec) -> dict[str, Any]:
 def resume_spec(checkpoint: Checkpoint, overrides: dict[str, Any] | None = None) -> PretrainSpec:
     """The stored spec with the allowed resume overrides (steps, log_every, save_every, device) applied."""
     changes = {k: v for k, v in (overrides or {}).items() if v is not None}
-    stored = dict(checkpoint.entry.spec)
+    stored = stored_values(checkpoint.entry.spec)
     refused = [k for k, v in changes.items() if k not in RESUMABLE_FIELDS and stored.get(k) != v]
     if refused:
         raise SpecError(

@@ -15,9 +15,9 @@ from __future__ import annotations
 import json
 import tomllib
 from pathlib import Path
-from typing import Any, Iterable, Literal, Mapping
+from typing import Any, Iterable, Literal, Mapping, Optional
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from fbconstrain.device import DeviceName
 from fbconstrain.errors import SpecError, validation_message
@@ -32,6 +32,10 @@ GROUPS: dict[str, str] = {
     "schedule": "Schedule and checkpoints",
     "run": "Run",
 }
+
+#: Values of fields added after models were first stored, as the files written before them were trained: a
+#: stored spec that lacks one reads as this, never as today's default (:func:`stored_values`).
+LEGACY_VALUES: dict[str, Any] = {"cost_z": "mixture", "cost_z_share": 0.5, "conservative": "off"}
 
 #: Fields that may change when a run is resumed (they do not change the trained online weights; ``ema_tau``
 #: only changes the averaged inference copy, which starts from the current weights when it did not exist).
@@ -98,6 +102,27 @@ class PretrainSpec(BaseModel):
                                 "rest Gaussian.", ge=0, le=1)
     lambda_lr: float = _field("optimisation", 1e-4, "Adam learning rate of CRL_FB's multiplier network λ(z_r, "
                               "z_c, η) (method crl-fb only).", gt=0, le=1.0)
+    conservative: Literal["off", "vc", "mc"] = _field(
+        "optimisation", "off", "Conservative FB (Jeen et al. 2024): vc penalises F·z, mc the measure F·B, at "
+        "out-of-distribution and policy actions against the data's (a logsumexp over action samples minus the "
+        "data action's value), weighted by α; off: the paper's FB (docs/pretraining.md).")
+    conservative_samples: int = _field("optimisation", 12, "Action samples per state of the conservative "
+                                       "penalty (the reference: 12).", ge=4, le=256)
+    conservative_ood_share: float = _field("optimisation", 0.5, "Share of those samples drawn uniformly; the "
+                                           "rest splits evenly into the actor's at s, its at s' and the data "
+                                           "action (a multiple of 0.25).", gt=0, le=1)
+    conservative_target: float = _field("optimisation", 50.0, "Target τ of the penalty: α rises while the "
+                                        "penalty exceeds it (Lagrange tuning, the reference's).", gt=0)
+    conservative_alpha: Optional[float] = _field("optimisation", None, "A fixed penalty weight α instead of "
+                                                 "the Lagrange-tuned one (default: tuned).", ge=0)
+    cost_z: Literal["mixture", "family"] = _field(
+        "optimisation", "mixture", "How CRL_FB draws the training cost embedding z_c (method crl-fb only): mixture "
+        "(the paper's: FB's z mixture, η uniform over the trained range) or family (a share --cost-z-share of the "
+        "rows takes the embedding E[c B] of the domain's velocity indicator at a limit drawn log-uniformly over "
+        "[¼, 2]× the domain's default, computed on the batch with the current B, and a budget over that cost's "
+        "own latent range; docs/pretraining.md).")
+    cost_z_share: float = _field("optimisation", 0.5, "Share of the rows whose z_c a family draw replaces "
+                                 "(--cost-z family only).", gt=0, le=1)
     lambda_cap: float = _field("optimisation", 100.0, "Upper bound Λ of CRL_FB's multiplier, λ ∈ (0, Λ) "
                                "(method crl-fb only; the same as ours' default λ search range Λ).", gt=1, le=1e6)
     grad_clip: float = _field("optimisation", 1.0, "Clamp each gradient element to ± this value (0: off).", ge=0)
@@ -143,6 +168,26 @@ class PretrainSpec(BaseModel):
             raise ValueError("layer widths must be in 1..16384")
         return v
 
+    @model_validator(mode="after")
+    def _conservative(self) -> "PretrainSpec":
+        if self.conservative == "off":
+            return self
+        if self.method != "fb":
+            raise ValueError("conservative applies to method fb only")
+        self.conservative_split()
+        return self
+
+    def conservative_split(self) -> tuple[int, int]:
+        """(uniform, actor) action samples of the conservative penalty: the uniform share of the samples, and
+        each of the three actor groups (actor at s, actor at s', data action) a third of the rest."""
+        n = self.conservative_samples
+        ood = n * self.conservative_ood_share
+        if (self.conservative_ood_share * 4) % 1 or ood % 1 or (n - ood) % 3:
+            raise ValueError(f"conservative_samples {n} × conservative_ood_share {self.conservative_ood_share} "
+                             "must split into whole uniform samples and three equal actor groups (share a "
+                             "multiple of 0.25; e.g. 12 × 0.5)")
+        return int(ood), int((n - ood) // 3)
+
     def arch(
         self,
         obs_dim: int,
@@ -184,6 +229,11 @@ def fields_by_group() -> dict[str, list[str]]:
         if group is not None:
             out[group].append(name)
     return out
+
+
+def stored_values(values: Mapping[str, Any]) -> dict[str, Any]:
+    """A stored spec's values, with :data:`LEGACY_VALUES` for the fields it predates."""
+    return {**LEGACY_VALUES, **dict(values)}
 
 
 def make_spec(values: Mapping[str, Any], flags: Iterable[str] = ()) -> PretrainSpec:

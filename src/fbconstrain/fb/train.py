@@ -27,7 +27,7 @@ from fbconstrain.device import resolve_device
 from fbconstrain.errors import DataError, DomainMismatchError, RegistryError, TrainingError
 from fbconstrain.fb.agent import DeviceData, FBAgent, lr_scale
 from fbconstrain.fb.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
-from fbconstrain.fb.datasets import find_dataset, lookup_domain
+from fbconstrain.fb.datasets import find_dataset, lookup_domain, relative_speeds
 from fbconstrain.fb.interrupts import Interrupted, deferred_stop
 from fbconstrain.fb.metrics import metric_columns, row_dict, write_side_files
 from fbconstrain.fb.model import FBModel
@@ -179,7 +179,8 @@ class _Run:
         self.model_id = model_id
         self.checkpointed = registry is not None and model_id is not None
         self.total = spec.steps
-        self.dev_data = DeviceData.from_transitions(data, self.device)
+        speed = relative_speeds(domain, data) if agent.conditioning.needs_speed else None
+        self.dev_data = DeviceData.from_transitions(data, self.device, speed)
         self.last_saved = self.start
         self.writer = this_writer()
         if registry is not None and checkpoint is None:
