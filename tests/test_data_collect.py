@@ -245,6 +245,15 @@ def _ppid(pid: str) -> int:
         return -1
 
 
+def _alive(pid: str) -> bool:
+    """Whether process ``pid`` runs (not gone, not a zombie)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except (FileNotFoundError, ProcessLookupError, IndexError):
+        return False
+
+
 @pytest.mark.skipif(not Path("/proc").is_dir(), reason="needs Linux /proc")
 def test_killed_parent_leaves_no_orphan_workers(tmp_path):
     """SIGKILL the collecting process: its workers notice and exit; only a hidden temp file may remain."""
@@ -270,15 +279,38 @@ def test_killed_parent_leaves_no_orphan_workers(tmp_path):
     proc.wait()
     assert len(kids) >= 2
 
-    def alive(pid):
-        try:
-            with open(f"/proc/{pid}/stat") as f:
-                return f.read().split()[2] != "Z"
-        except FileNotFoundError:
-            return False
-
     deadline = time.time() + 20
-    while any(alive(k) for k in kids) and time.time() < deadline:
+    while any(_alive(k) for k in kids) and time.time() < deadline:
         time.sleep(0.2)
-    assert not any(alive(k) for k in kids)
+    assert not any(_alive(k) for k in kids)
     assert Registry(tmp_path).list("dataset") == []
+
+
+@pytest.mark.skipif(not Path("/proc").is_dir(), reason="needs Linux /proc")
+def test_sigterm_stops_collection_cleanly(tmp_path):
+    """SIGTERM the collecting process: it stops its workers, removes its temporary file and exits 143."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    env = dict(os.environ, FBC_NO_PROGRESS="1")
+    proc = subprocess.Popen([sys.executable, "-m", "fbconstrain", "collect", "--domain", "walker", "--episodes", "500",
+                             "--workers", "2", "--registry", str(tmp_path)], env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGTERM, signal.SIG_DFL))
+    deadline = time.time() + 180
+    kids = []
+    while (len(kids) < 2 or not list(tmp_path.glob("datasets/.fbc-tmp-*"))) and time.time() < deadline:
+        time.sleep(0.2)
+        kids = [d.name for d in Path("/proc").iterdir() if d.name.isdigit() and _ppid(d.name) == proc.pid]
+    assert len(kids) >= 2
+    os.kill(proc.pid, signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 143 and err.strip().splitlines()[-1].endswith("terminated"), err
+    assert not list(tmp_path.glob("datasets/.fbc-tmp-*")) and Registry(tmp_path).list("dataset") == []
+    deadline = time.time() + 20  # the workers are joined; multiprocessing's resource tracker follows on its own
+    while any(_alive(k) for k in kids) and time.time() < deadline:
+        time.sleep(0.2)
+    assert not any(_alive(k) for k in kids)

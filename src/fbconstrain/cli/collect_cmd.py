@@ -8,7 +8,9 @@ from typing import Any, Optional
 import typer
 from rich.table import Table
 
-from fbconstrain.cli.common import JsonOpt, RegistryOpt, emit_json, handle_errors, out_console, progress_bar, registry_from
+from fbconstrain.cli.common import (
+    JsonOpt, RegistryOpt, emit_json, handle_errors, out_console, progress_bar, registry_from, terminate_as_interrupt,
+)
 from fbconstrain.cli.spec_options import pick, spec_params, with_options
 from fbconstrain.data.spec import CollectSpec
 from fbconstrain.data.rnd import RNDConfig
@@ -42,7 +44,7 @@ def collect(*, registry: Optional[Path] = RegistryOpt, as_json: bool = JsonOpt, 
 
     spec = CollectSpec(**pick(CollectSpec, values), rnd=RNDConfig(**pick(RNDConfig, values)))
     reg = registry_from(registry, writes=("dataset",))
-    with progress_bar(f"collect {spec.domain} ({spec.agent}), episodes") as progress:
+    with terminate_as_interrupt(), progress_bar(f"collect {spec.domain} ({spec.agent}), episodes") as progress:
         result = run_collect(reg, spec, progress=progress)
     meta = result.meta
     show_dataset(result, as_json, ("domain", "agent", "seed", "episodes", "transitions", "workers", "speed_limit",

@@ -11,7 +11,9 @@ import errno
 import functools
 import json
 import os
+import signal
 import sys
+import threading
 from pathlib import Path
 from typing import Any, Callable, Iterator, Optional
 
@@ -123,6 +125,28 @@ def check_output_path(path: Optional[Path], default_name: str, suffix: str = ".p
     return out
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where the command is (:func:`terminate_as_interrupt`) so its cleanup runs as for Ctrl-C."""
+
+
+@contextlib.contextmanager
+def terminate_as_interrupt() -> Iterator[None]:
+    """While inside, SIGTERM raises :class:`Terminated` in the main thread: the atomic writers remove their
+    temporary file and worker pools are stopped, as on Ctrl-C; exit code 143 (:func:`handle_errors`)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def _raise(signum: int, frame: Any) -> None:
+        raise Terminated()
+
+    before = signal.signal(signal.SIGTERM, _raise)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, before)
+
+
 def handle_errors(fn: Callable[..., Any]) -> Callable[..., Any]:
     """Turn engine errors into one line + exit 2, unexpected ones into one line + exit 1 (FBC_DEBUG=1: traceback)."""
 
@@ -137,6 +161,8 @@ def handle_errors(fn: Callable[..., Any]) -> Callable[..., Any]:
             fail(exc.format_message().splitlines()[0], 2)
         except FbcError as exc:
             fail(str(exc).splitlines()[0] if str(exc) else type(exc).__name__, 2)
+        except Terminated:
+            fail("terminated", 143)
         except KeyboardInterrupt:
             fail("interrupted", 130)
         except Exception as exc:  # noqa: BLE001 - the one place that catches everything

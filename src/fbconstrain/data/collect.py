@@ -223,6 +223,8 @@ class _ParentGone(Exception):
 def _send(out: Any, msg: tuple) -> None:
     """Put a message on the worker's bounded queue; give up if the parent died (no orphan blocks forever)."""
     parent = mp.parent_process()
+    if parent is not None and not parent.is_alive():  # checked at every episode, not only on a full queue
+        raise _ParentGone
     while True:
         try:
             out.put(msg, timeout=_POLL_S)
