@@ -375,3 +375,27 @@ def test_cli_crl_fb_evaluate_calibrate_and_report(reg):
                 "maze_reach_top_left", "--model", fb_id, "--registry", root])
     assert bad.exit_code == 2 and "trained with --method fb" in bad.stderr and bad.stderr.strip().count("\n") == 0
     assert {e.id for e in reg.list()} == before
+
+
+def test_demo_with_crl_fb_adds_its_zero_shot_column_on_the_same_fresh_episodes(tmp_path):
+    r = Registry(tmp_path / "registry")
+    maze_rollouts(r, episodes=2, length=200)
+    root = str(r.root)
+    for method in ("fb", "crl-fb"):
+        res = _cli(["pretrain", "--domain", "maze", "--method", method, "--preset", "tiny", "--steps", "5",
+                    "--device", "cpu", "--registry", root])
+        assert res.exit_code == 0, res.output
+    demo = ["demo", "--task", "maze_reach_top_left", "--points", "3", "--refine", "0", "--episodes", "1",
+            "--eval-episodes", "2", "--budgets", "60,90", "--crl-fb", "--registry", root]
+    res = _cli([*demo, "--out", str(tmp_path / "f.png"), "--json"])
+    assert res.exit_code == 0, res.output
+    out = json.loads(res.stdout)
+    assert [c["budget"] for c in out["crl-fb"]] == [60.0, 90.0] and all(0 <= c["kappa"] <= 1 for c in out["crl-fb"])
+    for c in out["crl-fb"]:
+        stored = r.resolve(c["id"], "result")
+        assert stored.meta["method"] == "crl-fb-zero-shot" and stored.seed == out["eval_seed"]
+        assert stored.meta["episodes"] == 2 and stored.meta["model"] == c["model"] != out["model"]
+    text = _cli([*demo, "--out", str(tmp_path / "g.png")])
+    assert text.exit_code == 0 and "CRL_FB" in text.output and "zero-shot" in text.output, text.output
+    none = _cli(["demo", "--task", "walker_stand", "--crl-fb", "--registry", root])
+    assert none.exit_code == 2 and none.stderr.strip().count("\n") == 0, none.output

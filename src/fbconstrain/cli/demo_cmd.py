@@ -40,6 +40,9 @@ def demo(
     task: str = typer.Option(DEMO_TASK, "--task", help="Task to constrain (its domain needs a model)."),
     out: Optional[Path] = typer.Option(None, "--out", help="PNG of the frontier (default: frontier.png).",
                                        show_default=False),
+    crl_fb: bool = typer.Option(False, "--crl-fb", help="Also CRL_FB, the primal-dual baseline, zero-shot at each "
+                                "budget on the same fresh episodes (the newest finished CRL_FB model of the task's "
+                                "domain: fbc pretrain --method crl-fb; the maze ships one)."),
     registry: Optional[Path] = RegistryOpt,
     as_json: bool = JsonOpt,
     **values: Any,
@@ -69,6 +72,7 @@ def demo(
     with progress_bar(f"frontier {task_spec.name} (members)") as bar:
         front = run_frontier(session, fspec, progress=bar)
     baselines = {r["method"]: r for r in evaluate_baselines(session, eval_episodes, seed, None, fspec.model_dump())}
+    crl = _crl_rows(reg, task_spec, values, fspec.budgets, eval_episodes, seed) if crl_fb else None
     rows = []
     for budget in fspec.budgets:
         pick_ = run_calibrate_from(session, picking.model_copy(update={"budget": budget, "frontier": front["id"]}))
@@ -83,10 +87,29 @@ def demo(
               "members": len(front["members"]), "episodes": fspec.episodes, "eval_seed": seed,
               "eval_episodes": eval_episodes, "select": fspec.select, "plot": str(path),
               "fb": baselines["fb"]["eval"], "fb-minus": baselines["fb-minus"]["eval"], "ours": rows}
+    if crl is not None:
+        result["crl-fb"] = crl
     if as_json:
         emit_json(result)
         return
     _render(result)
+
+
+def _crl_rows(reg: Registry, task: Any, values: dict[str, Any], budgets: list[float], episodes: int,
+              seed: int) -> list[dict[str, Any]]:
+    """CRL_FB zero-shot (η′ from each budget, eq. 8) on the demo's fresh episodes, stored like ``fbc evaluate``'s."""
+    from fbconstrain.inference.session import Session
+    from fbconstrain.inference.spec import EvaluateSpec
+    from fbconstrain.inference.stages import run_evaluate
+
+    with progress_bar("embedding (CRL_FB)") as bar:
+        session = Session(reg, task, SessionSpec(**pick(SessionSpec, values)), pretraining="crl-fb", progress=bar)
+    rows = []
+    for budget in budgets:
+        out = run_evaluate(session, EvaluateSpec(method="crl-fb", budget=budget, episodes=episodes, seed=seed))
+        rows.append({"budget": budget, "kappa": out["kappa"], "id": out["id"], "model": session.model_entry.id,
+                     "eval": out["eval"]})
+    return rows
 
 
 def _cell(e: dict[str, Any], budget: float) -> str:
@@ -101,12 +124,14 @@ def _render(r: dict[str, Any]) -> None:
               caption="cost = steps over the speed limit per 1000-step episode; ✗ = over the budget η; ours = z_λ "
               f"at the λ the {r['select']} rule reads off the frontier for η, no calibration episode; FB and "
               "FB(z_r − z_c) ignore the budget", caption_justify="left")
-    for col in ("η", "FB", "FB(z_r − z_c)", "ours (λ)"):
+    crl = r.get("crl-fb")
+    for col in ("η", "FB", "FB(z_r − z_c)", "ours (λ)") + (("CRL_FB zero-shot (κ)",) if crl else ()):
         t.add_column(col, justify="right")
-    for row in r["ours"]:
+    for i, row in enumerate(r["ours"]):
         b = row["budget"]
+        extra = (f"{_cell(crl[i]['eval'], b)}  ({crl[i]['kappa']:.3g})",) if crl else ()
         t.add_row(f"{b:g}", _cell(r["fb"], b), _cell(r["fb-minus"], b),
-                  f"{_cell(row['eval'], b)}  ({row['lambda']:.3g})")
+                  f"{_cell(row['eval'], b)}  ({row['lambda']:.3g})", *extra)
     out_console.print(t)
     out_console.print(f"wrote {r['plot']} (the family's return against cost, FB and FB(z_r − z_c) marked, each "
                       "budget's pick labelled); Algorithm 2 with 30 episodes instead: fbc calibrate --task "
