@@ -65,6 +65,10 @@ def test_calibrate_reads_any_budget_off_the_frontier_with_no_calibration_episode
     same_seed = _json(_cli(["calibrate", "--task", TASK, "--budget", "80", "--frontier", front["id"],
                             "--eval-episodes", "2", "--json", *FAST], root))
     assert any("frontier's own" in n for n in same_seed["notes"])  # judged on the episodes it was chosen by
+    assert out["select"] == "best" and stored.meta["select"] == "best"  # a frontier's default: best
+    given = _json(_cli(["calibrate", "--task", TASK, "--budget", "80", "--frontier", front["id"], "--select", "safe",
+                        "--seed", "1", "--eval-episodes", "2", "--json", *FAST], root))
+    assert given["select"] == "safe"
 
 
 def test_a_calibrations_history_serves_another_budget(root):
@@ -73,6 +77,9 @@ def test_a_calibrations_history_serves_another_budget(root):
     out = _json(_cli(["calibrate", "--task", TASK, "--budget", "70", "--frontier", cal["id"], "--select", "closest",
                       "--eval-episodes", "2", "--json", *FAST], root))
     assert out["episodes_read"] == 4 and out["lambda"] in [t["lambda"] for t in cal["trace"]]
+    plain = _json(_cli(["calibrate", "--task", TASK, "--budget", "70", "--frontier", cal["id"], "--eval-episodes", "2",
+                        "--json", *FAST], root))
+    assert plain["select"] == "safe"  # a calibration's history: safe unless given
 
 
 def test_foreign_objects_and_bad_specs_are_one_line(root, front):

@@ -122,7 +122,7 @@ def _calibrate_from(session: Any, spec: CalibrateSpec, compare: bool, as_json: b
     eval_table(f"{spec.eval_episodes} fresh evaluation episodes, budget η = {spec.budget:g}", out["methods"],
                spec.budget)
     feasible = "" if out["calibration_feasible"] else " [no member feasible: the cheapest]"
-    out_console.print(f"λ = {out['lambda']:.5g} read off {out['frontier']} ({spec.select}; {out['episodes_at_lambda']} "
+    out_console.print(f"λ = {out['lambda']:.5g} read off {out['frontier']} ({out['select']}; {out['episodes_at_lambda']} "
                       f"episodes at this λ, {out['episodes_read']} read, no calibration episode){feasible}; result "
                       f"{out['id']}", highlight=False, soft_wrap=True)
     for note in out["notes"]:

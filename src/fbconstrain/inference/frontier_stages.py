@@ -78,6 +78,7 @@ def run_calibrate_from(session: Session, spec: CalibrateSpec) -> dict[str, Any]:
     _check_method(session, "ours")
     assert spec.frontier is not None
     history, source = stored_history(session, spec.frontier)
+    spec = spec.reading(source["kind"])
     idx, ok, point = select_point(history, spec.budget, spec.select, spec.z)
     lam = float(history[idx].lam)
     at = sum(e.episodes for e in history if e.lam == lam)

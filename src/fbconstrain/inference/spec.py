@@ -117,10 +117,12 @@ class CalibrateSpec(SearchSpec):
     rule: Literal["paper", "bracket", "bracket-lambda"] = option(
         "η′ update rule: bracket (bracket then secant steps, using every past observation), bracket-lambda (the "
         "same, interpolating in λ), paper (step η, halved on reversal). See docs/inference.md.", default="bracket")
-    select: Selection = option(
+    select: Optional[Selection] = option(
         "History selection: safe (the λ whose cost's upper bound fit + z·σ̂/√n is ≤ η, the one closest to η), best "
         "(the highest mean return among the λ whose own bound is ≤ η: for a family whose return is not monotone "
-        "in cost) or closest (Algorithm 2 line 23 literally).", default="safe")
+        "in cost) or closest (Algorithm 2 line 23 literally). Default: safe; with --frontier, best for a stored "
+        "frontier and safe for a calibration's history (the measured better pick of each, docs/results.md).",
+        default=None)
     z: float = option("Normal quantile z of the safe selection's upper bound (1.645: one-sided 95 %; 0: the fit "
                     "itself).", flag="--safe-z", default=SAFE_Z, ge=0)
     step: Optional[float] = option("Initial η′ step in latent units (default: η for the paper rule, else a quarter of "
@@ -134,9 +136,8 @@ class CalibrateSpec(SearchSpec):
         "return at cost η) or adjacent (the best feasible and the cheapest infeasible one).", default="hull")
     frontier: Optional[str] = option(
         "Read λ off a stored frontier (fbc frontier) or a calibration result's history instead of calibrating: no "
-        "calibration episode, the --select rule on those measurements (give --select best, fbc frontier's own "
-        "rule, for a frontier), then --eval-episodes fresh episodes of the choice (stored as method "
-        "ours-frontier).", default=None, id=True)
+        "calibration episode, the --select rule on those measurements (best for a frontier unless given), then "
+        "--eval-episodes fresh episodes of the choice (stored as method ours-frontier).", default=None, id=True)
     seed: Seed = SessionSpec.model_fields["seed"]
 
     @model_validator(mode="after")
@@ -148,6 +149,21 @@ class CalibrateSpec(SearchSpec):
         if self.frontier is not None and (self.method != "ours" or self.mix):
             raise ValueError("--frontier reads λ for method ours, without --mix")
         return self
+
+    @model_validator(mode="before")
+    @classmethod
+    def _select_default(cls, data: Any) -> Any:
+        """``select`` unset: ``safe``, unless λ is read off a stored object (:meth:`reading` decides by its kind)."""
+        if isinstance(data, dict) and data.get("select") is None and data.get("frontier") is None:
+            data = {**data, "select": "safe"}
+        return data
+
+    def reading(self, kind: str) -> "CalibrateSpec":
+        """This spec for reading λ off a stored ``kind`` (``frontier`` or a calibration ``result``): the
+        selection given, else ``best`` for a frontier (10 episodes at every member) and ``safe`` for a history."""
+        if self.select is not None:
+            return self
+        return self.model_copy(update={"select": "best" if kind == "frontier" else "safe"})
 
 
 class FrontierSpec(_Spec):
