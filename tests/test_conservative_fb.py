@@ -69,6 +69,8 @@ def test_the_samples_split_as_the_reference_and_the_spec_refuses_other_splits():
     for bad in ({"conservative_samples": 10}, {"conservative_ood_share": 0.3}):
         with pytest.raises(SpecError, match="three equal actor groups"):
             tiny(conservative="vc", **bad)
+    with pytest.raises(SpecError, match="conservative_target"):  # τ ≤ 0 would raise α for ever
+        tiny(conservative="vc", conservative_target=0)
     with pytest.raises(SpecError, match="conservative applies to method fb only"):
         tiny(conservative="vc", method="crl-fb")
     s = tiny(conservative="mc", conservative_alpha=0.5)
@@ -89,7 +91,7 @@ def _data(n=64):
 
 def test_alpha_takes_the_reference_lagrange_step_before_weighting_the_penalty():
     """log α starts at 0 (α = 1); one Adam step on −½α(P − τ) moves it by −lr·sign(P − τ) on the first step."""
-    for target, sign in ((1e6, +1), (-1e6, -1)):  # a penalty far below / above τ: α falls / rises
+    for target, sign in ((1e6, +1), (1e-3, -1)):  # a penalty far below / above τ: α falls / rises
         agent, spec = _agent(conservative="vc", conservative_target=target, batch_size=32)
         metrics = agent.step(_data())
         penalty, alpha = metrics[-2:].tolist()

@@ -103,7 +103,8 @@ def _crl_rows(reg: Registry, task: Any, values: dict[str, Any], budgets: list[fl
     from fbconstrain.inference.stages import run_evaluate
 
     with progress_bar("embedding (CRL_FB)") as bar:
-        session = Session(reg, task, SessionSpec(**pick(SessionSpec, values)), pretraining="crl-fb", progress=bar)
+        spec = SessionSpec(**{**pick(SessionSpec, values), "model": None, "embedding": None})  # its own model
+        session = Session(reg, task, spec, pretraining="crl-fb", progress=bar)
     rows = []
     for budget in budgets:
         out = run_evaluate(session, EvaluateSpec(method="crl-fb", budget=budget, episodes=episodes, seed=seed))
