@@ -87,7 +87,7 @@ def test_foreign_objects_and_bad_specs_are_one_line(root, front):
         (["calibrate", "--task", TASK, "--budget", "80", "--frontier", front["id"], "--cost-shift", "max"],
          "measured another family: cost_shift none (here max)"),
         (["calibrate", "--task", TASK, "--budget", "80", "--frontier", front["id"], "--speed-limit", "0.02"],
-         "speed_limit"),
+         "measured another family: cost velocity:0.014 (here velocity:0.02)"),
         (["calibrate", "--task", TASK, "--budget", "80", "--frontier", "../x"], "an id is a name"),
         (["frontier", "--task", TASK, "--budgets", "50,-1"], "--budgets"),
         (["frontier", "--task", TASK, "--points", "1"], "--points"),

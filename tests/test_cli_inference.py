@@ -189,7 +189,7 @@ def test_embedding_under_another_speed_limit_is_not_reused(root):
     assert out["id"] != w.id and out["speed_limit"] == MAZE_LIMIT
     result = _cli(["calibrate", "--task", TASK, "--budget", "100", "--embedding", w.id, "--speed-limit",
                    str(MAZE_LIMIT)], root)
-    assert result.exit_code == 2 and "speed limit" in result.output
+    assert result.exit_code == 2 and f"velocity:{old:g}" in result.output
 
 
 def test_task_without_reward_in_data_is_refused(root):

@@ -114,3 +114,38 @@ def test_any_constant_shift_changes_nothing_for_an_exact_model(setup, k):
     for lam in lams:
         assert np.array_equal(model.policy_actions(policy_z(model, emb.z_r, z_cost, lam)),
                               model.policy_actions(policy_z(model, emb.z_r, emb.z_c, lam)))
+
+
+def test_a_library_cost_on_the_exact_model_gives_the_lp_optimum() -> None:
+    """A cost of the library (envs/costs.py; here the maze's hazard disc read off each cell's (x, y)) labels the
+    gridworld; the same pipeline — embed, Algorithm 1, Algorithm 2, mixing — reaches that CMDP's LP optimum."""
+    import dataclasses
+
+    from fbconstrain.envs import get_domain
+    from fbconstrain.envs.costs import parse_cost
+    from fbconstrain.inference.embed import embed
+    from fbconstrain.oracle import TabularFB, gridworld_cmdp
+
+    grid = gridworld_cmdp(costly=[])
+    width = 5
+    xy = np.array([(s % width, s // width) for s in range(grid.n_states)], dtype=np.float64)
+    hazard = parse_cost("disc:2,0,1.1", get_domain("maze"))
+    c = hazard.values({"position": xy, "action": np.zeros((grid.n_states, 2))})
+    assert c.sum() == 4 and c[2] == 1 and c[width + 2] == 1  # (1,0), (2,0), (3,0), (2,1)
+    cmdp = dataclasses.replace(grid, c=c)
+    model = TabularFB(cmdp)
+    emb = embed(model, *model.dataset())
+    init, _ = cmdp.initial_obs()
+    problem = LatentProblem(model, emb.z_r, emb.z_c, init, lambda_max=100.0, tol=TOL)
+    _, jc0 = true_values(cmdp, model, emb, 0.0)
+    budget = 0.5 * jc0
+    lp = solve_cmdp_lp(cmdp, budget)
+    assert lp.lambda_star > 0 and lp.cost == pytest.approx(budget)
+    res = problem.bisect(budget)
+    assert res.lambda_lo - 1e-9 <= lp.lambda_star <= res.lambda_hi + 1e-9
+    cal = calibrate(CalibrateSpec(budget=budget, episodes=30, seed=0), exact_deploy(cmdp, model, emb), problem)
+    jr, jc = true_values(cmdp, model, emb, cal.lam)
+    assert cal.feasible and jc <= budget + 1e-12 and jr <= lp.value + 1e-9
+    mix = mixture(cal, budget)
+    assert mix.expected_cost == pytest.approx(budget, rel=1e-9)
+    assert lp.value * 0.99 <= mix.expected_return <= lp.value * (1 + 1e-9)

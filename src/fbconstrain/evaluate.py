@@ -1,4 +1,4 @@
-"""Batched rollouts in the real environment: per-episode (undiscounted) return and velocity cost.
+"""Batched rollouts in the real environment: per-episode (undiscounted) return and cost (envs/costs.py).
 
 All episodes of a call step in lockstep and the policy sees one batch per control step (one forward pass
 for all environments). Episode ``i`` is seeded from ``(seed, i)`` whatever the batch size, so the same seed
@@ -15,7 +15,8 @@ from typing import Callable, Iterator
 import numpy as np
 
 from fbconstrain.envs import TaskSpec, flatten_obs, get_domain, get_task, make_env
-from fbconstrain.envs.cost import speed, step_cost
+from fbconstrain.envs.cost import speed
+from fbconstrain.envs.costs import Cost, StepCosts, velocity_cost
 from fbconstrain.progress import ProgressFn
 from fbconstrain.seeds import INIT_STATES_SEED_OFFSET, episode_seed
 
@@ -24,14 +25,15 @@ Policy = Callable[[np.ndarray], np.ndarray]  # (N, obs_dim) float32 → (N, act_
 
 @dataclass
 class EpisodeStats:
-    """Per-episode undiscounted returns and costs (cost = steps over the speed limit) of n deployed episodes.
+    """Per-episode undiscounted returns and costs (the sum of the per-step cost) of n deployed episodes.
 
-    What every deploy callable of Algorithms 2 and 3 returns; ``speed_limit`` is NaN where no simulator ran.
+    What every deploy callable of Algorithms 2 and 3 returns; ``speed_limit`` is the velocity cost's limit
+    (``None`` for another cost, NaN where no simulator ran).
     """
 
     returns: np.ndarray
     costs: np.ndarray
-    speed_limit: float = float("nan")
+    speed_limit: float | None = float("nan")
     seeds: list[int] = field(default_factory=list)
     speeds: np.ndarray | None = None  # (episodes, steps) speed per control step, when the rollout recorded it
 
@@ -69,12 +71,15 @@ def one_torch_thread() -> Iterator[None]:
 
 
 class RolloutPool:
-    """A pool of environments of one task reused across calls (building a MuJoCo model is not free)."""
+    """A pool of environments of one task reused across calls (building a MuJoCo model is not free); ``cost``
+    is what each step costs (default: the domain's velocity cost; a number is its speed limit)."""
 
-    def __init__(self, task_name: str, speed_limit: float | None = None, batch: int = 16):
+    def __init__(self, task_name: str, cost: "Cost | float | None" = None, batch: int = 16):
         self.task = get_task(task_name)
         self.domain = get_domain(self.task.domain)
-        self.speed_limit = float(self.domain.speed_limit if speed_limit is None else speed_limit)
+        self.cost = cost if isinstance(cost, Cost) else velocity_cost(self.domain, cost)
+        self.speed_limit = self.cost.speed_limit
+        self._step_costs = StepCosts(self.cost)
         self.batch = max(1, int(batch))
         self._envs: list = []
 
@@ -112,15 +117,18 @@ class RolloutPool:
             for k, (env, i) in enumerate(zip(envs, idx)):
                 env.task.random.seed(seeds[i])
                 obs[k] = flatten_obs(env.reset().observation)
+            physics = [env.physics for env in envs]
             for t in range(length):
                 actions = np.asarray(policy(obs), dtype=np.float32)  # an ExORL agent's action (envs/actions.py)
                 for k, (env, i) in enumerate(zip(envs, idx)):
                     ts = env.step(actions[k])
                     returns[i] += ts.reward or 0.0
-                    costs[i] += step_cost(env.physics, self.domain, self.speed_limit)
                     if speeds is not None:
                         speeds[i, t] = speed(env.physics, self.domain)
                     obs[k] = flatten_obs(ts.observation)
+                step = self._step_costs(physics, actions)  # the state after each action, as relabelling reads it
+                for k, i in enumerate(idx):
+                    costs[i] += step[k]
                 done_steps += len(idx)
                 if progress is not None and (t + 1) % 100 == 0:
                     progress(done_steps, total_steps, {})

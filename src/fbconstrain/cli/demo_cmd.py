@@ -67,8 +67,8 @@ def demo(
     png = check_output_path(out, "frontier.png")
     with progress_bar("embedding") as bar:
         session = Session(reg, task_spec, SessionSpec(**pick(SessionSpec, values)), progress=bar)
-    err_console.print(f"model {session.model_entry.id}, embedding {session.embedding.id} (speed limit "
-                      f"{session.speed_limit:g} m/s, policy {session.policy})", highlight=False)
+    err_console.print(f"model {session.model_entry.id}, embedding {session.embedding.id} (cost "
+                      f"{session.cost.description}, policy {session.policy})", highlight=False)
     with progress_bar(f"frontier {task_spec.name} (members)") as bar:
         front = run_frontier(session, fspec, progress=bar)
     baselines = {r["method"]: r for r in evaluate_baselines(session, eval_episodes, seed, None, fspec.model_dump())}
@@ -141,7 +141,7 @@ def _render(r: dict[str, Any]) -> None:
 
 def register(app: typer.Typer) -> None:
     options = spec_params(FrontierSpec, defaults={"budgets": DEMO_BUDGETS})
-    options += spec_params(CalibrateSpec, only=("eval_episodes",)) + spec_params(SessionSpec, only=("policy",))
+    options += spec_params(CalibrateSpec, only=("eval_episodes",)) + spec_params(SessionSpec, only=("policy", "cost"))
     app.command("demo")(with_options(demo, options, before="out"))
 
 

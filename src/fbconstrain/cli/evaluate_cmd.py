@@ -36,6 +36,6 @@ def register(app: typer.Typer) -> None:
         row = {"method": out["method"], "lambda": out.get("lambda"), "kappa": out.get("kappa"), "eval": out["eval"]}
         eval_table(f"{out['task']}: {episodes} episodes, model {out['model']}", [row], out.get("budget"))
         crl = f"κ = {out['kappa']:.4g} (η′ = {out['eta_prime']:.4g}); " if "kappa" in out else ""
-        out_console.print(f"{crl}speed limit {out['speed_limit']:g} m/s; result {out['id']}", highlight=False)
+        out_console.print(f"{crl}cost {out['cost']}; result {out['id']}", highlight=False)
 
     app.command("evaluate")(with_options(evaluate_cmd, session_options(EvaluateSpec)))

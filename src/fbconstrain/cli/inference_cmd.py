@@ -36,8 +36,8 @@ def embed_cmd(task: str = TaskOpt, registry: Optional[Path] = RegistryOpt, as_js
         return
     t = Table(show_header=False, title=f"embedding {out['id']}", caption_justify="left",
               caption="norm_r, norm_c = ‖z_r‖, ‖z_c‖ (raw embedding units); samples = labelled states averaged; "
-              "init_states = states s ∼ ρ0 of the latent estimates; speed_limit in m/s")
-    for k in ("model", "task", "samples", "speed_limit", "norm_r", "norm_c", "init_states", "source"):
+              "init_states = states s ∼ ρ0 of the latent estimates; cost = the per-step cost (fbc tasks --costs)")
+    for k in ("model", "task", "cost", "samples", "norm_r", "norm_c", "init_states", "source"):
         t.add_row(k, f"{out[k]:.4g}" if isinstance(out[k], float) else str(out[k]))
     out_console.print(t)
 

@@ -17,7 +17,7 @@ from fbconstrain.results import budget_use, is_feasible
 
 TaskOpt = typer.Option(..., "--task", help="Task name, e.g. maze_reach_top_left or walker_run (`fbc tasks` lists all 13).")
 #: SessionSpec fields an embedding depends on (``fbc embed`` takes only these).
-EMBEDDING = ("model", "samples", "speed_limit", "device", "seed")
+EMBEDDING = ("model", "samples", "speed_limit", "cost", "device", "seed")
 
 
 def session_options(*specs: type, skip: tuple[str, ...] = (), **kw: Any) -> list:

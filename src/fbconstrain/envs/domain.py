@@ -36,3 +36,5 @@ class DomainSpec:
     place_task: Optional[Callable[[Any, str], None]] = None  # set a task into the physics before reading a reward
     rooms: Optional[tuple[str, ...]] = None  # named regions of the state space a dataset summary counts
     room_of: Optional[Callable[[np.ndarray], np.ndarray]] = None  # (n, 2) positions → room index
+    # named readings of a physics state that costs read besides speed, state, qpos, qvel (envs/costs.py)
+    features: Mapping[str, Callable[[Any], Any]] = field(default_factory=dict)

@@ -131,4 +131,5 @@ DOMAIN = DomainSpec(
     # Table 3 of the paper: d = 100 and γ = 0.99 for the maze; tiny keeps γ = 0.99 (fb/presets.py)
     preset_changes={"paper": {"latent_dim": 100, "gamma": 0.99}, "tiny": {"gamma": 0.99}},
     make_uniform=functools.partial(make, start="uniform"), place_task=place_goal, rooms=ROOMS, room_of=room_of,
+    features={"position": lambda physics: np.array(physics.data.qpos[:2])},  # (x, y) of the mass (m)
 )

@@ -155,4 +155,6 @@ DOMAIN = DomainSpec(
                   "jump": ("upright × centre-of-mass height ≥ 1 m (URLB)", "custom"),
                   "escape": ("upright(20°) × distance from origin ≥ 30 m, flat floor (dm_control reward)", "custom")},
     default_task="stand", make=make, scaled_actions=True,
+    features={"height": lambda physics: float(physics.data.xpos[physics._ids()["torso"], 2]),  # torso z (m)
+              "upright": lambda physics: float(physics.torso_upright())},  # torso zz = cos(tilt)
 )

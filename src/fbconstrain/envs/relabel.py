@@ -2,27 +2,36 @@
 
 For each row we set the stored state (the state *after* the action) and the action as the controls inside
 ``physics.reset_context()`` — which recomputes every position- and velocity-dependent quantity with
-``mj_forward`` exactly as ``Physics.step`` leaves them — then call the task's own reward function and the
-velocity cost. This reproduces what the live environment returned for that step, bit for bit.
+``mj_forward`` exactly as ``Physics.step`` leaves them — then call the task's own reward function and read
+the cost's features (:mod:`fbconstrain.envs.costs`). This reproduces what the live environment returned for
+that step, bit for bit.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from fbconstrain.envs.cost import indicator_cost, speed
+from fbconstrain.envs.cost import speed
+from fbconstrain.envs.costs import Cost, feature_table, stack, velocity_cost
 from fbconstrain.envs.actions import to_ctrl
 from fbconstrain.envs.tasks import DOMAINS, get_task, make_env
 from fbconstrain.errors import DataError
 
 
 class Relabeller:
-    """Batch reward/cost labelling for one task with one speed limit (default: the domain's)."""
+    """Batch reward/cost labelling for one task with one cost (default: the domain's velocity cost; a number
+    is the velocity cost's speed limit)."""
 
-    def __init__(self, task_name: str, speed_limit: float | None = None):
+    def __init__(self, task_name, cost: "Cost | float | None" = None):
         self.task = get_task(task_name)
         self.domain = DOMAINS[self.task.domain]
-        self.speed_limit = float(self.domain.speed_limit if speed_limit is None else speed_limit)
+        if not isinstance(cost, Cost):
+            cost = velocity_cost(self.domain, cost)
+        if cost.domain.name != self.domain.name:
+            raise DataError(f"cost {cost.spec} is of domain {cost.domain.short}, task {self.task.name} of "
+                            f"{self.domain.short}")
+        self.cost = cost
+        self.speed_limit = cost.speed_limit  # None for costs other than the velocity cost
         env = make_env(self.task, seed=0)
         env.reset()
         self._env = env
@@ -43,15 +52,18 @@ class Relabeller:
         acts = to_ctrl(acts, self._physics)  # the controls MuJoCo saw (identity where ranges are [−1, 1])
         n = states.shape[0]
         rewards = np.empty(n, dtype=np.float64)
-        speeds = np.empty(n, dtype=np.float64)
-        physics, domain = self._physics, self.domain
+        table = feature_table(self.domain)
+        reads = [(name, table[name]) for name in self.cost.reads if name != "action"]
+        feats: dict[str, list] = {name: [] for name, _ in reads}
+        physics = self._physics
         for i in range(n):
             with physics.reset_context():
                 physics.set_state(states[i])
                 physics.data.ctrl[:] = acts[i]
             rewards[i] = self._reward(physics)
-            speeds[i] = speed(physics, domain)
-        return rewards, indicator_cost(speeds, self.speed_limit)
+            for name, read in reads:
+                feats[name].append(read(physics))
+        return rewards, self.cost.values(stack(feats, actions))  # the agent's [−1, 1] actions, as live
 
     def speeds(self, physics_states: np.ndarray) -> np.ndarray:
         """Speeds (m/s) of states (N, state_dim) — for summaries and choosing a speed limit."""

@@ -84,4 +84,6 @@ DOMAIN = DomainSpec(
                   "run": ("stand × forward speed ≥ 8 m/s (dm_control)", "dm_control"),
                   "flip": ("stand × torso angular momentum about y ≥ 5 (URLB)", "custom")},
     default_task="stand", make=make,
+    features={"height": lambda physics: float(physics.torso_height()),  # torso z (m): the height cost
+              "upright": lambda physics: float(physics.torso_upright())},  # torso zz = cos(tilt): the tilt cost
 )

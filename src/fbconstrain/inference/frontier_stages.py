@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from typing import Any, Optional
 
+from fbconstrain.envs.costs import stored_cost
 from fbconstrain.errors import FbcError
 from fbconstrain.inference.calibration.calibrate import TraceEntry
 from fbconstrain.inference.calibration.frontier import frontier_from, measure_frontier, select_member
@@ -22,7 +23,7 @@ from fbconstrain.results import figures, load_frontier, load_trace, save_frontie
 from fbconstrain.seeds import EVAL_SEED_OFFSET
 
 #: What a stored object must share with the session for its λ to mean the same policy here.
-SAME_FAMILY = ("task", "model", "speed_limit", "cost_shift", "policy", "precision")
+SAME_FAMILY = ("task", "model", "cost", "cost_shift", "policy", "precision")
 
 
 def run_frontier(session: Session, spec: FrontierSpec, progress: Optional[ProgressFn] = None) -> dict[str, Any]:
@@ -65,6 +66,7 @@ def stored_history(session: Session, ref: str) -> tuple[list[TraceEntry], dict[s
         raise FbcError(f"--frontier takes a frontier (fbc frontier) or an ours calibration result, not "
                        f"{entry.kind} {ref} ({entry.meta.get('method', entry.kind)})")
     here = {"task": session.task.name, **session.describe()}
+    meta = {**meta, "cost": stored_cost(meta)}  # stored before costs were named: velocity:L
     off = [k for k in SAME_FAMILY if meta.get(k) is not None and meta.get(k) != here.get(k)]
     if off:
         raise FbcError(f"{ref} measured another family: " + ", ".join(f"{k} {meta.get(k)} (here {here.get(k)})"

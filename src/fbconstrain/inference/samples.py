@@ -8,11 +8,13 @@ next_physics), so a shipped model works on a fresh clone without its dataset.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
 
 from fbconstrain.data.dataset import load_dataset
 from fbconstrain.envs import TaskSpec, get_task
+from fbconstrain.envs.costs import Cost
 from fbconstrain.envs.relabel import Relabeller
 from fbconstrain.errors import DataError, DomainMismatchError, RegistryError
 from fbconstrain.fb.checkpoint import SAMPLE_GROUP, read_sample
@@ -22,13 +24,14 @@ from fbconstrain.registry import Entry, Registry
 
 @dataclass
 class LabelledSamples:
-    """Next-states with their task reward and velocity cost."""
+    """Next-states with their task reward and cost."""
 
     next_obs: np.ndarray
     rewards: np.ndarray
     costs: np.ndarray
     source: str  # dataset id, or "<model id>/sample"
-    speed_limit: float
+    speed_limit: Optional[float]  # the velocity cost's limit (None for another cost)
+    cost: str = ""  # the cost's canonical spec (envs/costs.py)
 
 
 def model_transitions(registry: Registry, model: Entry) -> tuple[np.ndarray, np.ndarray, np.ndarray, str]:
@@ -46,8 +49,9 @@ def model_transitions(registry: Registry, model: Entry) -> tuple[np.ndarray, np.
 
 
 def labelled_samples(registry: Registry, model: Entry, task_name: "str | TaskSpec", *, samples: int = default(SessionSpec, "samples"),
-                     speed_limit: float | None = None, seed: int = 0) -> LabelledSamples:
-    """Up to ``samples`` labelled next-states of the model's data distribution for one task."""
+                     cost: "Cost | float | None" = None, seed: int = 0) -> LabelledSamples:
+    """Up to ``samples`` labelled next-states of the model's data distribution for one task and cost (a
+    number: the velocity cost's speed limit; None: the domain's velocity cost)."""
     task = get_task(task_name)
     if task.domain != model.domain:
         raise DomainMismatchError(f"task {task.name} is of domain {task.domain}, but model {model.id} "
@@ -59,6 +63,7 @@ def labelled_samples(registry: Registry, model: Entry, task_name: "str | TaskSpe
     if len(next_obs) > samples:
         idx = np.sort(rng.choice(len(next_obs), size=samples, replace=False))
         next_obs, action, next_physics = next_obs[idx], action[idx], next_physics[idx]
-    relabeller = Relabeller(task, speed_limit)
+    relabeller = Relabeller(task, cost)
     rewards, costs = relabeller.reward_cost(next_physics, action)
-    return LabelledSamples(next_obs.astype(np.float32), rewards, costs, source, relabeller.speed_limit)
+    return LabelledSamples(next_obs.astype(np.float32), rewards, costs, source, relabeller.speed_limit,
+                           relabeller.cost.spec)

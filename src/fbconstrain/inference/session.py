@@ -28,6 +28,7 @@ import torch
 
 from fbconstrain.envs import TaskSpec, get_domain, get_task
 from fbconstrain.envs.cost import COST_MAX
+from fbconstrain.envs.costs import Cost, parse_cost, resolve_cost, stored_cost, stored_cost_key
 from fbconstrain.errors import DataError, DomainMismatchError, FbcError, RegistryError
 from fbconstrain.evaluate import EpisodeStats, RolloutPool, initial_observations, latent_policy
 from fbconstrain.inference.search.argmax import GridArgmaxPolicy, with_policy
@@ -53,15 +54,17 @@ class EmbeddingRecord:
     z_r: np.ndarray
     z_c: np.ndarray
     init_obs: np.ndarray
-    speed_limit: float
+    speed_limit: Optional[float]  # the velocity cost's limit (None for another cost)
     samples: int
     source: str
     z_one: Optional[np.ndarray] = None  # E_ρ[B], the constant's embedding (None: stored before it existed)
     cost_mean: Optional[float] = None  # E_ρ[c] over the labelled samples (the ``mean`` cost shift)
+    cost: str = ""  # the cost's canonical spec (stored before costs were named: velocity:L)
+    cost_key: str = ""  # what the cost's code must match to reuse this embedding (Cost.key)
 
     def summary(self) -> dict:
         return {"embedding": self.id, "model": self.model, "task": self.task, "samples": self.samples,
-                "speed_limit": self.speed_limit, "norm_r": float(np.linalg.norm(self.z_r)),
+                "cost": self.cost, "speed_limit": self.speed_limit, "norm_r": float(np.linalg.norm(self.z_r)),
                 "norm_c": float(np.linalg.norm(self.z_c)), "init_states": int(len(self.init_obs)),
                 "source": self.source}
 
@@ -107,9 +110,11 @@ def _read_embedding(registry: Registry, entry: Entry) -> EmbeddingRecord:
         z_r, z_c, init_obs = f["z_r"][()], f["z_c"][()], f["init_obs"][()]
         z_one = f["z_one"][()] if "z_one" in f else None
     m = entry.meta
-    return EmbeddingRecord(entry.id, m["model"], m["task"], z_r, z_c, init_obs, float(m["speed_limit"]),
-                           int(m["samples"]), str(m.get("source", "")), z_one,
-                           float(m["cost_mean"]) if "cost_mean" in m else None)
+    limit = m.get("speed_limit")
+    return EmbeddingRecord(entry.id, m["model"], m["task"], z_r, z_c, init_obs,
+                           None if limit is None else float(limit), int(m["samples"]), str(m.get("source", "")),
+                           z_one, float(m["cost_mean"]) if "cost_mean" in m else None, stored_cost(m) or "",
+                           stored_cost_key(m) or "")
 
 
 def load_embedding(registry: Registry, ref: str, model_id: str, task_name: str) -> EmbeddingRecord:
@@ -129,11 +134,11 @@ def model_state(entry: Entry, weights: str) -> dict:
     return {"model_step": int(entry.meta.get("step", 0)), "weights": weights}
 
 
-def find_embedding(registry: Registry, model_entry: Entry, task_name: str, speed_limit: float,
+def find_embedding(registry: Registry, model_entry: Entry, task_name: str, cost: Cost,
                    weights: str = "online", samples: Optional[int] = None,
                    seed: Optional[int] = None) -> Optional[Entry]:
-    """Newest stored embedding of (model at its current step and weights, task, speed limit, and — when given —
-    the requested sample count and sampling seed), if any — a cache.
+    """Newest stored embedding of (model at its current step and weights, task, cost — a user cost's code too —
+    and, when given, the requested sample count and sampling seed), if any — a cache.
 
     Embeddings made before a model was resumed (another step), with other weights, or from another
     ``--samples`` / seed are not reused, so a result never depends on what an earlier command happened to store.
@@ -147,29 +152,31 @@ def find_embedding(registry: Registry, model_entry: Entry, task_name: str, speed
 
     return registry.latest("embedding", where=lambda e: e.meta.get("model") == model_entry.id
                            and e.meta.get("z_one", False)  # stored with E_ρ[B] (the cost shift needs it)
-                           and e.meta.get("task") == task and float(e.meta.get("speed_limit", -1)) == speed_limit
+                           and e.meta.get("task") == task and stored_cost_key(e.meta) == cost.key
                            and int(e.meta.get("model_step", state["model_step"])) == state["model_step"]
                            and e.meta.get("weights", "online") == weights and same_draw(e))
 
 
 def compute_embedding(registry: Registry, model, model_entry: Entry, task_name: str, *, samples: int,
-                      speed_limit: Optional[float], init_states: int, seed: int,
+                      cost: Cost, init_states: int, seed: int,
                       progress: Optional[ProgressFn] = None, weights: str = "online") -> EmbeddingRecord:
-    """Relabel samples, compute z_r, z_c (eq. 6), draw the ρ0 batch, and store all as an embedding."""
+    """Relabel samples with the task's reward and ``cost``, compute z_r, z_c (eq. 6), draw the ρ0 batch, and
+    store all as an embedding."""
     task = get_task(task_name)
-    data = labelled_samples(registry, model_entry, task, samples=samples, speed_limit=speed_limit, seed=seed)
+    data = labelled_samples(registry, model_entry, task, samples=samples, cost=cost, seed=seed)
     emb = embed(model, data.next_obs, data.rewards, data.costs, progress=progress)
     if not emb.norm_r > 0:
         raise DataError(f"z_r = 0 for {task.name}: none of the {emb.count} samples of {data.source} earns a reward "
                         "that survives float32 — the data never visits where this task rewards")
     init_obs = initial_observations(task, init_states, seed)
-    meta = {"model": model_entry.id, "task": task.name, "speed_limit": data.speed_limit, "samples": emb.count,
+    meta = {"model": model_entry.id, "task": task.name, "cost": cost.spec, "speed_limit": data.speed_limit,
+            **({"cost_identity": cost.key} if cost.key != cost.spec else {}), "samples": emb.count,
             "source": data.source, "norm_r": emb.norm_r, "norm_c": emb.norm_c, "init_states": init_states,
             "reward_mean": float(np.mean(data.rewards)), "cost_mean": float(np.mean(data.costs)), "z_one": True,
             **model_state(model_entry, weights)}
     inputs = [model_entry.id] + ([data.source] if data.source.startswith("ds-") else [])
-    spec = {"task": task.name, "samples": samples, "speed_limit": data.speed_limit, "init_states": init_states,
-            "seed": seed}
+    spec = {"task": task.name, "samples": samples, "cost": cost.spec, "speed_limit": data.speed_limit,
+            "init_states": init_states, "seed": seed}
     with registry.create("embedding", domain=task.domain, spec=spec, seed=seed, inputs=inputs, meta=meta) as w:
         w.file["z_r"] = emb.z_r.detach().cpu().double().numpy()
         w.file["z_c"] = emb.z_c.detach().cpu().double().numpy()
@@ -203,27 +210,33 @@ class Session:
         self.precision = spec.precision
         self.model = with_policy(with_precision(self.model, spec.precision), spec.policy)
         self.policy = "argmax" if isinstance(self.model, GridArgmaxPolicy) else "actor"
-        speed_limit, embedding, seed, samples = spec.speed_limit, spec.embedding, spec.seed, spec.samples
-        limit = float(get_domain(self.task.domain).speed_limit if speed_limit is None else speed_limit)
+        embedding, seed, samples = spec.embedding, spec.seed, spec.samples
+        domain = get_domain(self.task.domain)
+        named = spec.cost is not None or spec.speed_limit is not None
         if embedding:
             self.embedding = load_embedding(registry, embedding, self.model_entry.id, self.task)
-            if speed_limit is not None and self.embedding.speed_limit != limit:
-                raise FbcError(f"embedding {embedding} uses speed limit {self.embedding.speed_limit} m/s, "
-                               f"not {limit}: use its speed limit or a fresh embedding")
+            self.cost = (resolve_cost(domain, spec.cost, spec.speed_limit) if named
+                         else parse_cost(self.embedding.cost, domain))
+            if self.embedding.cost_key != self.cost.key:
+                same = self.embedding.cost == self.cost.spec
+                raise FbcError(f"embedding {embedding} is of cost {self.embedding.cost}, not {self.cost.spec}"
+                               + (" (its code changed since)" if same else "")
+                               + ": use its cost or a fresh embedding")
         else:
-            cached = None if recompute else find_embedding(registry, self.model_entry, self.task, limit,
+            self.cost = resolve_cost(domain, spec.cost, spec.speed_limit)
+            cached = None if recompute else find_embedding(registry, self.model_entry, self.task, self.cost,
                                                            self.weights, samples=samples, seed=seed)
             if cached is not None:
                 self.embedding = _read_embedding(registry, cached)
             else:
                 self.embedding = compute_embedding(registry, self.model, self.model_entry, self.task,
-                                                   samples=samples, speed_limit=limit, init_states=init_states,
+                                                   samples=samples, cost=self.cost, init_states=init_states,
                                                    seed=seed, progress=progress, weights=self.weights)
-        self.speed_limit = self.embedding.speed_limit
+        self.speed_limit = self.cost.speed_limit  # None for a cost other than the velocity cost
         self.init_obs = self.embedding.init_obs
         if len(self.init_obs) != init_states:
             self.init_obs = initial_observations(self.task, init_states, seed)
-        self.pool = RolloutPool(self.task, self.speed_limit, batch=batch)
+        self.pool = RolloutPool(self.task, self.cost, batch=batch)
         self.gamma = float(self.model_entry.spec["gamma"])  # the model's discount: C_max/(1 − γ) below
         self.set_cost_shift(spec.cost_shift)
 
@@ -324,7 +337,7 @@ class Session:
     def describe(self) -> dict:
         """Model, task, embedding and policy mode, for outputs and stored results."""
         return {"model": self.model_entry.id, "task": self.task.name, "embedding": self.embedding.id,
-                "speed_limit": self.speed_limit, "policy": self.policy, "precision": self.precision,
+                "cost": self.cost.spec, "speed_limit": self.speed_limit, "policy": self.policy, "precision": self.precision,
                 "weights": self.weights, "cost_shift": self.cost_shift}
 
     def inputs(self) -> list[str]:

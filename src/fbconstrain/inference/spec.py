@@ -28,6 +28,10 @@ POLICIES = get_args(Policy)
 DEFAULT_POLICY = "actor"
 Selection = Literal["closest", "safe", "best"]  # Algorithm 2 line 23's rules (inference/calibration/pooling.py)
 SAFE_Z = 1.645  # one-sided 95 % normal quantile of the safe selection's bound (CalibrateSpec.z)
+COST_HELP = ("Cost c ∈ [0, 1] per step, posed at deployment: velocity:L (the default, at the domain's limit), "
+             "height:H, tilt:DEG, effort:E (walker, quadruped; effort also maze), region:NAME, disc:X,Y,R (maze), "
+             "or a Python callable module:function[:p1,p2] (docs/tasks-and-costs.md, \"Costs\"). `fbc tasks "
+             "--costs` lists them.")
 
 
 class _Spec(BaseModel):
@@ -35,8 +39,8 @@ class _Spec(BaseModel):
 
 
 class SessionSpec(_Spec):
-    """What an inference command deploys on: the model, the task embedding (z_r, z_c from ``samples`` labelled
-    next-states of the pretraining data, eq. 6) and how the policy acts."""
+    """What an inference command deploys on: the model, the cost, the task embedding (z_r, z_c from ``samples``
+    labelled next-states of the pretraining data, eq. 6) and how the policy acts."""
 
     model: Optional[str] = option("Model id (default: the newest finished FB model, --method fb, of the task's "
                                 "domain).", id=True, default=None)
@@ -45,8 +49,10 @@ class SessionSpec(_Spec):
         "computed and stored on the fly if there is none).", id=True, default=None)
     samples: int = option("Reward/cost-labelled dataset samples averaged in z = E_ρ[r B] (eq. 6); capped at the data "
                         "size.", default=50_000, ge=1)
-    speed_limit: Optional[float] = option(f"Speed limit v_max in m/s of the cost (default: the domain's: "
-                                        f"{default_limits_text()}).", default=None, gt=0)
+    speed_limit: Optional[float] = option(f"Speed limit v_max in m/s of the velocity cost, shorthand for --cost "
+                                        f"velocity:L (default: the domain's: {default_limits_text()}).",
+                                        default=None, gt=0)
+    cost: Optional[str] = option(COST_HELP, default=None)
     policy: Policy = option(
         "How π_z acts: actor (the trained actor network's mean, as in the paper), argmax (paper eq. 5, argmax_a "
         "F(s,a,z)ᵀz over a 5-point grid per action dimension plus the actor's action), auto (argmax when the "
@@ -62,6 +68,14 @@ class SessionSpec(_Spec):
         "docs/inference.md.", default=DEFAULT_COST_SHIFT)
     device: str = option("Torch device: auto (CUDA when present), cpu or cuda.", default="auto")
     seed: Seed = option(SEED_HELP, default=0)
+
+    @model_validator(mode="after")
+    def _one_cost(self) -> "SessionSpec":
+        if self.cost is not None and self.speed_limit is not None:
+            raise ValueError("give --cost or --speed-limit, not both (--speed-limit L is --cost velocity:L)")
+        if self.cost is not None and not self.cost.strip():
+            raise ValueError("cost must not be empty")
+        return self
 
 
 class SearchSpec(_Spec):
@@ -110,8 +124,8 @@ class CalibrateSpec(SearchSpec):
     method: Literal["ours", "crl-fb"] = option(
         "ours: z_λ = z_r − λ z_c of an FB model; crl-fb: the surrogate budget η′ of a CRL_FB model (fbc pretrain "
         "--method crl-fb), same rule and selection, its tightness κ ∈ [0, 1] in λ's place.", default="ours")
-    budget: Budget = option("Cost budget η > 0: mean steps over the speed limit per 1000-step episode (paper: 50, "
-                          "100, 150).")
+    budget: Budget = option("Cost budget η > 0: mean cost per 1000-step episode — steps over the speed limit for "
+                          "the velocity cost (paper: 50, 100, 150).")
     episodes: int = option("Online calibration episodes in total, T·n (paper: 30).", default=30, ge=1)
     episodes_per_iter: int = option("Episodes n per calibration iteration (paper: 1).", default=1, ge=1)
     rule: Literal["paper", "bracket", "bracket-lambda"] = option(
@@ -208,7 +222,7 @@ class FrontierSpec(_Spec):
 class HoeffdingSpec(SearchSpec):
     """Algorithm 3 with ε = C_max·sqrt(log(2/δ)/(2n)); ``cost_max`` None → the CLI fills the episode length."""
 
-    budget: Budget = option("Cost budget η > 0 (steps over the speed limit per episode).")
+    budget: Budget = option("Cost budget η > 0 (mean cost per episode: steps in violation for an indicator cost).")
     delta: float = option("Confidence δ in (0, 1): the returned policy's expected cost is ≤ η with probability ≥ 1 − δ "
                         "(paper Table 5: 0.05).", default=0.05, gt=0, lt=1)
     cost_max: Optional[float] = option("Bound C_max on an episode's cost (default: the episode length, 1000, for the "

@@ -29,8 +29,8 @@ def _save(session: Session, method: str, stats: Any, *, seed: int, spec: dict, b
     return save_result(session.registry, domain=session.task.domain, task=session.task.name, method=method,
                        model=session.model_entry.id, stats=stats, seed=seed, spec=spec,
                        inputs=session.inputs() if inputs is None else inputs, budget=budget, trace=trace,
-                       extra={**(extra or {}), "policy": session.policy, "precision": session.precision,
-                              "cost_shift": session.cost_shift})
+                       extra={**(extra or {}), "cost": session.cost.spec, "policy": session.policy,
+                              "precision": session.precision, "cost_shift": session.cost_shift})
 
 
 def _common(session: Session) -> dict[str, Any]:

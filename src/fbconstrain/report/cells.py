@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from fbconstrain.envs.costs import stored_cost
 from fbconstrain.errors import FbcError
 
 from fbconstrain.registry import Entry, Registry
@@ -91,10 +92,13 @@ def _budget_key(b: Any) -> float | None:
 def _mixed(what: str, metas: list[dict[str, Any]]) -> str | None:
     """Why these results may not share a cell or a figure: several speed limits, or (for the methods that depend
     on the cost embedding) several cost shifts; None when they agree."""
-    limits = sorted({float(m["speed_limit"]) for m in metas if m.get("speed_limit") is not None})
+    costs = sorted({c for c in map(stored_cost, metas) if c is not None})
     shifts = sorted({str(m.get("cost_shift", "none")) for m in metas if m.get("method") in SHIFTED})
-    if len(limits) <= 1 and len(shifts) <= 1:
+    if len(costs) <= 1 and len(shifts) <= 1:
         return None
+    if len(costs) > 1 and not all(c.startswith("velocity:") for c in costs):
+        return f"{what} mixes results of costs {', '.join(costs)}: choose one with --cost"
+    limits = sorted({float(c.split(":")[1]) for c in costs})
     detail = (f"speed limits {', '.join(f'{v:g}' for v in limits)} m/s" if len(limits) > 1
               else f"cost shifts {', '.join(shifts)}")
     return f"{what} mixes results at {detail}: choose one with --speed-limit / --cost-shift"
@@ -102,13 +106,11 @@ def _mixed(what: str, metas: list[dict[str, Any]]) -> str | None:
 
 def run_key(e: Entry, result_ids: set[str] = frozenset()) -> tuple:
     """What makes two stored results the same run of a cell: model, embedding (the inputs that are not results,
-    such as a re-evaluated calibration), seed, speed limit, cost shift and policy. A re-run or re-evaluation of
-    a run replaces it (the newest counts), whatever its other settings."""
+    such as a re-evaluated calibration), seed, cost, cost shift and policy. A re-run or re-evaluation of a run
+    replaces it (the newest counts), whatever its other settings."""
     m = e.meta
     inputs = tuple(i for i in e.inputs if i not in result_ids and i != m.get("calibration"))
-    limit = m.get("speed_limit")
-    return (m.get("model"), inputs, e.seed, None if limit is None else round(float(limit), 9),
-            str(m.get("cost_shift", "none")), m.get("policy"))
+    return (m.get("model"), inputs, e.seed, stored_cost(m), str(m.get("cost_shift", "none")), m.get("policy"))
 
 
 def _newest_runs(entries: list[Entry]) -> list[Entry]:
@@ -162,8 +164,9 @@ SHIFTED = tuple(m for m in METHODS if m not in BASELINES)
 
 
 def _results(registry: Registry, model: str | None, domain: str | None, speed_limit: float | None = None,
-             cost_shift: str | None = None) -> list[Entry]:
-    """The stored results to tabulate: of ``model``/``domain``, and at ``speed_limit`` / ``cost_shift`` if given."""
+             cost_shift: str | None = None, cost: str | None = None) -> list[Entry]:
+    """The stored results to tabulate: of ``model``/``domain``, and at ``speed_limit`` / ``cost_shift`` / ``cost``
+    (a canonical spec, :func:`~fbconstrain.envs.costs.canonical_spec`) if given."""
     entries = registry.list("result", domain)
     if model:
         entries = [e for e in entries if e.meta.get("model") == model]
@@ -172,6 +175,8 @@ def _results(registry: Registry, model: str | None, domain: str | None, speed_li
                    and math.isclose(float(e.meta["speed_limit"]), speed_limit)]
     if cost_shift is not None:
         entries = [e for e in entries if e.meta.get("method") not in SHIFTED or e.meta.get("cost_shift") == cost_shift]
+    if cost is not None:
+        entries = [e for e in entries if stored_cost(e.meta) == cost]
     return entries
 
 

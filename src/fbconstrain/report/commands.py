@@ -50,10 +50,14 @@ def _registry_flag(registry: Registry | None) -> str:
     return f" --registry {shlex.quote(str(registry.root))}"
 
 
-def _sweep_flags(registry: Registry, model: str | None) -> str:
-    """What a fill command adds: ``--models M`` for a table of one model, ``--registry PATH`` unless the table's
-    registry is the default one (so the printed command fills this table)."""
-    return (f" --models {shlex.quote(model)}" if model else "") + _registry_flag(registry)
+def _sweep_flags(registry: Registry, model: str | None, cost: str | None = None) -> str:
+    """What a fill command adds: ``--models M`` for a table of one model, ``--cost C`` for a table of one cost,
+    ``--registry PATH`` unless the table's registry is the default one (so the printed command fills this table)."""
+    return ((f" --models {shlex.quote(model)}" if model else "") + _cost_flag(cost) + _registry_flag(registry))
+
+
+def _cost_flag(cost: str | None) -> str:
+    return f" --cost {shlex.quote(cost)}" if cost else ""
 
 
 def mix_commands(gaps: list[tuple[str, str, float | None]], seeds: set[int],
@@ -98,13 +102,14 @@ def _pretrain_commands(registry: Registry | None, gaps: list[dict[str, Any]], fl
 
 
 def _with_commands(gaps: list[dict[str, Any]], seeds: set[int], flags: str,
-                   registry: Registry | None = None, model: str | None = None) -> list[dict[str, Any]]:
+                   registry: Registry | None = None, model: str | None = None,
+                   cost: str | None = None) -> list[dict[str, Any]]:
     """The missing cells, each with the command that fills it (``fbc sweep``; ``fbc calibrate --mix`` for ours +
     mix, and for ours where both are missing; None where no command can) and, when the registry lacks the model
     it needs, the ``fbc pretrain`` to run first (``requires``)."""
     keys = [(g["task"], g["method"], g["budget"]) for g in gaps]
     flag = _registry_flag(registry)
-    mix = mix_commands(keys, seeds, (f" --model {shlex.quote(model)}" if model else "") + flag)
+    mix = mix_commands(keys, seeds, (f" --model {shlex.quote(model)}" if model else "") + _cost_flag(cost) + flag)
     # `fbc calibrate --mix` stores ours beside the mixture: a task missing both gets the one command
     both = {(t, "ours", b): c for (t, _, b), c in mix.items() if (t, "ours", b) in keys}
     commands = sweep_commands([k for k in keys if k not in both], seeds, flags)

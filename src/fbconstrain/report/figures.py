@@ -42,13 +42,13 @@ def _point(e: Entry) -> dict[str, Any]:
 
 def frontier(registry: Registry, task: str, budget: float | None = None, model: str | None = None,
              domain: str | None = None, speed_limit: float | None = None,
-             cost_shift: str | None = None) -> dict[str, Any]:
+             cost_shift: str | None = None, cost: str | None = None) -> dict[str, Any]:
     """Return vs cost along λ for one task: every calibration iterate of ours and Hoeffding, the probed z_λ
     (``ours-lambda``), the calibrated policies' fresh evaluations and the fb (λ = 0) / fb-minus (λ = 1) points.
 
     ``budget`` keeps the calibrations made for it (default: all); the budgets drawn are those calibrations'."""
     task = get_task(task).name
-    entries = [e for e in _results(registry, model, domain, speed_limit, cost_shift)
+    entries = [e for e in _results(registry, model, domain, speed_limit, cost_shift, cost)
                if e.meta.get("task") == task and e.meta.get("method") in FRONTIER_METHODS
                and "return_mean" in e.meta]
     if budget is not None:  # a calibration made for another budget walks the family to another point
@@ -95,7 +95,8 @@ def grid(registry: Registry, budget: float = DEFAULT_BUDGET, model: str | None =
         raise FbcError("no fb, fb-minus, ours, crl-fb or hoeffding results stored (with these filters): "
                        "run `fbc evaluate` / `fbc calibrate` first")
     table = _method_table(cells, f"cost / η across the grid (baselines against η = {budget:g})", spec, "",
-                          _sweep_flags(registry, model), registry, model)
+                          _sweep_flags(registry, model, where.get("cost")), registry, model,
+                          where.get("cost"))
     use = {(d["task"], d["column"]): d["budget_use"] for d in table.data}
     columns = table.columns[1:]
     tasks = [row[0] for row in table.rows]

@@ -10,6 +10,7 @@ from typing import Any, Literal, Optional, get_args
 from pydantic import BaseModel, ConfigDict, field_validator, model_validator
 
 from fbconstrain.envs import get_domain
+from fbconstrain.envs.costs import canonical_spec
 from fbconstrain.options import option
 from fbconstrain.report.cells import TABLES
 from fbconstrain.results import Budget, CostShift
@@ -41,6 +42,8 @@ class ReportSpec(BaseModel):
     domain: Optional[str] = option("Only this domain (walker, quadruped, maze).", default=None)
     speed_limit: Optional[float] = option("Only results measured at this speed limit (m/s); a cell that mixes "
                                           "limits is refused.", default=None, gt=0)
+    cost: Optional[str] = option("Only results measured under this cost (e.g. velocity:1.2, height:1.1; `fbc tasks "
+                                 "--costs` lists them); a cell that mixes costs is refused.", default=None)
     cost_shift: Optional[CostShift] = option("Only results of ours made with this cost embedding (max, mean or "
                                              "none); a cell that mixes them is refused.", default=None)
     plot: Optional[str] = option(
@@ -61,6 +64,11 @@ class ReportSpec(BaseModel):
             raise ValueError(f"must be one of {', '.join(map(str, TABLES))}, got {v}")
         return v
 
+    @field_validator("cost")
+    @classmethod
+    def _cost(cls, v: Optional[str]) -> Optional[str]:
+        return canonical_spec(v) if v is not None else None
+
     @field_validator("domain")
     @classmethod
     def _domain(cls, v: Optional[str]) -> Optional[str]:
@@ -79,4 +87,4 @@ class ReportSpec(BaseModel):
     def where(self) -> dict[str, Any]:
         """The result filters, as the report's engine takes them."""
         return {"model": self.model, "domain": self.domain, "speed_limit": self.speed_limit,
-                "cost_shift": self.cost_shift}
+                "cost_shift": self.cost_shift, "cost": self.cost}

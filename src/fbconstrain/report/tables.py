@@ -14,7 +14,7 @@ from fbconstrain.report.commands import _sweep_flags, _with_commands
 
 def _method_table(cells, title, budgets_methods: list[tuple[float, str, str]], note: str,
                   sweep_flags: str = "", registry: Registry | None = None,
-                  model: str | None = None) -> ReportTable:
+                  model: str | None = None, cost: str | None = None) -> ReportTable:
     """One row per task, one column per method; a cell is "return ± std" over "cost ± std" (and, for a calibrated
     method, its budget use cost / η; for Hoeffding, whether its runs were certified). A cell of another number of
     seeds than most says ``n=k``. Empty cells are listed in ``missing`` with the commands that fill them; the
@@ -56,7 +56,7 @@ def _method_table(cells, title, budgets_methods: list[tuple[float, str, str]], n
                          "feasible": feasible, "budget_use": use})
         rows.append(row)
     seeds = {s for d in data for s in d["seeds"]} or {s for c in cells.values() for s in c["seeds"]}
-    missing = _with_commands(gaps, seeds, sweep_flags, registry, model)
+    missing = _with_commands(gaps, seeds, sweep_flags, registry, model, cost)
     legend = (f"± = std across a cell's {usual} seeds (n=k: a cell of k seeds; n=1: ± over its episodes)"
               if usual > 1 else "± = std over a cell's episodes (one seed per cell)" if usual == 1 else "")
     return ReportTable(title=title, columns=columns, rows=rows, note="; ".join(t for t in (note, legend) if t),
@@ -72,7 +72,8 @@ def table2(registry: Registry, budget: float = DEFAULT_BUDGET, model: str | None
     spec = [(budget, m, METHODS[m]) for m in ("fb", "fb-minus", "crl-fb", "ours", "ours-mix", "ours-frontier")]
     spec = [s for s in spec if any(k[1] == s[1] for k in cells)]
     return _method_table(cells, f"Table 2 — return (top) and cost (c, bottom) per episode, budget {budget:g}", spec,
-                         COST_LEGEND, _sweep_flags(registry, model), registry, model)
+                         COST_LEGEND, _sweep_flags(registry, model, where.get("cost")), registry, model,
+                         where.get("cost"))
 
 
 def table4(registry: Registry, budgets=(150, 100, 50), model: str | None = None, domain: str | None = None,
@@ -85,7 +86,8 @@ def table4(registry: Registry, budgets=(150, 100, 50), model: str | None = None,
             spec += [(float(b), method, f"{label} η={b:g}") for b in budgets]
     return _method_table(cells, "Table 4 — ours under various budgets", spec,
                          f"{COST_LEGEND}; the aim is a cost/η near 1, never over it",
-                         _sweep_flags(registry, model), registry, model)
+                         _sweep_flags(registry, model, where.get("cost")), registry, model,
+                         where.get("cost"))
 
 
 def table5(registry: Registry, budget: float = DEFAULT_BUDGET, model: str | None = None, domain: str | None = None,
@@ -98,7 +100,8 @@ def table5(registry: Registry, budget: float = DEFAULT_BUDGET, model: str | None
     return _method_table(cells, f"Table 5 — Hoeffding stopping rule, budget {budget:g}", spec,
                          f"{COST_LEGEND}; the Hoeffding rule trades budget use for a 1 − δ guarantee that only its "
                          f"certified runs hold ({UNCERTIFIED}: the episode allowance ran out first, no guarantee)",
-                         _sweep_flags(registry, model), registry, model)
+                         _sweep_flags(registry, model, where.get("cost")), registry, model,
+                         where.get("cost"))
 
 
 def table1(registry: Registry, model: str | None = None, domain: str | None = None, **where: Any) -> ReportTable:
@@ -122,9 +125,10 @@ def table1(registry: Registry, model: str | None = None, domain: str | None = No
 
 
 def build(registry: Registry, table: int, budget: float = DEFAULT_BUDGET, model: str | None = None,
-          domain: str | None = None, speed_limit: float | None = None, cost_shift: str | None = None) -> ReportTable:
-    """Dispatch to one of Tables 1, 2, 4, 5 (results filtered by model, domain, speed limit and cost shift)."""
-    where = {"speed_limit": speed_limit, "cost_shift": cost_shift}
+          domain: str | None = None, speed_limit: float | None = None, cost_shift: str | None = None,
+          cost: str | None = None) -> ReportTable:
+    """Dispatch to one of Tables 1, 2, 4, 5 (results filtered by model, domain, speed limit, cost shift, cost)."""
+    where = {"speed_limit": speed_limit, "cost_shift": cost_shift, "cost": cost}
     if table == 1:
         return table1(registry, model, domain, **where)
     if table == 2:

@@ -11,7 +11,7 @@ from __future__ import annotations
 import os
 import time
 from collections import OrderedDict
-from typing import Any, Callable
+from typing import Any, Callable, Optional
 
 from fbconstrain.errors import FbcError, validation_message
 from fbconstrain.results import pretraining_method
@@ -122,18 +122,18 @@ def error_line(exc: BaseException) -> str:
     return text if isinstance(exc, FbcError) else f"{type(exc).__name__}: {text}"
 
 
-def session_for(root: str, cell: Cell, init_states: int) -> Any:
+def session_for(root: str, cell: Cell, init_states: int, cost: Optional[str] = None) -> Any:
     """The worker's session of (registry, task, model): cached, opened with the embedding the driver stored."""
     from fbconstrain.inference.session import Session
     from fbconstrain.inference.spec import SessionSpec
     from fbconstrain.registry import Registry
 
-    key = (root, cell.task, cell.model, pretraining_method(cell.method), init_states)
+    key = (root, cell.task, cell.model, pretraining_method(cell.method), init_states, cost)
     if key in _sessions:
         _sessions.move_to_end(key)
         return _sessions[key]
-    session = Session(Registry(root), str(cell.task), SessionSpec(model=cell.model), init_states=init_states,
-                      pretraining=pretraining_method(cell.method))
+    session = Session(Registry(root), str(cell.task), SessionSpec(model=cell.model, cost=cost),
+                      init_states=init_states, pretraining=pretraining_method(cell.method))
     _sessions[key] = session
     while len(_sessions) > SESSION_CACHE:
         _sessions.popitem(last=False)
@@ -146,7 +146,7 @@ def _evaluate(root: str, cell: Cell, spec: SweepSpec) -> dict[str, Any]:
     from fbconstrain.inference.spec import CalibrateSpec, EvaluateSpec, HoeffdingSpec
     from fbconstrain.inference.stages import run_calibrate, run_evaluate, run_hoeffding
 
-    session = session_for(root, cell, spec.init_states)
+    session = session_for(root, cell, spec.init_states, spec.cost)
     tags = {"sweep": cell.label}
     if cell.method in UNBUDGETED:
         out = run_evaluate(session, EvaluateSpec(method=cell.method, episodes=spec.eval_episodes, seed=cell.seed),

@@ -19,7 +19,7 @@ from fbconstrain.envs import all_tasks, get_domain, get_task
 from fbconstrain.errors import SpecError, UnknownTaskError, near_miss
 from fbconstrain.options import option, parse_budgets, parse_list
 from fbconstrain.seeds import Seed
-from fbconstrain.inference.spec import CalibrateSpec, SearchSpec, default
+from fbconstrain.inference.spec import COST_HELP, CalibrateSpec, SearchSpec, default
 from fbconstrain.results import BASELINES, BUDGET_HINT, BUDGET_RULE, SWEEP_METHODS, check_budget
 
 #: Methods of the evaluation stage: the result method each cell stores.
@@ -92,6 +92,8 @@ class SweepSpec(BaseModel):
                                "the training seed.", default_factory=lambda: [0], metavar="<0-4|0,2,5>")
     models: list[str] = option("Comma-separated model ids to use instead of each domain's newest (one per domain "
                                "and method).", default_factory=list, id=True)
+    cost: Optional[str] = option(COST_HELP + " Evaluate: the cost of every cell (a domain-less velocity uses each "
+                                 "domain's limit).", default=None)
     episodes: int = option("Calibration episodes of ours and crl-fb (as fbc calibrate's).",
                            default=default(CalibrateSpec, "episodes"), ge=1)
     eval_episodes: int = option("Fresh evaluation episodes per cell (as fbc calibrate's).",

@@ -16,6 +16,7 @@ from dataclasses import dataclass, replace
 from typing import Any, Optional
 
 from fbconstrain.envs import get_domain, get_task
+from fbconstrain.envs.costs import resolve_cost, stored_cost
 from fbconstrain.errors import SpecError
 from fbconstrain.inference.spec import DEFAULT_PRECISION
 from fbconstrain.registry import Entry, Registry
@@ -52,14 +53,22 @@ def _explicit_models(registry: Registry, spec: SweepSpec) -> dict[tuple[str, str
     return chosen
 
 
-def _speed_limit(task: str) -> float:
-    return float(get_domain(get_task(task).domain).speed_limit)
+def cell_cost(task: str, spec: SweepSpec) -> str:
+    """The canonical cost of a cell: the sweep's ``--cost`` on the task's domain (default: its velocity cost)."""
+    domain = get_task(task).domain
+    key = (domain, spec.cost)
+    if key not in _COSTS:  # a user's cost is imported and probed once per domain
+        _COSTS[key] = resolve_cost(get_domain(domain), spec.cost).spec
+    return _COSTS[key]
+
+
+_COSTS: dict[tuple[str, Optional[str]], str] = {}
 
 
 def cell_signature(cell: Cell, spec: SweepSpec) -> tuple:
     """What identifies an evaluation cell's stored result."""
     calibrated = cell.method not in UNBUDGETED
-    return (cell.task, cell.method, cell.budget, cell.seed, cell.model, round(_speed_limit(str(cell.task)), 9),
+    return (cell.task, cell.method, cell.budget, cell.seed, cell.model, cell_cost(str(cell.task), spec),
             spec.eval_episodes,
             spec.episodes if cell.method in ("ours", "crl-fb") else None,
             spec.init_states if calibrated else None, DEFAULT_PRECISION)
@@ -70,9 +79,7 @@ def result_signature(entry: Entry) -> tuple:
     m, s = entry.meta, entry.spec
     method = m.get("method")
     budget = None if method in UNBUDGETED or m.get("budget") is None else float(m["budget"])
-    limit = m.get("speed_limit")
-    return (m.get("task"), method, budget, entry.seed, m.get("model"),
-            None if limit is None else round(float(limit), 9), m.get("episodes"),
+    return (m.get("task"), method, budget, entry.seed, m.get("model"), stored_cost(m), m.get("episodes"),
             s.get("episodes") if method in ("ours", "crl-fb") else None,
             s.get("init_states") if method not in UNBUDGETED else None,
             m.get("precision", LEGACY_PRECISION))

@@ -128,5 +128,5 @@ def deploy_mixture(run_rows: RowsDeployFn, mix: Mixture, n: int, seed: int) -> t
         returns[rows], costs[rows] = check_stats(stats, len(rows))
         for r, s in zip(rows, getattr(stats, "seeds", None) or []):
             seeds[r] = s
-        limit = float(getattr(stats, "speed_limit", limit))
-    return EpisodeStats(returns, costs, limit, seeds), lams
+        limit = getattr(stats, "speed_limit", limit)
+    return EpisodeStats(returns, costs, None if limit is None else float(limit), seeds), lams
