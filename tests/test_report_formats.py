@@ -213,3 +213,25 @@ def test_grid_refuses_cells_that_mix_speed_limits(reg, tmp_path) -> None:
     with pytest.raises(FbcError, match="speed limits"):
         grid(mixed, 100.0)
     assert grid(mixed, 100.0, speed_limit=0.014)["tasks"] == [WALK, LEFT, RIGHT]
+
+
+def test_the_crl_fb_column_holds_every_domain_from_stored_results(tmp_path) -> None:
+    """Tables 2 and 4 put CRL_FB beside the others on walker, quadruped and maze tasks alike (issue 32)."""
+    reg = Registry(tmp_path / "crl")
+    tasks = {"walker_walk": "walker", "quadruped_jump": "quadruped", LEFT: "point_mass_maze"}
+    for task, domain in tasks.items():
+        for seed in range(3):
+            for method, budget, cost in (("fb", None, 200.0), ("crl-fb", 100.0, 40.0 + seed), ("ours", 100.0, 90.0)):
+                costs = cost + np.array([-1.0, 1.0])
+                save_result(reg, domain=domain, task=task, method=method, model=f"fb-{domain}-{method}",
+                            stats=EpisodeStats(10.0 * costs, costs, 0.5, [0, 1]), seed=seed, spec={}, inputs=[],
+                            budget=budget, extra={"cost_shift": "none", "kappa": 0.5} if method == "crl-fb" else {})
+    two = build(reg, 2)
+    col = two.columns.index("CRL_FB")
+    assert [row[0] for row in two.rows] == ["walker_walk", "quadruped_jump", LEFT]
+    assert all(row[col].startswith("410±8\nc 41±1 (0.41η)") for row in two.rows), two.rows  # 3 seeds' mean ± std
+    four = build(reg, 4)
+    crl = four.columns.index("CRL_FB η=100")
+    assert all(row[crl].startswith("410±8") for row in four.rows)
+    assert {(m["task"], m["budget"]) for m in four.missing if m["method"] == "crl-fb"} == {
+        (t, b) for t in tasks for b in (150.0, 50.0)}  # the other budgets: filled by the printed sweep
