@@ -29,6 +29,15 @@ near_wall.reads = ("position",)
 
 def flaky(features):
     return np.full(len(features["action"]), np.nan)
+
+def boom(features):
+    raise ValueError("no such sensor")
+
+def wide(features):
+    return np.zeros((len(features["action"]), 3))
+
+def big(features):
+    return np.full(len(features["action"]), 1.5)
 '''
 
 
@@ -92,6 +101,9 @@ def test_a_user_cost_runs_end_to_end(root, user_dir):
     (["--cost", "height:1"], "cost height is defined for walker, quadruped, not maze"),
     (["--cost", "disc:0,0"], "cost disc takes 3 parameters"),
     (["--cost", "maze_costs:flaky"], "cost maze_costs:flaky returned a non-finite value"),
+    (["--cost", "maze_costs:boom"], "cost maze_costs:boom raised ValueError: no such sensor"),
+    (["--cost", "maze_costs:wide"], "cost maze_costs:wide returned shape (8, 3)"),
+    (["--cost", "maze_costs:big"], "cost maze_costs:big returned values in [1.5, 1.5]"),
     (["--cost", "maze_costs:absent"], "has no callable 'absent'"),
     (["--cost", "nomodule_xyz:f"], "no importable module 'nomodule_xyz'"),
     (["--cost", "velocity:1", "--speed-limit", "1"], "not both"),

@@ -166,7 +166,7 @@ def frontier_plot(data: dict[str, Any], out: Path) -> Path:
         from matplotlib.cm import ScalarMappable
 
         fig.colorbar(ScalarMappable(norm=scale[0], cmap=scale[1]), ax=ax).set_label("λ (log scale; λ = 0 grey)")
-    ax.set_xlabel("episode cost (steps over the speed limit)")
+    ax.set_xlabel("episode cost (the per-step cost summed; velocity: steps over the limit)")
     ax.set_ylabel("episode return")
     ax.set_title(f"{data['task']} — return vs cost along z_λ = z_r − λ z_c")
     return _save(plt, fig, out, dpi=120)
@@ -207,7 +207,7 @@ def members_plot(record: dict[str, Any], out: Path, title: str = "") -> Path:
         from matplotlib.cm import ScalarMappable
 
         fig.colorbar(ScalarMappable(norm=scale[0], cmap=scale[1]), ax=ax).set_label("λ (log scale; λ = 0 grey)")
-    ax.set_xlabel("episode cost (steps over the speed limit)")
+    ax.set_xlabel("episode cost (the per-step cost summed; velocity: steps over the limit)")
     ax.set_ylabel("episode return")
     ax.set_title(title or f"{record.get('task')} — the λ family, {record.get('episodes')} episodes per member")
     return _save(plt, fig, out, dpi=120)

@@ -83,7 +83,8 @@ def demo(
 
     record, _ = load_frontier(reg, front["id"])
     path = plots.members_plot(record, png)
-    result = {"task": task_spec.name, "model": session.model_entry.id, "frontier": front["id"],
+    result = {"task": task_spec.name, "model": session.model_entry.id, "cost": session.cost.spec,
+              "cost_definition": session.cost.description, "frontier": front["id"],
               "members": len(front["members"]), "episodes": fspec.episodes, "eval_seed": seed,
               "eval_episodes": eval_episodes, "select": fspec.select, "plot": str(path),
               "fb": baselines["fb"]["eval"], "fb-minus": baselines["fb-minus"]["eval"], "ours": rows}
@@ -122,9 +123,9 @@ def _render(r: dict[str, Any]) -> None:
     """One row per budget: FB, FB(z_r − z_c) and ours (return / cost on the same fresh episodes)."""
     t = Table(title=f"{r['task']}: return / cost on {r['eval_episodes']} fresh episodes (seed {r['eval_seed']}), "
               f"λ read off frontier {r['frontier']} ({r['members']} members × {r['episodes']} episodes)",
-              caption="cost = steps over the speed limit per 1000-step episode; ✗ = over the budget η; ours = z_λ "
-              f"at the λ the {r['select']} rule reads off the frontier for η, no calibration episode; FB and "
-              "FB(z_r − z_c) ignore the budget", caption_justify="left")
+              caption=f"cost = Σ over the 1000-step episode of {r['cost_definition']}; ✗ = over the budget η; "
+              f"ours = z_λ at the λ the {r['select']} rule reads off the frontier for η, no calibration episode; "
+              "FB and FB(z_r − z_c) ignore the budget", caption_justify="left")
     crl = r.get("crl-fb")
     for col in ("η", "FB", "FB(z_r − z_c)", "ours (λ)") + (("CRL_FB zero-shot (κ)",) if crl else ()):
         t.add_column(col, justify="right")

@@ -77,7 +77,7 @@ def trace_table(title: str, trace: list[dict[str, Any]], selected: Optional[int]
 
 EVAL_LEGEND = ("λ = cost weight of z_λ = z_r − λ·z_c (fb is λ = 0, fb-minus λ₀ = |z_r|/|z_c|, ours-mix a per-episode "
                "mixture of two λ; κ for CRL_FB: its tightness); return, cost = mean ± std over the fresh episodes; "
-               "cost = steps over the speed limit per episode")
+               "cost = the per-step cost summed over the episode (velocity cost: steps over the limit)")
 #: What each phase of a calibration trace did (inference/calibration/threshold_rules.py; "-fallback" is added by calibrate).
 PHASES = {"start": "η′ = η", "step": "η′ moved by the step, halved on a reversal (paper rule)",
           "expand": "no feasible/infeasible pair yet: η′ moved on", "expand-lambda": "the same, in λ",

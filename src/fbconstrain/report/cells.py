@@ -23,7 +23,8 @@ TABLES = (1, 2, 4, 5)
 DEFAULT_BUDGET = 100.0  # η of Tables 2 and 5 and of the grid figure's baselines (the paper's middle budget)
 INFEASIBLE = "✗"  # marks a cell whose mean cost is over its column's budget
 MISSING = "—"  # a cell with no stored result
-COST_LEGEND = (f"return over c = cost (steps over the speed limit per 1000-step episode); {INFEASIBLE} = over the "
+COST_LEGEND = (f"return over c = cost per 1000-step episode (the velocity cost: steps over the speed limit); "
+               f"{INFEASIBLE} = over the "
                "column's budget η; (0.57η) = cost / η of a calibrated method")
 UNCERTIFIED = "not certified"  # a Hoeffding cell none of whose runs the bound certified (the allowance ran out)
 FILL_HINT = f"{MISSING} = not stored yet; these commands, run in this order, fill the missing cells:"
