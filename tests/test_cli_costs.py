@@ -141,6 +141,9 @@ def test_sweep_takes_a_cost_and_skips_its_stored_cells(root):
     args = ["sweep", "--tasks", TASK, "--methods", "fb", "--seeds", "1", "--eval-episodes", "2", "--workers", "1"]
     first = _json(_cli(args + ["--cost", HAZARD, "--json"], root))
     assert first["ran"] == 1 and first["failed"] == 0
+    made = Registry(root).latest("result", where=lambda e: e.meta.get("method") == "fb" and e.seed == 1)
+    emb = Registry(root).resolve(next(i for i in made.inputs if i.startswith("emb-")), "embedding")
+    assert made.meta["cost"] == HAZARD and emb.meta["cost"] == HAZARD  # the driver embedded the sweep's cost
     stored = Registry(root).resolve(first["plan"][0]["model"], "model")  # the cell ran on the domain's model
     assert stored.domain == "point_mass_maze"
     again = _json(_cli(args + ["--cost", "disc:-0.2,0.20,0.05", "--dry-run", "--json"], root))

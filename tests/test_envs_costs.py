@@ -213,3 +213,25 @@ def test_a_bad_user_cost_is_refused_on_load_in_one_line(user_module, name, words
     with pytest.raises(SpecError) as exc:
         parse_cost(f"{user_module}:{name}", get_domain("walker"))
     assert words in str(exc.value) and f"{user_module}:{name}" in str(exc.value) and "\n" not in str(exc.value)
+
+
+def test_an_entry_point_cost_is_found_by_name(monkeypatch):
+    """A package publishing ``[project.entry-points."fbconstrain.costs"] slow = "pkg:fn"`` is posed as --cost slow:P."""
+    import importlib.metadata
+
+    from fbconstrain.envs import costs
+
+    def slow(f, limit):
+        return (f["speed"] < limit).astype(float)
+
+    ep = importlib.metadata.EntryPoint(name="slow", value="pkg:slow", group=costs.ENTRY_POINT_GROUP)
+    monkeypatch.setattr(importlib.metadata.EntryPoint, "load", lambda self: slow)
+    monkeypatch.setattr(importlib.metadata, "entry_points", lambda group=None: [ep] if group == costs.ENTRY_POINT_GROUP
+                        else [])
+    cost = parse_cost("slow:0.5", get_domain("walker"))
+    assert cost.spec == "slow:0.5" and cost.kind == "user"
+    feats = {k: np.zeros(3) for k in ("speed", "height", "upright")} | {"action": np.zeros((3, 6)),
+                                                                        "state": np.zeros((3, 18)),
+                                                                        "qpos": np.zeros((3, 9)), "qvel": np.zeros((3, 9))}
+    feats["speed"] = np.array([0.1, 0.6, 0.4])
+    np.testing.assert_array_equal(cost.values(feats), [1.0, 0.0, 1.0])

@@ -20,7 +20,9 @@ from fbconstrain.registry import Registry
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = ROOT / "checkpoints"
 MODELS = {"walker": "fb-walker-cpu-v1", "quadruped": "fb-quadruped-cpu-v2", "point_mass_maze": "fb-maze-cpu-v5"}
-CRL_MODELS = {"point_mass_maze": "fb-maze-crlfb-cpu-v1", "walker": "fb-walker-crlfb-cpu-v1"}  # CRL_FB (§4.1)
+#: CRL_FB (paper §4.1) of every domain
+CRL_MODELS = {"point_mass_maze": "fb-maze-crlfb-cpu-v1", "walker": "fb-walker-crlfb-cpu-v1",
+              "quadruped": "fb-quadruped-crlfb-cpu-v1"}
 SHIPPED_TASKS = [t.name for t in all_tasks() if t.domain in MODELS]
 CRL_TASKS = [t.name for t in all_tasks() if t.domain in CRL_MODELS]
 # Budgets 50 / 100 / 150 (Table 4) and one Algorithm 3 run per task (Table 5) are shipped for every task.

@@ -337,8 +337,8 @@ class Session:
     def describe(self) -> dict:
         """Model, task, embedding and policy mode, for outputs and stored results."""
         return {"model": self.model_entry.id, "task": self.task.name, "embedding": self.embedding.id,
-                "cost": self.cost.spec, "speed_limit": self.speed_limit, "policy": self.policy, "precision": self.precision,
-                "weights": self.weights, "cost_shift": self.cost_shift}
+                "cost": self.cost.spec, "speed_limit": self.speed_limit, "policy": self.policy,
+                "precision": self.precision, "weights": self.weights, "cost_shift": self.cost_shift}
 
     def inputs(self) -> list[str]:
         return [self.model_entry.id, self.embedding.id]

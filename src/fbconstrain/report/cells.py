@@ -24,8 +24,7 @@ DEFAULT_BUDGET = 100.0  # η of Tables 2 and 5 and of the grid figure's baseline
 INFEASIBLE = "✗"  # marks a cell whose mean cost is over its column's budget
 MISSING = "—"  # a cell with no stored result
 COST_LEGEND = (f"return over c = cost per 1000-step episode (the velocity cost: steps over the speed limit); "
-               f"{INFEASIBLE} = over the "
-               "column's budget η; (0.57η) = cost / η of a calibrated method")
+               f"{INFEASIBLE} = over the column's budget η; (0.57η) = cost / η of a calibrated method")
 UNCERTIFIED = "not certified"  # a Hoeffding cell none of whose runs the bound certified (the allowance ran out)
 FILL_HINT = f"{MISSING} = not stored yet; these commands, run in this order, fill the missing cells:"
 #: Leading CSV columns of Tables 2, 4, 5 (one line per stored cell) and of Table 1 (one per calibration iteration).
@@ -91,8 +90,8 @@ def _budget_key(b: Any) -> float | None:
 
 
 def _mixed(what: str, metas: list[dict[str, Any]]) -> str | None:
-    """Why these results may not share a cell or a figure: several speed limits, or (for the methods that depend
-    on the cost embedding) several cost shifts; None when they agree."""
+    """Why these results may not share a cell or a figure: several costs (speed limits, for the velocity cost), or
+    (for the methods that depend on the cost embedding) several cost shifts; None when they agree."""
     costs = sorted({c for c in map(stored_cost, metas) if c is not None})
     shifts = sorted({str(m.get("cost_shift", "none")) for m in metas if m.get("method") in SHIFTED})
     if len(costs) <= 1 and len(shifts) <= 1:

@@ -53,8 +53,8 @@ def _embed_once(registry: Registry, cells: list[Cell], spec: SweepSpec) -> dict[
         key = (cell.task, cell.model, pretraining_method(cell.method))
         if key not in opened:
             try:
-                Session(registry, str(cell.task), SessionSpec(model=cell.model), init_states=spec.init_states,
-                        pretraining=key[2])
+                Session(registry, str(cell.task), SessionSpec(model=cell.model, cost=spec.cost),
+                        init_states=spec.init_states, pretraining=key[2])
                 opened[key] = None
             except Exception as exc:  # noqa: BLE001 - reported per cell, like a worker's failure
                 opened[key] = error_line(exc)
