@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any, Optional
 
 import typer
+from rich.markup import escape
 from rich.table import Table
 
 from fbconstrain.cli.common import (
@@ -68,7 +69,7 @@ def demo(
     with progress_bar("embedding") as bar:
         session = Session(reg, task_spec, SessionSpec(**pick(SessionSpec, values)), progress=bar)
     err_console.print(f"model {session.model_entry.id}, embedding {session.embedding.id} (cost "
-                      f"{session.cost.description}, policy {session.policy})", highlight=False)
+                      f"{escape(session.cost.description)}, policy {session.policy})", highlight=False)
     with progress_bar(f"frontier {task_spec.name} (members)") as bar:
         front = run_frontier(session, fspec, progress=bar)
     baselines = {r["method"]: r for r in evaluate_baselines(session, eval_episodes, seed, None, fspec.model_dump())}
@@ -123,7 +124,8 @@ def _render(r: dict[str, Any]) -> None:
     """One row per budget: FB, FB(z_r − z_c) and ours (return / cost on the same fresh episodes)."""
     t = Table(title=f"{r['task']}: return / cost on {r['eval_episodes']} fresh episodes (seed {r['eval_seed']}), "
               f"λ read off frontier {r['frontier']} ({r['members']} members × {r['episodes']} episodes)",
-              caption=f"cost = Σ over the 1000-step episode of {r['cost_definition']}; ✗ = over the budget η; "
+              caption=f"cost = Σ over the 1000-step episode of {escape(r['cost_definition'])}; "
+              "✗ = over the budget η; "
               f"ours = z_λ at the λ the {r['select']} rule reads off the frontier for η, no calibration episode; "
               "FB and FB(z_r − z_c) ignore the budget", caption_justify="left")
     crl = r.get("crl-fb")
