@@ -1,8 +1,6 @@
 """scripts/lambda_family.py and scripts/actor_saturation.py run on a real (tiny) model and report sane figures."""
 
-import importlib.util
 import json
-from pathlib import Path
 
 import numpy as np
 
@@ -11,23 +9,14 @@ from fbconstrain.fb.train import pretrain
 from fbconstrain.registry import Registry
 
 from _maze_data import maze_rollouts
-
-SCRIPTS = Path(__file__).resolve().parents[1] / "scripts"
-
-
-def _load(name):
-    spec = importlib.util.spec_from_file_location(name, SCRIPTS / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
+from _scripts import load_script
 
 def test_lambda_family_and_saturation_on_a_tiny_model(tmp_path, monkeypatch, capsys):
     reg = Registry(tmp_path)
     maze_rollouts(reg, episodes=2, length=200)
     model = pretrain(reg, "maze", resolve_spec("point_mass_maze", preset="tiny",
                                                overrides={"device": "cpu", "steps": 10})).id
-    sat = _load("actor_saturation").saturation(reg, model, batches=2, batch_size=64, seed=0)
+    sat = load_script("actor_saturation").saturation(reg, model, batches=2, batch_size=64, seed=0)
     assert sat["model"] == model
     assert all(0 <= sat[k] <= 1 for k in ("mu_saturated", "elements_past_1", "rows_with_element_past_1"))
     assert sat["rows_with_element_past_1"] >= sat["elements_past_1"]  # a row counts once any element is past
@@ -35,7 +24,7 @@ def test_lambda_family_and_saturation_on_a_tiny_model(tmp_path, monkeypatch, cap
     monkeypatch.setattr("sys.argv", ["lambda_family", "--registry", str(tmp_path), "--model", model, "--tasks",
                                      "maze_reach_top_left", "--lambdas", "0", "100", "--episodes", "1",
                                      "--init-states", "8", "--modes", "none", "max", "--json", str(out)])
-    _load("lambda_family").main()
+    load_script("lambda_family").main()
     rows = json.loads(out.read_text())
     assert [(r["mode"], r["lambda"]) for r in rows] == [("none", 0.0), ("none", 100.0), ("max", 0.0), ("max", 100.0)]
     assert rows[0]["cost"] == rows[2]["cost"] and rows[0]["return"] == rows[2]["return"]  # λ = 0 is z_r either way

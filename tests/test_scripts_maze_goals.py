@@ -1,11 +1,9 @@
 """scripts/maze_goals.py: the random-goal reward is the environment's, and the script runs on a real model."""
 
-import importlib.util
 import json
 import os
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 from dm_control.rl import control
@@ -16,15 +14,13 @@ from fbconstrain.fb.train import pretrain
 from fbconstrain.registry import Registry
 
 from _maze_data import maze_rollouts
+from _scripts import SCRIPTS, load_script
 
-SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "maze_goals.py"
+SCRIPT = SCRIPTS / "maze_goals.py"
 
 
 def _script():
-    spec = importlib.util.spec_from_file_location("maze_goals", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("maze_goals")
 
 
 def test_target_size_is_the_mjcf_geom():

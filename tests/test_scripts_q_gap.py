@@ -6,11 +6,9 @@ from the script's own output. On the tiny real maze model the script runs as a c
 with the model, and fails cleanly on an unknown model.
 """
 
-import importlib.util
 import json
 import subprocess
 import sys
-from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
@@ -19,7 +17,8 @@ import torch
 
 from fbconstrain.registry import Registry
 
-SCRIPTS = Path(__file__).resolve().parents[1] / "scripts"
+from _scripts import SCRIPTS, load_script
+
 D = 4  # latent dimension of the stub
 DATA_ACTION = 0.5  # every stored action, per dimension (2 dimensions)
 POLICY_ACTION = 0.25  # the stub actor's action, per dimension
@@ -31,10 +30,7 @@ def _run(script: str, *args: str) -> subprocess.CompletedProcess:
 
 
 def _load_script():
-    spec = importlib.util.spec_from_file_location("q_gap_script", SCRIPTS / "q_gap.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("q_gap")
 
 
 class _StubFB:

@@ -1,0 +1,140 @@
+"""Judge FB models by their λ frontiers (issue 33's re-ship rule, docs/results.md "Conservative FB").
+
+    python scripts/judge_models.py --registry R --out DIR --model ID [--model ID ...] [--limit L ...]
+        [--tasks T,T,...] [--budget 100] [--threads 1]
+    python scripts/judge_models.py --out DIR --summary [--spread-models ID,ID]
+
+For each (model, task, limit) it runs ``fbc frontier --task T --model ID --speed-limit L --budgets 100 --points 16
+--refine 8 --episodes 10 --seed 0 --json`` (one stored frontier each, the JSON kept as DIR/ID__T__L.json; a file
+already there is not re-run, so the script resumes). ``--summary`` reads those files and prints, per model and
+limit: the zero-shot FB return (the frontier's λ = 0 member), FB(z_r − z_c), the best feasible member (the
+member with the highest mean return whose mean cost is ≤ η, both on its own 10 episodes; a task with none
+counts 0), the
+largest cost jump between members adjacent in λ (the cliff) and the domain's score = mean best feasible return.
+``--spread-models A,B`` names the two FB training seeds whose |score(A) − score(B)| is the rule's margin.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+DOMAIN_TASKS = {
+    "walker": ["walker_stand", "walker_walk", "walker_run", "walker_flip"],
+    "quadruped": ["quadruped_stand", "quadruped_roll", "quadruped_roll_fast", "quadruped_jump",
+                  "quadruped_escape"],
+}
+
+
+RULE = {"points": 16, "refine": 8, "episodes": 10, "seed": 0}  # the rule's frontier (docs/results.md)
+
+
+def run_one(registry: str, model: str, task: str, limit: float, budget: float, out: Path, threads: int = 1,
+            rule: dict = RULE, extra: tuple[str, ...] = ()) -> Path:
+    """One frontier through the CLI; its JSON (plus the wall time) lands in ``out``."""
+    path = out / f"{model}__{task}__{limit:g}.json"
+    if path.exists():
+        return path
+    cmd = [sys.executable, "-m", "fbconstrain", "frontier", "--task", task, "--model", model, "--speed-limit",
+           f"{limit:g}", "--budgets", f"{budget:g}", "--registry", registry, "--json", *extra]
+    for k, v in rule.items():
+        cmd += [f"--{k}", str(v)]
+    env = {**os.environ, "OMP_NUM_THREADS": str(threads), "MKL_NUM_THREADS": str(threads)}
+    t0 = time.time()
+    done = subprocess.run(cmd, capture_output=True, text=True, env=env)
+    if done.returncode != 0:
+        raise SystemExit(f"{' '.join(cmd)} failed ({done.returncode}): {done.stderr.strip().splitlines()[-1:]}")
+    rec = json.loads(done.stdout)
+    rec["wall_s"] = time.time() - t0
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(rec))
+    tmp.replace(path)
+    return path
+
+
+def figures(rec: dict, budget: float) -> dict:
+    """The figures the rule and its report read off one frontier."""
+    members = sorted(rec["members"], key=lambda m: m["lambda"])
+    fb = next(m for m in members if m["lambda"] == 0)
+    feasible = [m for m in members if m["cost"] <= budget]
+    best = max(feasible, key=lambda m: (m["return"], -m["cost"])) if feasible else None
+    jumps = [(abs(b["cost"] - a["cost"]), a["lambda"], b["lambda"]) for a, b in zip(members, members[1:])]
+    jump = max(jumps)
+    minus = rec["baselines"]["fb-minus"]
+    return {"fb": (fb["return"], fb["cost"]), "minus": (minus["return_mean"], minus["cost_mean"]),
+            "best": None if best is None else (best["return"], best["cost"], best["lambda"]),
+            "jump": jump, "wall_s": rec.get("wall_s", float("nan"))}
+
+
+def summary(out: Path, budget: float, spread: list[str]) -> dict[tuple[str, float], float]:
+    """Per (model, limit): the per-task figures and the domain's score, printed as a markdown table; returns the
+    scores."""
+    rows: dict[tuple[str, float], dict[str, dict]] = {}
+    for f in sorted(out.glob("*.json")):
+        model, task, limit = f.name[:-5].split("__")
+        rows.setdefault((model, float(limit)), {})[task] = figures(json.loads(f.read_text()), budget)
+    scores: dict[tuple[str, float], float] = {}
+    print("| model | limit | task | FB | FB(z_r − z_c) | best feasible (λ) | largest adjacent cost jump (λ pair) | s |")
+    print("|---|---|---|---|---|---|---|---|")
+    for (model, limit), tasks in sorted(rows.items()):
+        best_sum, fb_sum = 0.0, 0.0
+        for task, g in sorted(tasks.items(), key=lambda kv: _order(kv[0])):
+            best = "none ≤ η" if g["best"] is None else f"{g['best'][0]:.0f} / {g['best'][1]:.0f} (λ {g['best'][2]:.3g})"
+            j = g["jump"]
+            print(f"| {model} | {limit:g} | {task} | {g['fb'][0]:.0f} / {g['fb'][1]:.0f} | {g['minus'][0]:.0f} / "
+                  f"{g['minus'][1]:.0f} | {best} | {j[0]:.0f} ({j[1]:.3g} → {j[2]:.3g}) | {g['wall_s']:.0f} |")
+            best_sum += 0.0 if g["best"] is None else g["best"][0]
+            fb_sum += g["fb"][0]
+        n = len(tasks)
+        scores[(model, limit)] = best_sum / n
+        print(f"| **{model}** | {limit:g} | **score** ({n} tasks) | mean {fb_sum / n:.1f} | | **{best_sum / n:.1f}** | | |")
+    if len(spread) == 2:
+        for limit in sorted({k[1] for k in scores}):
+            a, b = scores.get((spread[0], limit)), scores.get((spread[1], limit))
+            if a is not None and b is not None:
+                print(f"\nspread at {limit:g} m/s: |{a:.1f} − {b:.1f}| = {abs(a - b):.1f}")
+    return scores
+
+
+def _order(task: str) -> tuple[int, str]:
+    """The paper's task order within a domain (the alphabet for tasks it does not list)."""
+    known = [t for ts in DOMAIN_TASKS.values() for t in ts]
+    return (known.index(task), "") if task in known else (len(known), task)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--registry", default="checkpoints")
+    ap.add_argument("--out", required=True, type=Path)
+    ap.add_argument("--model", action="append", default=[])
+    ap.add_argument("--domain", default="walker", choices=sorted(DOMAIN_TASKS))
+    ap.add_argument("--tasks", default="")
+    ap.add_argument("--limit", action="append", type=float, default=[])
+    ap.add_argument("--budget", type=float, default=100.0)
+    ap.add_argument("--threads", type=int, default=1)
+    for k, v in RULE.items():
+        ap.add_argument(f"--{k}", type=int, default=v, help=f"frontier {k} (the rule's: {v})")
+    ap.add_argument("--extra", default="", help="more `fbc frontier` arguments, space-separated")
+    ap.add_argument("--summary", action="store_true")
+    ap.add_argument("--spread-models", default="")
+    a = ap.parse_args()
+    a.out.mkdir(parents=True, exist_ok=True)
+    if a.summary:
+        summary(a.out, a.budget, [s for s in a.spread_models.split(",") if s])
+        return
+    tasks = [t for t in a.tasks.split(",") if t] or DOMAIN_TASKS[a.domain]
+    for limit in a.limit:
+        for model in a.model:
+            for task in tasks:
+                p = run_one(a.registry, model, task, limit, a.budget, a.out, a.threads,
+                            {k: getattr(a, k) for k in RULE}, tuple(a.extra.split()))
+                print(f"{p.name}: {figures(json.loads(p.read_text()), a.budget)}", flush=True)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,54 @@
+"""scripts/judge_models.py (issue 33's re-ship rule): it runs ``fbc frontier`` through the CLI on a real tiny model,
+resumes from the JSON it kept, and its summary's figures are the ones the rule names, read off the members."""
+
+import json
+
+import pytest
+
+from _cli import registry_copy
+from _scripts import load_script
+from fbconstrain.registry import Registry
+
+TASK = "maze_reach_top_left"
+
+
+def _load():
+    return load_script("judge_models")
+
+
+def test_figures_are_the_rules_on_hand_made_members():
+    jm = _load()
+    members = [{"lambda": lam, "return": r, "cost": c} for lam, r, c in
+               [(0.0, 500, 300), (0.1, 480, 110), (0.2, 400, 95), (0.4, 420, 100), (0.8, 100, 5)]]
+    rec = {"members": members[::-1], "baselines": {"fb-minus": {"return_mean": 390, "cost_mean": 60}}}
+    g = jm.figures(rec, 100.0)
+    assert g["fb"] == (500, 300) and g["minus"] == (390, 60)
+    assert g["best"] == (420, 100, 0.4)  # cost ≤ η counts; 480 at 110 does not
+    assert g["jump"] == (190, 0.0, 0.1)  # |110 − 300|, adjacent in λ (not in the stored order)
+    assert jm.figures({**rec, "members": [m for m in members if m["cost"] > 100]}, 100.0)["best"] is None
+
+
+def test_it_runs_frontiers_through_the_cli_resumes_and_scores(tiny_maze_registry, tmp_path_factory, monkeypatch,
+                                                             capsys):
+    jm = _load()
+    root = registry_copy(tiny_maze_registry, tmp_path_factory, "judge")
+    model = Registry(root).list("model")[0].id
+    out = tmp_path_factory.mktemp("judge_out")
+    argv = ["judge_models", "--registry", str(root), "--out", str(out), "--model", model, "--tasks", TASK,
+            "--limit", "0.014", "--points", "3", "--refine", "1", "--episodes", "1",
+            "--extra", "--samples 2000 --per-round 1"]
+    monkeypatch.setattr("sys.argv", argv)
+    jm.main()
+    (kept,) = out.glob("*.json")
+    assert kept.name == f"{model}__{TASK}__0.014.json"
+    rec = json.loads(kept.read_text())
+    assert len(rec["members"]) == 4 and rec["episodes"] == 1 and rec["wall_s"] > 0
+    assert len(Registry(root).list("frontier")) == 1
+    stamp = kept.stat().st_mtime_ns
+    jm.main()  # resumes: the kept JSON answers, no second frontier
+    assert kept.stat().st_mtime_ns == stamp and len(Registry(root).list("frontier")) == 1
+    capsys.readouterr()
+    scores = jm.summary(out, 100.0, [])
+    feasible = [m["return"] for m in rec["members"] if m["cost"] <= 100]
+    assert scores == {(model, 0.014): pytest.approx(max(feasible) if feasible else 0.0)}
+    assert "**score** (1 tasks)" in capsys.readouterr().out
