@@ -48,7 +48,9 @@ def run_one(registry: str, model: str, task: str, limit: float, budget: float, o
     t0 = time.time()
     done = subprocess.run(cmd, capture_output=True, text=True, env=env)
     if done.returncode != 0:
-        raise SystemExit(f"{' '.join(cmd)} failed ({done.returncode}): {done.stderr.strip().splitlines()[-1:]}")
+        last = (done.stderr.strip().splitlines() or ["(no message)"])[-1]
+        print(f"judge_models: fbc frontier --task {task} --model {model} failed: {last}", file=sys.stderr)
+        raise SystemExit(2)
     rec = json.loads(done.stdout)
     rec["wall_s"] = time.time() - t0
     tmp = path.with_suffix(".tmp")

@@ -52,3 +52,16 @@ def test_it_runs_frontiers_through_the_cli_resumes_and_scores(tiny_maze_registry
     feasible = [m["return"] for m in rec["members"] if m["cost"] <= 100]
     assert scores == {(model, 0.014): pytest.approx(max(feasible) if feasible else 0.0)}
     assert "**score** (1 tasks)" in capsys.readouterr().out
+
+
+def test_a_bad_model_id_is_one_line_exit_2_and_writes_nothing(tiny_maze_registry, tmp_path, monkeypatch, capsys):
+    jm = _load()
+    for bad in ("no-such-model", "../x"):
+        monkeypatch.setattr("sys.argv", ["judge_models", "--registry", str(tiny_maze_registry), "--out", str(tmp_path),
+                                         "--model", bad, "--tasks", TASK, "--limit", "0.014"])
+        with pytest.raises(SystemExit) as stop:
+            jm.main()
+        assert stop.value.code == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and bad in err[0]
+    assert list(tmp_path.iterdir()) == []
