@@ -2,7 +2,7 @@
 
     python scripts/judge_models.py --registry R --out DIR --model ID [--model ID ...] [--limit L ...]
         [--tasks T,T,...] [--budget 100] [--threads 1]
-    python scripts/judge_models.py --out DIR --summary [--spread-models ID,ID]
+    python scripts/judge_models.py --out DIR --summary [--spread-models ID,ID [--shipped ID]]
 
 For each (model, task, limit) it runs ``fbc frontier --task T --model ID --speed-limit L --budgets 100 --points 16
 --refine 8 --episodes 10 --seed 0 --json`` (one stored frontier each, the JSON kept as DIR/ID__T__L.json; a file
@@ -11,7 +11,8 @@ limit: the zero-shot FB return (the frontier's λ = 0 member), FB(z_r − z_c), 
 member with the highest mean return whose mean cost is ≤ η, both on its own 10 episodes; a task with none
 counts 0), the
 largest cost jump between members adjacent in λ (the cliff) and the domain's score = mean best feasible return.
-``--spread-models A,B`` names the two FB training seeds whose |score(A) − score(B)| is the rule's margin.
+``--spread-models A,B`` names the two FB training seeds whose |score(A) − score(B)| is the rule's margin;
+``--shipped ID`` then prints the rule's verdict for every other model at the shipped limit (:func:`decide`).
 """
 
 from __future__ import annotations
@@ -73,14 +74,15 @@ def figures(rec: dict, budget: float) -> dict:
             "jump": jump, "wall_s": rec.get("wall_s", float("nan"))}
 
 
-def summary(out: Path, budget: float, spread: list[str]) -> dict[tuple[str, float], float]:
-    """Per (model, limit): the per-task figures and the domain's score, printed as a markdown table; returns the
-    scores."""
+def summary(out: Path, budget: float, spread: list[str],
+            shipped: str = "") -> dict[tuple[str, float], tuple[float, float]]:
+    """Per (model, limit): the per-task figures and the domain's score, printed as a markdown table, then the
+    spread and (with ``shipped``) the rule's verdict per model; returns (score, zero-shot mean) per (model, limit)."""
     rows: dict[tuple[str, float], dict[str, dict]] = {}
     for f in sorted(out.glob("*.json")):
         model, task, limit = f.name[:-5].split("__")
         rows.setdefault((model, float(limit)), {})[task] = figures(json.loads(f.read_text()), budget)
-    scores: dict[tuple[str, float], float] = {}
+    scores: dict[tuple[str, float], tuple[float, float]] = {}
     print("| model | limit | task | FB | FB(z_r − z_c) | best feasible (λ) | largest adjacent cost jump (λ pair) | s |")
     print("|---|---|---|---|---|---|---|---|")
     for (model, limit), tasks in sorted(rows.items()):
@@ -93,14 +95,65 @@ def summary(out: Path, budget: float, spread: list[str]) -> dict[tuple[str, floa
             best_sum += 0.0 if g["best"] is None else g["best"][0]
             fb_sum += g["fb"][0]
         n = len(tasks)
-        scores[(model, limit)] = best_sum / n
+        scores[(model, limit)] = (best_sum / n, fb_sum / n)
         print(f"| **{model}** | {limit:g} | **score** ({n} tasks) | mean {fb_sum / n:.1f} | | **{best_sum / n:.1f}** | | |")
     if len(spread) == 2:
         for limit in sorted({k[1] for k in scores}):
             a, b = scores.get((spread[0], limit)), scores.get((spread[1], limit))
             if a is not None and b is not None:
-                print(f"\nspread at {limit:g} m/s: |{a:.1f} − {b:.1f}| = {abs(a - b):.1f}")
+                print(f"\nspread at {limit:g} m/s: |{a[0]:.1f} − {b[0]:.1f}| = {abs(a[0] - b[0]):.1f}")
+        rule = rule_limit(rows, shipped) if shipped else None
+        if rule is not None and all((m, rule) in scores for m in spread):
+            print(f"\nthe rule at the shipped limit {rule:g} m/s (the tighter limits are reported, not scored):")
+            tasks = {key: frozenset(t) for key, t in rows.items()}
+            for model, verdict in decide(scores, shipped, spread, rule, tasks).items():
+                print(f"- {model}: {verdict}")
     return scores
+
+
+def rule_limit(rows: dict[tuple[str, float], dict], shipped: str) -> float | None:
+    """The limit the rule scores at: the shipped default of the shipped model's domain (``None`` if not judged)."""
+    from fbconstrain.envs.tasks import get_domain
+
+    for (model, limit), tasks in rows.items():
+        if model == shipped:
+            default = get_domain(next(iter(tasks)).split("_")[0]).speed_limit
+            return default if (shipped, default) in rows else None
+    return None
+
+
+def decide(scores: dict[tuple[str, float], tuple[float, float]], shipped: str, seeds: list[str],
+           limit: float, tasks: dict[tuple[str, float], frozenset] | None = None) -> dict[str, str]:
+    """The re-ship rule (docs/results.md "Not measured yet") per model at ``limit``: re-ship only if its score beats
+    the shipped model's by more than the seeds' spread and its zero-shot mean is not lower by more than that;
+    beside it, the same test against the better same-data FB seed (a shipped score can be one lucky data draw).
+    With ``tasks``, a model (or seed) without the shipped model's tasks at ``limit`` is not judged."""
+    tasks = tasks or {}
+    whole = lambda m: tasks.get((m, limit)) == tasks.get((shipped, limit))  # noqa: E731
+    for seed in seeds:
+        if not whole(seed):
+            return {seed: f"not judged: its frontiers do not cover the shipped model's tasks at {limit:g} m/s"}
+    (sa, _), (sb, _) = scores[(seeds[0], limit)], scores[(seeds[1], limit)]
+    margin = abs(sa - sb)
+    seed = max(seeds, key=lambda m: scores[(m, limit)][0])
+    verdicts = {}
+    for (model, lim), (score, zero) in sorted(scores.items()):
+        if lim != limit or model == shipped:
+            continue
+        if not whole(model):
+            verdicts[model] = f"not judged: {len(tasks.get((model, limit), ()))} of the shipped model's " \
+                              f"{len(tasks.get((shipped, limit), ()))} tasks"
+            continue
+        wins, parts = {}, []
+        for ref in (shipped, seed):
+            if model == ref:
+                continue
+            r_score, r_zero = scores[(ref, limit)]
+            wins[ref] = score > r_score + margin and zero >= r_zero - margin
+            parts.append(f"{'beats' if wins[ref] else 'does not beat'} {ref} ({score:.1f} vs {r_score:.1f} + "
+                         f"{margin:.1f}; zero-shot {zero:.1f} vs {r_zero:.1f} − {margin:.1f})")
+        verdicts[model] = ("RE-SHIP: " if wins[shipped] else "keep the shipped model: ") + "; ".join(parts)
+    return verdicts
 
 
 def _order(task: str) -> tuple[int, str]:
@@ -123,11 +176,12 @@ def main() -> None:
         ap.add_argument(f"--{k}", type=int, default=v, help=f"frontier {k} (the rule's: {v})")
     ap.add_argument("--extra", default="", help="more `fbc frontier` arguments, space-separated")
     ap.add_argument("--summary", action="store_true")
-    ap.add_argument("--spread-models", default="")
+    ap.add_argument("--spread-models", default="", help="the two FB seeds A,B whose score spread is the margin")
+    ap.add_argument("--shipped", default="", help="the shipped model: print the rule's verdict for every other")
     a = ap.parse_args()
     a.out.mkdir(parents=True, exist_ok=True)
     if a.summary:
-        summary(a.out, a.budget, [s for s in a.spread_models.split(",") if s])
+        summary(a.out, a.budget, [s for s in a.spread_models.split(",") if s], a.shipped)
         return
     tasks = [t for t in a.tasks.split(",") if t] or DOMAIN_TASKS[a.domain]
     for limit in a.limit:

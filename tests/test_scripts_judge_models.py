@@ -28,6 +28,37 @@ def test_figures_are_the_rules_on_hand_made_members():
     assert jm.figures({**rec, "members": [m for m in members if m["cost"] > 100]}, 100.0)["best"] is None
 
 
+def test_the_verdict_is_the_stated_rule_against_the_shipped_model_and_the_better_seed():
+    jm = _load()
+    scores = {("ship", 1.2): (300.0, 250.0), ("s0", 1.2): (240.0, 230.0), ("s1", 1.2): (250.0, 320.0),
+              ("up", 1.2): (311.0, 241.0), ("low-zero", 1.2): (400.0, 229.0), ("edge", 1.2): (310.0, 300.0),
+              ("mid", 1.2): (280.0, 315.0), ("other-limit", 0.4): (999.0, 999.0)}
+    v = jm.decide(scores, "ship", ["s0", "s1"], 1.2)  # margin |240 − 250| = 10
+    assert set(v) == {"s0", "s1", "up", "low-zero", "edge", "mid"}  # not the shipped model, not another limit
+    assert v["up"].startswith("RE-SHIP")  # 311 > 300 + 10 and zero-shot 241 ≥ 250 − 10
+    assert v["low-zero"].startswith("keep")  # zero-shot 229 < 250 − 10
+    assert v["edge"].startswith("keep")  # 310 is not more than 300 + 10
+    assert v["mid"].startswith("keep") and "; beats s1 (280.0 vs 250.0 + 10.0" in v["mid"]  # the seed, not shipped
+    assert "does not beat s1 (311.0 vs 250.0 + 10.0; zero-shot 241.0 vs 320.0 − 10.0)" in v["up"]
+    assert "s1" not in v["s1"].split(":", 1)[1]  # a seed is not judged against itself
+
+    four, one = frozenset("abcd"), frozenset("a")
+    tasks = {key: four for key in scores} | {("up", 1.2): one}
+    v = jm.decide(scores, "ship", ["s0", "s1"], 1.2, tasks)
+    assert v["up"] == "not judged: 1 of the shipped model's 4 tasks" and v["mid"].startswith("keep")
+    assert list(jm.decide(scores, "ship", ["s0", "s1"], 1.2, tasks | {("s0", 1.2): one}).values())[0].startswith(
+        "not judged")  # no margin from an incomplete seed
+
+
+def test_the_rule_scores_at_the_shipped_models_own_default_limit():
+    jm = _load()
+    rows = {("ship", 0.4): {"walker_stand": {}}, ("ship", 1.2): {"walker_stand": {}},
+            ("q", 0.35): {"quadruped_roll": {}}}
+    assert jm.rule_limit(rows, "ship") == 1.2  # the walker's shipped speed limit
+    assert jm.rule_limit({("q", 0.2): {"quadruped_roll": {}}}, "q") is None  # not judged at 0.35: no verdict
+    assert jm.rule_limit(rows, "q") == 0.35 and jm.rule_limit(rows, "absent") is None
+
+
 def test_it_runs_frontiers_through_the_cli_resumes_and_scores(tiny_maze_registry, tmp_path_factory, monkeypatch,
                                                              capsys):
     jm = _load()
@@ -50,7 +81,8 @@ def test_it_runs_frontiers_through_the_cli_resumes_and_scores(tiny_maze_registry
     capsys.readouterr()
     scores = jm.summary(out, 100.0, [])
     feasible = [m["return"] for m in rec["members"] if m["cost"] <= 100]
-    assert scores == {(model, 0.014): pytest.approx(max(feasible) if feasible else 0.0)}
+    assert scores == {(model, 0.014): (pytest.approx(max(feasible) if feasible else 0.0),
+                                       pytest.approx(rec["members"][0]["return"]))}
     assert "**score** (1 tasks)" in capsys.readouterr().out
 
 
