@@ -25,11 +25,7 @@ import sys
 import time
 from pathlib import Path
 
-DOMAIN_TASKS = {
-    "walker": ["walker_stand", "walker_walk", "walker_run", "walker_flip"],
-    "quadruped": ["quadruped_stand", "quadruped_roll", "quadruped_roll_fast", "quadruped_jump",
-                  "quadruped_escape"],
-}
+from fbconstrain.envs.tasks import all_tasks, get_domain, get_task
 
 
 RULE = {"points": 16, "refine": 8, "episodes": 10, "seed": 0}  # the rule's frontier (docs/results.md)
@@ -105,19 +101,17 @@ def summary(out: Path, budget: float, spread: list[str],
         rule = rule_limit(rows, shipped) if shipped else None
         if rule is not None and all((m, rule) in scores for m in spread):
             print(f"\nthe rule at the shipped limit {rule:g} m/s (the tighter limits are reported, not scored):")
-            tasks = {key: frozenset(t) for key, t in rows.items()}
-            for model, verdict in decide(scores, shipped, spread, rule, tasks).items():
+            covered = {key: frozenset(t) for key, t in rows.items()}
+            for model, verdict in decide(scores, shipped, spread, rule, covered).items():
                 print(f"- {model}: {verdict}")
     return scores
 
 
 def rule_limit(rows: dict[tuple[str, float], dict], shipped: str) -> float | None:
     """The limit the rule scores at: the shipped default of the shipped model's domain (``None`` if not judged)."""
-    from fbconstrain.envs.tasks import get_domain
-
     for (model, limit), tasks in rows.items():
         if model == shipped:
-            default = get_domain(next(iter(tasks)).split("_")[0]).speed_limit
+            default = get_domain(get_task(next(iter(tasks))).domain).speed_limit
             return default if (shipped, default) in rows else None
     return None
 
@@ -157,8 +151,8 @@ def decide(scores: dict[tuple[str, float], tuple[float, float]], shipped: str, s
 
 
 def _order(task: str) -> tuple[int, str]:
-    """The paper's task order within a domain (the alphabet for tasks it does not list)."""
-    known = [t for ts in DOMAIN_TASKS.values() for t in ts]
+    """The paper's task order (the alphabet for tasks it does not list)."""
+    known = [t.name for t in all_tasks()]
     return (known.index(task), "") if task in known else (len(known), task)
 
 
@@ -167,7 +161,8 @@ def main() -> None:
     ap.add_argument("--registry", default="checkpoints")
     ap.add_argument("--out", required=True, type=Path)
     ap.add_argument("--model", action="append", default=[])
-    ap.add_argument("--domain", default="walker", choices=sorted(DOMAIN_TASKS))
+    ap.add_argument("--domain", default="walker", choices=["walker", "quadruped", "maze"],
+                    help="whose tasks to judge (all of them unless --tasks)")
     ap.add_argument("--tasks", default="")
     ap.add_argument("--limit", action="append", type=float, default=[])
     ap.add_argument("--budget", type=float, default=100.0)
@@ -183,7 +178,8 @@ def main() -> None:
     if a.summary:
         summary(a.out, a.budget, [s for s in a.spread_models.split(",") if s], a.shipped)
         return
-    tasks = [t for t in a.tasks.split(",") if t] or DOMAIN_TASKS[a.domain]
+    domain = get_domain(a.domain)
+    tasks = [t for t in a.tasks.split(",") if t] or [f"{domain.short}_{t}" for t in domain.tasks]
     for limit in a.limit:
         for model in a.model:
             for task in tasks:

@@ -11,6 +11,7 @@ from fbconstrain.registry import Registry
 from _maze_data import maze_rollouts
 from _scripts import load_script
 
+
 def test_lambda_family_and_saturation_on_a_tiny_model(tmp_path, monkeypatch, capsys):
     reg = Registry(tmp_path)
     maze_rollouts(reg, episodes=2, length=200)
