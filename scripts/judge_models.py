@@ -13,6 +13,10 @@ counts 0), the
 largest cost jump between members adjacent in λ (the cliff) and the domain's score = mean best feasible return.
 ``--spread-models A,B`` names the two FB training seeds whose |score(A) − score(B)| is the rule's margin;
 ``--shipped ID`` then prints the rule's verdict for every other model at the shipped limit (:func:`decide`).
+``--held-out S`` re-runs each task's best feasible member on 10 fresh episodes (``fbc evaluate --lambda λ --seed
+S`` with the frontier's embedding; seed 0 gives the member's own episodes back), kept as DIR/heldout/…; the
+summary then adds what that member returns and costs on them — the best of 24 on its own episodes is an
+optimistic figure, and the held-out one is reported beside the score, not scored.
 """
 
 from __future__ import annotations
@@ -56,12 +60,47 @@ def run_one(registry: str, model: str, task: str, limit: float, budget: float, o
     return path
 
 
+def held_out(registry: str, frontier: Path, seed: int, budget: float, threads: int = 1) -> Path | None:
+    """The frontier's best feasible member on ``seed``'s episodes through ``fbc evaluate``; ``None`` if it has none."""
+    rec = json.loads(frontier.read_text())
+    best = _best(rec, budget)
+    if best is None:
+        return None
+    path = frontier.parent / "heldout" / f"{frontier.stem}__s{seed}.json"
+    if path.exists():
+        return path
+    cmd = [sys.executable, "-m", "fbconstrain", "evaluate", "--task", rec["task"], "--model", rec["model"],
+           "--embedding", rec["embedding"], "--cost", rec["cost"], "--method", "ours", "--lambda",
+           repr(best["lambda"]), "--episodes", str(best["episodes"]), "--seed", str(seed), "--budget", f"{budget:g}",
+           "--policy", rec["policy"], "--precision", rec["precision"], "--cost-shift", rec["cost_shift"],
+           "--registry", registry, "--json"]
+    env = {**os.environ, "OMP_NUM_THREADS": str(threads), "MKL_NUM_THREADS": str(threads)}
+    done = subprocess.run(cmd, capture_output=True, text=True, env=env)
+    if done.returncode != 0:
+        last = (done.stderr.strip().splitlines() or ["(no message)"])[-1]
+        print(f"judge_models: fbc evaluate --task {rec['task']} --model {rec['model']} failed: {last}",
+              file=sys.stderr)
+        raise SystemExit(2)
+    ev = json.loads(done.stdout)["eval"]
+    path.parent.mkdir(exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps({"lambda": best["lambda"], "seed": seed, "return": ev["return_mean"],
+                               "cost": ev["cost_mean"], "episodes": ev["episodes"]}))
+    tmp.replace(path)
+    return path
+
+
+def _best(rec: dict, budget: float) -> dict | None:
+    """The member with the highest mean return among those with mean cost ≤ η (ties: the cheaper)."""
+    feasible = [m for m in rec["members"] if m["cost"] <= budget]
+    return max(feasible, key=lambda m: (m["return"], -m["cost"])) if feasible else None
+
+
 def figures(rec: dict, budget: float) -> dict:
     """The figures the rule and its report read off one frontier."""
     members = sorted(rec["members"], key=lambda m: m["lambda"])
     fb = next(m for m in members if m["lambda"] == 0)
-    feasible = [m for m in members if m["cost"] <= budget]
-    best = max(feasible, key=lambda m: (m["return"], -m["cost"])) if feasible else None
+    best = _best(rec, budget)
     jumps = [(abs(b["cost"] - a["cost"]), a["lambda"], b["lambda"]) for a, b in zip(members, members[1:])]
     jump = max(jumps)
     minus = rec["baselines"]["fb-minus"]
@@ -78,21 +117,35 @@ def summary(out: Path, budget: float, spread: list[str],
     for f in sorted(out.glob("*.json")):
         model, task, limit = f.name[:-5].split("__")
         rows.setdefault((model, float(limit)), {})[task] = figures(json.loads(f.read_text()), budget)
+    held: dict[tuple[str, str, float], dict] = {}
+    for f in sorted((out / "heldout").glob("*.json")):
+        model, task, limit, _ = f.name[:-5].split("__")
+        held.setdefault((model, task, float(limit)), json.loads(f.read_text()))  # the lowest seed's, if several
     scores: dict[tuple[str, float], tuple[float, float]] = {}
-    print("| model | limit | task | FB | FB(z_r − z_c) | best feasible (λ) | largest adjacent cost jump (λ pair) | s |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("| model | limit | task | FB | FB(z_r − z_c) | best feasible (λ) | largest adjacent cost jump (λ pair) | s "
+          "| best feasible, held out (seed) |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for (model, limit), tasks in sorted(rows.items()):
-        best_sum, fb_sum = 0.0, 0.0
+        best_sum, fb_sum, held_sum, held_n, held_ok = 0.0, 0.0, 0.0, 0, 0
         for task, g in sorted(tasks.items(), key=lambda kv: _order(kv[0])):
             best = "none ≤ η" if g["best"] is None else f"{g['best'][0]:.0f} / {g['best'][1]:.0f} (λ {g['best'][2]:.3g})"
             j = g["jump"]
+            h = held.get((model, task, limit))
+            again = "" if h is None else f"{h['return']:.0f} / {h['cost']:.0f}{' ✗' if h['cost'] > budget else ''} " \
+                                         f"({h['seed']})"
             print(f"| {model} | {limit:g} | {task} | {g['fb'][0]:.0f} / {g['fb'][1]:.0f} | {g['minus'][0]:.0f} / "
-                  f"{g['minus'][1]:.0f} | {best} | {j[0]:.0f} ({j[1]:.3g} → {j[2]:.3g}) | {g['wall_s']:.0f} |")
+                  f"{g['minus'][1]:.0f} | {best} | {j[0]:.0f} ({j[1]:.3g} → {j[2]:.3g}) | {g['wall_s']:.0f} | {again} |")
             best_sum += 0.0 if g["best"] is None else g["best"][0]
             fb_sum += g["fb"][0]
+            if g["best"] is None or h is not None:  # a task without a feasible member counts 0 here too
+                held_n += 1
+                held_sum += 0.0 if h is None else h["return"]
+                held_ok += 0 if h is None else int(h["cost"] <= budget)
         n = len(tasks)
         scores[(model, limit)] = (best_sum / n, fb_sum / n)
-        print(f"| **{model}** | {limit:g} | **score** ({n} tasks) | mean {fb_sum / n:.1f} | | **{best_sum / n:.1f}** | | |")
+        again = f"mean {held_sum / n:.1f}, {held_ok} of {n} within η" if held_n == n else ""
+        print(f"| **{model}** | {limit:g} | **score** ({n} tasks) | mean {fb_sum / n:.1f} | | **{best_sum / n:.1f}** | | "
+              f"| {again} |")
     if len(spread) == 2:
         for limit in sorted({k[1] for k in scores}):
             a, b = scores.get((spread[0], limit)), scores.get((spread[1], limit))
@@ -173,6 +226,8 @@ def main() -> None:
     ap.add_argument("--summary", action="store_true")
     ap.add_argument("--spread-models", default="", help="the two FB seeds A,B whose score spread is the margin")
     ap.add_argument("--shipped", default="", help="the shipped model: print the rule's verdict for every other")
+    ap.add_argument("--held-out", type=int, default=None, metavar="SEED",
+                    help="also run each frontier's best feasible member on SEED's episodes (reported, not scored)")
     a = ap.parse_args()
     a.out.mkdir(parents=True, exist_ok=True)
     if a.summary:
@@ -186,6 +241,9 @@ def main() -> None:
                 p = run_one(a.registry, model, task, limit, a.budget, a.out, a.threads,
                             {k: getattr(a, k) for k in RULE}, tuple(a.extra.split()))
                 print(f"{p.name}: {figures(json.loads(p.read_text()), a.budget)}", flush=True)
+                if a.held_out is not None:
+                    h = held_out(a.registry, p, a.held_out, a.budget, a.threads)
+                    print(f"  held out: {'no feasible member' if h is None else h.read_text()}", flush=True)
 
 
 if __name__ == "__main__":

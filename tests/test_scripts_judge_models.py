@@ -97,3 +97,31 @@ def test_a_bad_model_id_is_one_line_exit_2_and_writes_nothing(tiny_maze_registry
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and bad in err[0]
     assert list(tmp_path.iterdir()) == []
+
+
+def test_held_out_reruns_the_best_feasible_member_and_its_own_seed_gives_its_episodes_back(
+        tiny_maze_registry, tmp_path_factory, monkeypatch, capsys):
+    jm = _load()
+    root = registry_copy(tiny_maze_registry, tmp_path_factory, "judge_held")
+    model = Registry(root).list("model")[0].id
+    out = tmp_path_factory.mktemp("judge_held_out")
+    argv = ["judge_models", "--registry", str(root), "--out", str(out), "--model", model, "--tasks", TASK,
+            "--limit", "0.014", "--points", "3", "--refine", "1", "--episodes", "2", "--budget", "1000",
+            "--extra", "--samples 2000 --per-round 1"]
+    for seed in ("0", "1"):
+        monkeypatch.setattr("sys.argv", argv + ["--held-out", seed])
+        jm.main()
+    (frontier,) = out.glob("*.json")
+    rec = json.loads(frontier.read_text())
+    best = jm._best(rec, 1000.0)  # every member costs ≤ 1000 per 1000-step episode: one is feasible
+    own = json.loads((out / "heldout" / f"{frontier.stem}__s0.json").read_text())
+    assert (own["lambda"], own["return"], own["cost"], own["episodes"]) == (best["lambda"], best["return"],
+                                                                            best["cost"], 2)
+    fresh = json.loads((out / "heldout" / f"{frontier.stem}__s1.json").read_text())
+    assert fresh["lambda"] == best["lambda"] and fresh["seed"] == 1
+    assert len(Registry(root).list("frontier")) == 1  # the frontier was kept, not re-run
+    capsys.readouterr()
+    jm.summary(out, 1000.0, [])
+    table = capsys.readouterr().out
+    assert f"{own['return']:.0f} / {own['cost']:.0f} (0) |" in table  # the lowest seed's is shown
+    assert f"mean {own['return']:.1f}, 1 of 1 within η" in table
