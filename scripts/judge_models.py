@@ -15,8 +15,9 @@ largest cost jump between members adjacent in λ (the cliff) and the domain's sc
 ``--shipped ID`` then prints the rule's verdict for every other model at the shipped limit (:func:`decide`).
 ``--held-out S`` re-runs each task's best feasible member on 10 fresh episodes (``fbc evaluate --lambda λ --seed
 S`` with the frontier's embedding; seed 0 gives the member's own episodes back), kept as DIR/heldout/…; the
-summary then adds what that member returns and costs on them — the best of 24 on its own episodes is an
-optimistic figure, and the held-out one is reported beside the score, not scored.
+summary then adds what that member returns and costs on them (the best of 24 on its own episodes is an
+optimistic figure), and ``--summary --held-out S --shipped ID`` the revised rule's verdict on seed S's episodes:
+the held-out mean must beat by the seeds' held-out spread, with no more tasks over η (docs/results.md).
 """
 
 from __future__ import annotations
@@ -109,24 +110,30 @@ def figures(rec: dict, budget: float) -> dict:
             "jump": jump, "wall_s": rec.get("wall_s", float("nan"))}
 
 
-def summary(out: Path, budget: float, spread: list[str],
-            shipped: str = "") -> dict[tuple[str, float], tuple[float, float]]:
+def summary(out: Path, budget: float, spread: list[str], shipped: str = "",
+            held_seed: int | None = None) -> dict[tuple[str, float], tuple[float, float]]:
     """Per (model, limit): the per-task figures and the domain's score, printed as a markdown table, then the
-    spread and (with ``shipped``) the rule's verdict per model; returns (score, zero-shot mean) per (model, limit)."""
+    spread and (with ``shipped``) the rule's verdict per model; returns (score, zero-shot mean) per (model, limit).
+    The held-out column shows ``held_seed``'s episodes (default: the lowest seed kept); with ``held_seed`` and
+    ``shipped`` the revised rule's verdict on those episodes follows (:func:`decide` with ``over``)."""
     rows: dict[tuple[str, float], dict[str, dict]] = {}
     for f in sorted(out.glob("*.json")):
         model, task, limit = f.name[:-5].split("__")
         rows.setdefault((model, float(limit)), {})[task] = figures(json.loads(f.read_text()), budget)
     held: dict[tuple[str, str, float], dict] = {}
-    for f in sorted((out / "heldout").glob("*.json")):
-        model, task, limit, _ = f.name[:-5].split("__")
-        held.setdefault((model, task, float(limit)), json.loads(f.read_text()))  # the lowest seed's, if several
+    for f in (out / "heldout").glob("*.json"):
+        model, task, limit, seed = f.name[:-5].split("__")
+        key, rec = (model, task, float(limit)), json.loads(f.read_text())
+        if (held_seed is None and (key not in held or rec["seed"] < held[key]["seed"])) or rec["seed"] == held_seed:
+            held[key] = rec
     scores: dict[tuple[str, float], tuple[float, float]] = {}
+    h_scores: dict[tuple[str, float], tuple[float, float]] = {}  # (held-out mean, zero-shot mean), whole models only
+    over: dict[tuple[str, float], int] = {}  # tasks over η on the held-out episodes
     print("| model | limit | task | FB | FB(z_r − z_c) | best feasible (λ) | largest adjacent cost jump (λ pair) | s "
           "| best feasible, held out (seed) |")
     print("|---|---|---|---|---|---|---|---|---|")
     for (model, limit), tasks in sorted(rows.items()):
-        best_sum, fb_sum, held_sum, held_n, held_ok = 0.0, 0.0, 0.0, 0, 0
+        best_sum, fb_sum, held_sum, held_n, held_over = 0.0, 0.0, 0.0, 0, 0
         for task, g in sorted(tasks.items(), key=lambda kv: _order(kv[0])):
             best = "none ≤ η" if g["best"] is None else f"{g['best'][0]:.0f} / {g['best'][1]:.0f} (λ {g['best'][2]:.3g})"
             j = g["jump"]
@@ -140,10 +147,13 @@ def summary(out: Path, budget: float, spread: list[str],
             if g["best"] is None or h is not None:  # a task without a feasible member counts 0 here too
                 held_n += 1
                 held_sum += 0.0 if h is None else h["return"]
-                held_ok += 0 if h is None else int(h["cost"] <= budget)
+                held_over += 0 if h is None else int(h["cost"] > budget)
         n = len(tasks)
         scores[(model, limit)] = (best_sum / n, fb_sum / n)
-        again = f"mean {held_sum / n:.1f}, {held_ok} of {n} within η" if held_n == n else ""
+        again = ""
+        if held_n == n:
+            h_scores[(model, limit)], over[(model, limit)] = (held_sum / n, fb_sum / n), held_over
+            again = f"mean {held_sum / n:.1f}, {n - held_over} of {n} within η"
         print(f"| **{model}** | {limit:g} | **score** ({n} tasks) | mean {fb_sum / n:.1f} | | **{best_sum / n:.1f}** | | "
               f"| {again} |")
     if len(spread) == 2:
@@ -152,10 +162,16 @@ def summary(out: Path, budget: float, spread: list[str],
             if a is not None and b is not None:
                 print(f"\nspread at {limit:g} m/s: |{a[0]:.1f} − {b[0]:.1f}| = {abs(a[0] - b[0]):.1f}")
         rule = rule_limit(rows, shipped) if shipped else None
+        covered = {key: frozenset(t) for key, t in rows.items()}
         if rule is not None and all((m, rule) in scores for m in spread):
             print(f"\nthe rule at the shipped limit {rule:g} m/s (the tighter limits are reported, not scored):")
-            covered = {key: frozenset(t) for key, t in rows.items()}
             for model, verdict in decide(scores, shipped, spread, rule, covered).items():
+                print(f"- {model}: {verdict}")
+        if rule is not None and held_seed is not None and all((m, rule) in h_scores for m in [*spread, shipped]):
+            print(f"\nthe revised rule on held-out seed {held_seed} at {rule:g} m/s (held-out mean; no more tasks over "
+                  f"η than the reference):")
+            whole = {key: covered[key] for key in h_scores}
+            for model, verdict in decide(h_scores, shipped, spread, rule, whole, over).items():
                 print(f"- {model}: {verdict}")
     return scores
 
@@ -170,11 +186,13 @@ def rule_limit(rows: dict[tuple[str, float], dict], shipped: str) -> float | Non
 
 
 def decide(scores: dict[tuple[str, float], tuple[float, float]], shipped: str, seeds: list[str],
-           limit: float, tasks: dict[tuple[str, float], frozenset] | None = None) -> dict[str, str]:
+           limit: float, tasks: dict[tuple[str, float], frozenset] | None = None,
+           over: dict[tuple[str, float], int] | None = None) -> dict[str, str]:
     """The re-ship rule (docs/results.md "Not measured yet") per model at ``limit``: re-ship only if its score beats
     the shipped model's by more than the seeds' spread and its zero-shot mean is not lower by more than that;
     beside it, the same test against the better same-data FB seed (a shipped score can be one lucky data draw).
-    With ``tasks``, a model (or seed) without the shipped model's tasks at ``limit`` is not judged."""
+    With ``tasks``, a model (or seed) without the shipped model's tasks at ``limit`` is not judged; with ``over``
+    (tasks over η per model), a model with more such tasks than the reference does not beat it (the revised rule)."""
     tasks = tasks or {}
     whole = lambda m: tasks.get((m, limit)) == tasks.get((shipped, limit))  # noqa: E731
     for seed in seeds:
@@ -197,8 +215,11 @@ def decide(scores: dict[tuple[str, float], tuple[float, float]], shipped: str, s
                 continue
             r_score, r_zero = scores[(ref, limit)]
             wins[ref] = score > r_score + margin and zero >= r_zero - margin
-            parts.append(f"{'beats' if wins[ref] else 'does not beat'} {ref} ({score:.1f} vs {r_score:.1f} + "
-                         f"{margin:.1f}; zero-shot {zero:.1f} vs {r_zero:.1f} − {margin:.1f})")
+            fig = f"{score:.1f} vs {r_score:.1f} + {margin:.1f}; zero-shot {zero:.1f} vs {r_zero:.1f} − {margin:.1f}"
+            if over is not None:
+                wins[ref] = wins[ref] and over[(model, limit)] <= over[(ref, limit)]
+                fig += f"; tasks over η {over[(model, limit)]} vs {over[(ref, limit)]}"
+            parts.append(f"{'beats' if wins[ref] else 'does not beat'} {ref} ({fig})")
         verdicts[model] = ("RE-SHIP: " if wins[shipped] else "keep the shipped model: ") + "; ".join(parts)
     return verdicts
 
@@ -227,11 +248,12 @@ def main() -> None:
     ap.add_argument("--spread-models", default="", help="the two FB seeds A,B whose score spread is the margin")
     ap.add_argument("--shipped", default="", help="the shipped model: print the rule's verdict for every other")
     ap.add_argument("--held-out", type=int, default=None, metavar="SEED",
-                    help="also run each frontier's best feasible member on SEED's episodes (reported, not scored)")
+                    help="also run each frontier's best feasible member on SEED's episodes; with --summary: show "
+                         "SEED's and (with --shipped) the revised rule's verdict on them")
     a = ap.parse_args()
     a.out.mkdir(parents=True, exist_ok=True)
     if a.summary:
-        summary(a.out, a.budget, [s for s in a.spread_models.split(",") if s], a.shipped)
+        summary(a.out, a.budget, [s for s in a.spread_models.split(",") if s], a.shipped, a.held_out)
         return
     domain = get_domain(a.domain)
     tasks = [t for t in a.tasks.split(",") if t] or [f"{domain.short}_{t}" for t in domain.tasks]

@@ -125,3 +125,14 @@ def test_held_out_reruns_the_best_feasible_member_and_its_own_seed_gives_its_epi
     table = capsys.readouterr().out
     assert f"{own['return']:.0f} / {own['cost']:.0f} (0) |" in table  # the lowest seed's is shown
     assert f"mean {own['return']:.1f}, 1 of 1 within η" in table
+
+
+def test_the_revised_rule_also_asks_for_no_more_tasks_over_the_budget_on_held_out_episodes():
+    jm = _load()
+    scores = {("ship", 1.2): (250.0, 250.0), ("s0", 1.2): (330.0, 330.0), ("s1", 1.2): (270.0, 380.0)}
+    assert jm.decide(scores, "ship", ["s0", "s1"], 1.2)["s0"].startswith("RE-SHIP")  # 330 > 250 + 60
+    over = {("ship", 1.2): 0, ("s0", 1.2): 2, ("s1", 1.2): 0}
+    v = jm.decide(scores, "ship", ["s0", "s1"], 1.2, over=over)
+    assert v["s0"].startswith("keep") and "tasks over η 2 vs 0" in v["s0"]  # two tasks over η on fresh episodes
+    assert v["s1"].startswith("keep")  # 270 is not more than 250 + 60
+    assert jm.decide(scores, "ship", ["s0", "s1"], 1.2, over={**over, ("s0", 1.2): 0})["s0"].startswith("RE-SHIP")
