@@ -30,7 +30,7 @@ import sys
 import time
 from pathlib import Path
 
-from fbconstrain.envs.tasks import all_tasks, get_domain, get_task
+from fbconstrain.envs.tasks import DOMAINS, all_tasks, get_domain, get_task
 
 
 RULE = {"points": 16, "refine": 8, "episodes": 10, "seed": 0}  # the rule's frontier (docs/results.md)
@@ -46,18 +46,10 @@ def run_one(registry: str, model: str, task: str, limit: float, budget: float, o
            f"{limit:g}", "--budgets", f"{budget:g}", "--registry", registry, "--json", *extra]
     for k, v in rule.items():
         cmd += [f"--{k}", str(v)]
-    env = {**os.environ, "OMP_NUM_THREADS": str(threads), "MKL_NUM_THREADS": str(threads)}
     t0 = time.time()
-    done = subprocess.run(cmd, capture_output=True, text=True, env=env)
-    if done.returncode != 0:
-        last = (done.stderr.strip().splitlines() or ["(no message)"])[-1]
-        print(f"judge_models: fbc frontier --task {task} --model {model} failed: {last}", file=sys.stderr)
-        raise SystemExit(2)
-    rec = json.loads(done.stdout)
+    rec = _cli(cmd, threads, f"fbc frontier --task {task} --model {model}")
     rec["wall_s"] = time.time() - t0
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(rec))
-    tmp.replace(path)
+    _write(path, rec)
     return path
 
 
@@ -75,20 +67,29 @@ def held_out(registry: str, frontier: Path, seed: int, budget: float, threads: i
            repr(best["lambda"]), "--episodes", str(best["episodes"]), "--seed", str(seed), "--budget", f"{budget:g}",
            "--policy", rec["policy"], "--precision", rec["precision"], "--cost-shift", rec["cost_shift"],
            "--registry", registry, "--json"]
+    ev = _cli(cmd, threads, f"fbc evaluate --task {rec['task']} --model {rec['model']}")["eval"]
+    _write(path, {"lambda": best["lambda"], "seed": seed, "return": ev["return_mean"], "cost": ev["cost_mean"],
+                  "episodes": ev["episodes"]})
+    return path
+
+
+def _cli(cmd: list[str], threads: int, what: str) -> dict:
+    """One ``fbc … --json`` run on ``threads`` threads; its JSON, or its last error line and exit 2."""
     env = {**os.environ, "OMP_NUM_THREADS": str(threads), "MKL_NUM_THREADS": str(threads)}
     done = subprocess.run(cmd, capture_output=True, text=True, env=env)
     if done.returncode != 0:
         last = (done.stderr.strip().splitlines() or ["(no message)"])[-1]
-        print(f"judge_models: fbc evaluate --task {rec['task']} --model {rec['model']} failed: {last}",
-              file=sys.stderr)
+        print(f"judge_models: {what} failed: {last}", file=sys.stderr)
         raise SystemExit(2)
-    ev = json.loads(done.stdout)["eval"]
-    path.parent.mkdir(exist_ok=True)
+    return json.loads(done.stdout)
+
+
+def _write(path: Path, rec: dict) -> None:
+    """Write ``rec`` whole or not at all (temporary file, then rename)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps({"lambda": best["lambda"], "seed": seed, "return": ev["return_mean"],
-                               "cost": ev["cost_mean"], "episodes": ev["episodes"]}))
+    tmp.write_text(json.dumps(rec))
     tmp.replace(path)
-    return path
 
 
 def _best(rec: dict, budget: float) -> dict | None:
@@ -235,7 +236,7 @@ def main() -> None:
     ap.add_argument("--registry", default="checkpoints")
     ap.add_argument("--out", required=True, type=Path)
     ap.add_argument("--model", action="append", default=[])
-    ap.add_argument("--domain", default="walker", choices=["walker", "quadruped", "maze"],
+    ap.add_argument("--domain", default="walker", choices=sorted(DOMAINS),
                     help="whose tasks to judge (all of them unless --tasks)")
     ap.add_argument("--tasks", default="")
     ap.add_argument("--limit", action="append", type=float, default=[])
