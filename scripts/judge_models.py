@@ -23,6 +23,7 @@ the held-out mean must beat by the seeds' held-out spread, with no more tasks ov
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import os
 import subprocess
@@ -31,6 +32,7 @@ import time
 from pathlib import Path
 
 from fbconstrain.envs.tasks import DOMAINS, all_tasks, get_domain, get_task
+from fbconstrain.sweep.cells import die_with_parent
 
 
 RULE = {"points": 16, "refine": 8, "episodes": 10, "seed": 0}  # the rule's frontier (docs/results.md)
@@ -74,9 +76,11 @@ def held_out(registry: str, frontier: Path, seed: int, budget: float, threads: i
 
 
 def _cli(cmd: list[str], threads: int, what: str) -> dict:
-    """One ``fbc … --json`` run on ``threads`` threads; its JSON, or its last error line and exit 2."""
+    """One ``fbc … --json`` run on ``threads`` threads; its JSON, or its last error line and exit 2. The run dies
+    with this script, however it ends (kill -9 included), so no stray process is left."""
     env = {**os.environ, "OMP_NUM_THREADS": str(threads), "MKL_NUM_THREADS": str(threads)}
-    done = subprocess.run(cmd, capture_output=True, text=True, env=env)
+    done = subprocess.run(cmd, capture_output=True, text=True, env=env,
+                          preexec_fn=functools.partial(die_with_parent, os.getpid()))
     if done.returncode != 0:
         last = (done.stderr.strip().splitlines() or ["(no message)"])[-1]
         print(f"judge_models: {what} failed: {last}", file=sys.stderr)
@@ -270,4 +274,8 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    try:
+        main()
+    except KeyboardInterrupt:
+        print("judge_models: interrupted; what was finished is kept in --out, run it again to go on", file=sys.stderr)
+        raise SystemExit(130)
