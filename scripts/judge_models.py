@@ -13,11 +13,12 @@ counts 0), the
 largest cost jump between members adjacent in λ (the cliff) and the domain's score = mean best feasible return.
 ``--spread-models A,B`` names the two FB training seeds whose |score(A) − score(B)| is the rule's margin;
 ``--shipped ID`` then prints the rule's verdict for every other model at the shipped limit (:func:`decide`).
-``--held-out S`` re-runs each task's best feasible member on 10 fresh episodes (``fbc evaluate --lambda λ --seed
-S`` with the frontier's embedding; seed 0 gives the member's own episodes back), kept as DIR/heldout/…; the
-summary then adds what that member returns and costs on them (the best of 24 on its own episodes is an
-optimistic figure), and ``--summary --held-out S --shipped ID`` the revised rule's verdict on seed S's episodes:
-the held-out mean must beat by the seeds' held-out spread, with no more tasks over η (docs/results.md).
+``--held-out S[,S...]`` re-runs each task's best feasible member on 10 fresh episodes per seed (``fbc evaluate
+--lambda λ --seed S`` with the frontier's embedding; seed 0 gives the member's own episodes back), kept as
+DIR/heldout/…; the summary then adds what that member returns and costs on them, pooled over the seeds named
+(the best of 24 on its own episodes is an optimistic figure), and ``--summary --held-out 2,3,4 --shipped ID``
+the revised rule's verdict on those episodes: the held-out mean must beat by the seeds' held-out spread, with
+no more tasks over η (docs/results.md).
 """
 
 from __future__ import annotations
@@ -116,21 +117,16 @@ def figures(rec: dict, budget: float) -> dict:
 
 
 def summary(out: Path, budget: float, spread: list[str], shipped: str = "",
-            held_seed: int | None = None) -> dict[tuple[str, float], tuple[float, float]]:
+            held_seeds: list[int] | None = None) -> dict[tuple[str, float], tuple[float, float]]:
     """Per (model, limit): the per-task figures and the domain's score, printed as a markdown table, then the
     spread and (with ``shipped``) the rule's verdict per model; returns (score, zero-shot mean) per (model, limit).
-    The held-out column shows ``held_seed``'s episodes (default: the lowest seed kept); with ``held_seed`` and
-    ``shipped`` the revised rule's verdict on those episodes follows (:func:`decide` with ``over``)."""
+    The held-out column shows ``held_seeds``' episodes pooled (default: the lowest seed kept); with ``held_seeds``
+    and ``shipped`` the revised rule's verdict on those episodes follows (:func:`decide` with ``over``)."""
     rows: dict[tuple[str, float], dict[str, dict]] = {}
     for f in sorted(out.glob("*.json")):
         model, task, limit = f.name[:-5].split("__")
         rows.setdefault((model, float(limit)), {})[task] = figures(json.loads(f.read_text()), budget)
-    held: dict[tuple[str, str, float], dict] = {}
-    for f in (out / "heldout").glob("*.json"):
-        model, task, limit, seed = f.name[:-5].split("__")
-        key, rec = (model, task, float(limit)), json.loads(f.read_text())
-        if (held_seed is None and (key not in held or rec["seed"] < held[key]["seed"])) or rec["seed"] == held_seed:
-            held[key] = rec
+    held = _held(out, held_seeds)
     scores: dict[tuple[str, float], tuple[float, float]] = {}
     h_scores: dict[tuple[str, float], tuple[float, float]] = {}  # (held-out mean, zero-shot mean), whole models only
     over: dict[tuple[str, float], int] = {}  # tasks over η on the held-out episodes
@@ -138,7 +134,7 @@ def summary(out: Path, budget: float, spread: list[str], shipped: str = "",
           "| best feasible, held out (seed) |")
     print("|---|---|---|---|---|---|---|---|---|")
     for (model, limit), tasks in sorted(rows.items()):
-        best_sum, fb_sum, held_sum, held_n, held_over = 0.0, 0.0, 0.0, 0, 0
+        best_sum, fb_sum, held_sum, held_n, held_over, draws = 0.0, 0.0, 0.0, 0, 0, None
         for task, g in sorted(tasks.items(), key=lambda kv: _order(kv[0])):
             best = "none ≤ η" if g["best"] is None else f"{g['best'][0]:.0f} / {g['best'][1]:.0f} (λ {g['best'][2]:.3g})"
             j = g["jump"]
@@ -153,12 +149,16 @@ def summary(out: Path, budget: float, spread: list[str], shipped: str = "",
                 held_n += 1
                 held_sum += 0.0 if h is None else h["return"]
                 held_over += 0 if h is None else int(h["cost"] > budget)
+                if h is not None:
+                    draws = [d + r for d, r in zip(draws, h["draws"])] if draws else list(h["draws"])
         n = len(tasks)
         scores[(model, limit)] = (best_sum / n, fb_sum / n)
         again = ""
         if held_n == n:
             h_scores[(model, limit)], over[(model, limit)] = (held_sum / n, fb_sum / n), held_over
             again = f"mean {held_sum / n:.1f}, {n - held_over} of {n} within η"
+            if draws and len(draws) > 1:
+                again += " (per seed " + " / ".join(f"{d / n:.1f}" for d in draws) + ")"
         print(f"| **{model}** | {limit:g} | **score** ({n} tasks) | mean {fb_sum / n:.1f} | | **{best_sum / n:.1f}** | | "
               f"| {again} |")
     if len(spread) == 2:
@@ -172,13 +172,35 @@ def summary(out: Path, budget: float, spread: list[str], shipped: str = "",
             print(f"\nthe rule at the shipped limit {rule:g} m/s (the tighter limits are reported, not scored):")
             for model, verdict in decide(scores, shipped, spread, rule, covered).items():
                 print(f"- {model}: {verdict}")
-        if rule is not None and held_seed is not None and all((m, rule) in h_scores for m in [*spread, shipped]):
-            print(f"\nthe revised rule on held-out seed {held_seed} at {rule:g} m/s (held-out mean; no more tasks over "
-                  f"η than the reference):")
+        if rule is not None and held_seeds and all((m, rule) in h_scores for m in [*spread, shipped]):
+            seeds = ", ".join(map(str, held_seeds))
+            print(f"\nthe revised rule on held-out seed(s) {seeds} at {rule:g} m/s (held-out mean; no more tasks "
+                  f"over η than the reference):")
             whole = {key: covered[key] for key in h_scores}
             for model, verdict in decide(h_scores, shipped, spread, rule, whole, over).items():
                 print(f"- {model}: {verdict}")
     return scores
+
+
+def _held(out: Path, seeds: list[int] | None) -> dict[tuple[str, str, float], dict]:
+    """Per (model, task, limit): the held-out member's return and cost, averaged over ``seeds``' draws (equal
+    episode counts, so the mean over all their episodes), kept only where every one of them was run; without
+    ``seeds``, the lowest seed kept."""
+    draws: dict[tuple[str, str, float], dict[int, dict]] = {}
+    for f in (out / "heldout").glob("*.json"):
+        model, task, limit, _ = f.name[:-5].split("__")
+        rec = json.loads(f.read_text())
+        draws.setdefault((model, task, float(limit)), {})[rec["seed"]] = rec
+    held = {}
+    for key, by_seed in draws.items():
+        use = seeds or [min(by_seed)]
+        if all(s in by_seed for s in use):
+            recs = [by_seed[s] for s in use]
+            held[key] = {"return": sum(r["return"] for r in recs) / len(recs),
+                         "cost": sum(r["cost"] for r in recs) / len(recs),
+                         "seed": ",".join(map(str, use)), "episodes": sum(r["episodes"] for r in recs),
+                         "draws": [r["return"] for r in recs]}
+    return held
 
 
 def rule_limit(rows: dict[tuple[str, float], dict], shipped: str) -> float | None:
@@ -229,6 +251,14 @@ def decide(scores: dict[tuple[str, float], tuple[float, float]], shipped: str, s
     return verdicts
 
 
+def _seeds(text: str) -> list[int]:
+    """``2`` or ``2,3,4``: the held-out seeds, in order, each once."""
+    seeds = [int(t) for t in text.split(",") if t.strip()]
+    if not seeds or len(set(seeds)) != len(seeds):
+        raise argparse.ArgumentTypeError(f"{text!r}: give distinct seeds, e.g. 2 or 2,3,4")
+    return seeds
+
+
 def _order(task: str) -> tuple[int, str]:
     """The paper's task order (the alphabet for tasks it does not list)."""
     known = [t.name for t in all_tasks()]
@@ -252,9 +282,9 @@ def main() -> None:
     ap.add_argument("--summary", action="store_true")
     ap.add_argument("--spread-models", default="", help="the two FB seeds A,B whose score spread is the margin")
     ap.add_argument("--shipped", default="", help="the shipped model: print the rule's verdict for every other")
-    ap.add_argument("--held-out", type=int, default=None, metavar="SEED",
-                    help="also run each frontier's best feasible member on SEED's episodes; with --summary: show "
-                         "SEED's and (with --shipped) the revised rule's verdict on them")
+    ap.add_argument("--held-out", type=_seeds, default=None, metavar="SEED[,SEED...]",
+                    help="also run each frontier's best feasible member on each SEED's episodes; with --summary: "
+                         "show them pooled and (with --shipped) the revised rule's verdict on them")
     a = ap.parse_args()
     a.out.mkdir(parents=True, exist_ok=True)
     if a.summary:
@@ -268,8 +298,8 @@ def main() -> None:
                 p = run_one(a.registry, model, task, limit, a.budget, a.out, a.threads,
                             {k: getattr(a, k) for k in RULE}, tuple(a.extra.split()))
                 print(f"{p.name}: {figures(json.loads(p.read_text()), a.budget)}", flush=True)
-                if a.held_out is not None:
-                    h = held_out(a.registry, p, a.held_out, a.budget, a.threads)
+                for seed in a.held_out or []:
+                    h = held_out(a.registry, p, seed, a.budget, a.threads)
                     print(f"  held out: {'no feasible member' if h is None else h.read_text()}", flush=True)
 
 

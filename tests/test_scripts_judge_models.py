@@ -136,3 +136,50 @@ def test_the_revised_rule_also_asks_for_no_more_tasks_over_the_budget_on_held_ou
     assert v["s0"].startswith("keep") and "tasks over η 2 vs 0" in v["s0"]  # two tasks over η on fresh episodes
     assert v["s1"].startswith("keep")  # 270 is not more than 250 + 60
     assert jm.decide(scores, "ship", ["s0", "s1"], 1.2, over={**over, ("s0", 1.2): 0})["s0"].startswith("RE-SHIP")
+
+
+def _frontier(out, model, task, best_return, best_cost=80.0):
+    """A hand-made stored frontier with one feasible member (λ 0.5) above an infeasible zero-shot member."""
+    members = [{"lambda": 0.0, "return": 900.0, "cost": 300.0},
+               {"lambda": 0.5, "return": best_return, "cost": best_cost}]
+    rec = {"members": members, "baselines": {"fb-minus": {"return_mean": 100.0, "cost_mean": 50.0}}, "wall_s": 1.0}
+    (out / f"{model}__{task}__1.2.json").write_text(json.dumps(rec))
+
+
+def _draw(out, model, task, seed, ret, cost):
+    (out / "heldout").mkdir(exist_ok=True)
+    rec = {"lambda": 0.5, "seed": seed, "return": ret, "cost": cost, "episodes": 10}
+    (out / "heldout" / f"{model}__{task}__1.2__s{seed}.json").write_text(json.dumps(rec))
+
+
+def test_held_out_draws_pool_into_one_mean_and_the_verdict_reads_the_pooled_figures(tmp_path, capsys):
+    jm = _load()
+    for model in ("ship", "s0", "s1"):
+        _frontier(tmp_path, model, "walker_stand", 500.0)
+    draws = {"ship": [(300, 50), (330, 60), (270, 70)], "s0": [(420, 90), (400, 120), (410, 100)],
+             "s1": [(340, 40), (350, 40), (330, 40)]}
+    for model, figs in draws.items():
+        for seed, (r, c) in zip((2, 3, 4), figs):
+            _draw(tmp_path, model, "walker_stand", seed, r, c)
+    _draw(tmp_path, "s1", "walker_stand", 5, 0, 0)  # a seed not named is not pooled
+    held = jm._held(tmp_path, [2, 3, 4])
+    assert held[("s0", "walker_stand", 1.2)] == {"return": 410.0, "cost": 310 / 3, "seed": "2,3,4", "episodes": 30,
+                                                 "draws": [420, 400, 410]}
+    assert ("s0", "walker_stand", 1.2) not in jm._held(tmp_path, [2, 6])  # a draw missing: not pooled
+    assert jm._held(tmp_path, None)[("s1", "walker_stand", 1.2)]["seed"] == "2"  # default: the lowest seed
+    jm.summary(tmp_path, 100.0, ["s0", "s1"], "ship", [2, 3, 4])
+    text = capsys.readouterr().out
+    assert "mean 410.0, 0 of 1 within η (per seed 420.0 / 400.0 / 410.0)" in text  # pooled cost 103.3 > η
+    assert "| 410 / 103 ✗ (2,3,4) |" in text
+    # s0: 410 > 300 + |410 − 340| but one task over η against none → kept; s1: 340 is not > 300 + 70
+    verdicts = text.split("the revised rule on held-out seed(s) 2, 3, 4 at 1.2 m/s")[1]
+    assert "- s0: keep the shipped model: does not beat ship (410.0 vs 300.0 + 70.0" in verdicts
+    assert "tasks over η 1 vs 0" in verdicts and "- s1: keep the shipped model" in verdicts
+
+
+def test_held_out_seeds_are_distinct_integers():
+    jm = _load()
+    assert jm._seeds("2,3,4") == [2, 3, 4] and jm._seeds("7") == [7]
+    for bad in ("2,2", ""):
+        with pytest.raises(Exception, match="distinct seeds"):
+            jm._seeds(bad)
