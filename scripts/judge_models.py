@@ -253,7 +253,10 @@ def decide(scores: dict[tuple[str, float], tuple[float, float]], shipped: str, s
 
 def _seeds(text: str) -> list[int]:
     """``2`` or ``2,3,4``: the held-out seeds, in order, each once."""
-    seeds = [int(t) for t in text.split(",") if t.strip()]
+    try:
+        seeds = [int(t) for t in text.split(",") if t.strip()]
+    except ValueError:
+        seeds = []
     if not seeds or len(set(seeds)) != len(seeds):
         raise argparse.ArgumentTypeError(f"{text!r}: give distinct seeds, e.g. 2 or 2,3,4")
     return seeds

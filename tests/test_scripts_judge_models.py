@@ -180,6 +180,6 @@ def test_held_out_draws_pool_into_one_mean_and_the_verdict_reads_the_pooled_figu
 def test_held_out_seeds_are_distinct_integers():
     jm = _load()
     assert jm._seeds("2,3,4") == [2, 3, 4] and jm._seeds("7") == [7]
-    for bad in ("2,2", ""):
+    for bad in ("2,2", "", "two", "2,x"):
         with pytest.raises(Exception, match="distinct seeds"):
             jm._seeds(bad)
