@@ -2,7 +2,7 @@
 
     python scripts/judge_models.py --registry R --out DIR --model ID [--model ID ...] [--limit L ...]
         [--tasks T,T,...] [--budget 100] [--threads 1]
-    python scripts/judge_models.py --out DIR --summary [--spread-models ID,ID [--shipped ID]]
+    python scripts/judge_models.py --out DIR --summary [--spread-models ID,ID [--shipped ID [--candidates ID,...]]]
 
 For each (model, task, limit) it runs ``fbc frontier --task T --model ID --speed-limit L --budgets 100 --points 16
 --refine 8 --episodes 10 --seed 0 --json`` (one stored frontier each, the JSON kept as DIR/ID__T__L.json; a file
@@ -12,7 +12,9 @@ member with the highest mean return whose mean cost is ≤ η, both on its own 1
 counts 0), the
 largest cost jump between members adjacent in λ (the cliff) and the domain's score = mean best feasible return.
 ``--spread-models A,B`` names the two FB training seeds whose |score(A) − score(B)| is the rule's margin;
-``--shipped ID`` then prints the rule's verdict for every other model at the shipped limit (:func:`decide`).
+``--shipped ID`` then prints the rule's verdict at the shipped limit (:func:`decide`): RE-SHIP or keep for each
+of ``--candidates`` (default: A, seed 0 — seed B is never a candidate, so no seed is picked by its return), the
+same comparison marked "not a candidate" for every other model.
 ``--held-out S[,S...]`` re-runs each task's best feasible member on 10 fresh episodes per seed (``fbc evaluate
 --lambda λ --seed S`` with the frontier's embedding; seed 0 gives the member's own episodes back), kept as
 DIR/heldout/…; the summary then adds what that member returns and costs on them, pooled over the seeds named
@@ -117,11 +119,13 @@ def figures(rec: dict, budget: float) -> dict:
 
 
 def summary(out: Path, budget: float, spread: list[str], shipped: str = "",
-            held_seeds: list[int] | None = None) -> dict[tuple[str, float], tuple[float, float]]:
+            held_seeds: list[int] | None = None,
+            candidates: list[str] | None = None) -> dict[tuple[str, float], tuple[float, float]]:
     """Per (model, limit): the per-task figures and the domain's score, printed as a markdown table, then the
     spread and (with ``shipped``) the rule's verdict per model; returns (score, zero-shot mean) per (model, limit).
     The held-out column shows ``held_seeds``' episodes pooled (default: the lowest seed kept); with ``held_seeds``
-    and ``shipped`` the revised rule's verdict on those episodes follows (:func:`decide` with ``over``)."""
+    and ``shipped`` the revised rule's verdict on those episodes follows (:func:`decide` with ``over``). Only
+    ``candidates`` (default: the first spread model) can be re-shipped; the others are reported."""
     rows: dict[tuple[str, float], dict[str, dict]] = {}
     for f in sorted(out.glob("*.json")):
         model, task, limit = f.name[:-5].split("__")
@@ -168,16 +172,17 @@ def summary(out: Path, budget: float, spread: list[str], shipped: str = "",
                 print(f"\nspread at {limit:g} m/s: |{a[0]:.1f} − {b[0]:.1f}| = {abs(a[0] - b[0]):.1f}")
         rule = rule_limit(rows, shipped) if shipped else None
         covered = {key: frozenset(t) for key, t in rows.items()}
+        chosen = set(candidates or spread[:1])
         if rule is not None and all((m, rule) in scores for m in spread):
             print(f"\nthe rule at the shipped limit {rule:g} m/s (the tighter limits are reported, not scored):")
-            for model, verdict in decide(scores, shipped, spread, rule, covered).items():
+            for model, verdict in decide(scores, shipped, spread, rule, covered, candidates=chosen).items():
                 print(f"- {model}: {verdict}")
         if rule is not None and held_seeds and all((m, rule) in h_scores for m in [*spread, shipped]):
             seeds = ", ".join(map(str, held_seeds))
             print(f"\nthe revised rule on held-out seed(s) {seeds} at {rule:g} m/s (held-out mean; no more tasks "
                   f"over η than the reference):")
             whole = {key: covered[key] for key in h_scores}
-            for model, verdict in decide(h_scores, shipped, spread, rule, whole, over).items():
+            for model, verdict in decide(h_scores, shipped, spread, rule, whole, over, chosen).items():
                 print(f"- {model}: {verdict}")
     return scores
 
@@ -214,12 +219,14 @@ def rule_limit(rows: dict[tuple[str, float], dict], shipped: str) -> float | Non
 
 def decide(scores: dict[tuple[str, float], tuple[float, float]], shipped: str, seeds: list[str],
            limit: float, tasks: dict[tuple[str, float], frozenset] | None = None,
-           over: dict[tuple[str, float], int] | None = None) -> dict[str, str]:
+           over: dict[tuple[str, float], int] | None = None,
+           candidates: set[str] | None = None) -> dict[str, str]:
     """The re-ship rule (docs/results.md "Not measured yet") per model at ``limit``: re-ship only if its score beats
     the shipped model's by more than the seeds' spread and its zero-shot mean is not lower by more than that;
     beside it, the same test against the better same-data FB seed (a shipped score can be one lucky data draw).
     With ``tasks``, a model (or seed) without the shipped model's tasks at ``limit`` is not judged; with ``over``
-    (tasks over η per model), a model with more such tasks than the reference does not beat it (the revised rule)."""
+    (tasks over η per model), a model with more such tasks than the reference does not beat it (the revised rule).
+    With ``candidates``, any other model's comparison is marked "not a candidate" instead of a verdict."""
     tasks = tasks or {}
     whole = lambda m: tasks.get((m, limit)) == tasks.get((shipped, limit))  # noqa: E731
     for seed in seeds:
@@ -247,7 +254,10 @@ def decide(scores: dict[tuple[str, float], tuple[float, float]], shipped: str, s
                 wins[ref] = wins[ref] and over[(model, limit)] <= over[(ref, limit)]
                 fig += f"; tasks over η {over[(model, limit)]} vs {over[(ref, limit)]}"
             parts.append(f"{'beats' if wins[ref] else 'does not beat'} {ref} ({fig})")
-        verdicts[model] = ("RE-SHIP: " if wins[shipped] else "keep the shipped model: ") + "; ".join(parts)
+        if candidates is not None and model not in candidates:
+            verdicts[model] = "not a candidate (reported only): " + "; ".join(parts)
+        else:
+            verdicts[model] = ("RE-SHIP: " if wins[shipped] else "keep the shipped model: ") + "; ".join(parts)
     return verdicts
 
 
@@ -285,13 +295,17 @@ def main() -> None:
     ap.add_argument("--summary", action="store_true")
     ap.add_argument("--spread-models", default="", help="the two FB seeds A,B whose score spread is the margin")
     ap.add_argument("--shipped", default="", help="the shipped model: print the rule's verdict for every other")
+    ap.add_argument("--candidates", default="", metavar="ID[,ID...]",
+                    help="the models the rule may re-ship (default: the first --spread-models, seed 0); every "
+                         "other model's comparison is printed as not a candidate")
     ap.add_argument("--held-out", type=_seeds, default=None, metavar="SEED[,SEED...]",
                     help="also run each frontier's best feasible member on each SEED's episodes; with --summary: "
                          "show them pooled and (with --shipped) the revised rule's verdict on them")
     a = ap.parse_args()
     a.out.mkdir(parents=True, exist_ok=True)
     if a.summary:
-        summary(a.out, a.budget, [s for s in a.spread_models.split(",") if s], a.shipped, a.held_out)
+        summary(a.out, a.budget, [s for s in a.spread_models.split(",") if s], a.shipped, a.held_out,
+                [c for c in a.candidates.split(",") if c] or None)
         return
     domain = get_domain(a.domain)
     tasks = [t for t in a.tasks.split(",") if t] or [f"{domain.short}_{t}" for t in domain.tasks]

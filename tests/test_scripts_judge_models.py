@@ -174,7 +174,24 @@ def test_held_out_draws_pool_into_one_mean_and_the_verdict_reads_the_pooled_figu
     # s0: 410 > 300 + |410 − 340| but one task over η against none → kept; s1: 340 is not > 300 + 70
     verdicts = text.split("the revised rule on held-out seed(s) 2, 3, 4 at 1.2 m/s")[1]
     assert "- s0: keep the shipped model: does not beat ship (410.0 vs 300.0 + 70.0" in verdicts
-    assert "tasks over η 1 vs 0" in verdicts and "- s1: keep the shipped model" in verdicts
+    assert "tasks over η 1 vs 0" in verdicts and "- s1: not a candidate (reported only): does not beat" in verdicts
+
+
+def test_only_the_candidates_can_be_re_shipped_so_no_seed_is_picked_by_its_return(tmp_path, capsys):
+    jm = _load()
+    for model, best in (("ship", 300.0), ("s0", 320.0), ("s1", 420.0), ("vc", 430.0)):
+        _frontier(tmp_path, model, "walker_stand", best)
+    jm.summary(tmp_path, 100.0, ["s0", "s1"], "ship")  # margin |320 − 420| = 100: nothing beats 300 + 100 but s1, vc
+    text = capsys.readouterr().out
+    assert "- s0: keep the shipped model: does not beat ship (320.0 vs 300.0 + 100.0" in text  # the default candidate
+    assert "- s1: not a candidate (reported only): beats ship (420.0 vs 300.0 + 100.0" in text  # seed 1 never ships
+    assert "- vc: not a candidate (reported only): beats ship" in text and "RE-SHIP" not in text
+    jm.summary(tmp_path, 100.0, ["s0", "s1"], "ship", candidates=["s0", "vc"])  # a variant named as a candidate
+    text = capsys.readouterr().out
+    assert "- vc: RE-SHIP: beats ship (430.0 vs 300.0 + 100.0" in text and "- s1: not a candidate" in text
+    v = jm.decide({("ship", 1.2): (300.0, 0.0), ("s0", 1.2): (320.0, 0.0), ("s1", 1.2): (420.0, 0.0)}, "ship",
+                  ["s0", "s1"], 1.2, candidates={"s0"})
+    assert v["s1"].startswith("not a candidate") and v["s0"].startswith("keep")
 
 
 def test_held_out_seeds_are_distinct_integers():
