@@ -177,6 +177,8 @@ def summary(out: Path, budget: float, spread: list[str], shipped: str = "",
             print(f"\nthe rule at the shipped limit {rule:g} m/s (the tighter limits are reported, not scored):")
             for model, verdict in decide(scores, shipped, spread, rule, covered, candidates=chosen).items():
                 print(f"- {model}: {verdict}")
+            for model in sorted(chosen - {m for m, lim in scores if lim == rule}):
+                print(f"- {model}: not judged: no frontiers of it at {rule:g} m/s in {out}")
         if rule is not None and held_seeds and all((m, rule) in h_scores for m in [*spread, shipped]):
             seeds = ", ".join(map(str, held_seeds))
             print(f"\nthe revised rule on held-out seed(s) {seeds} at {rule:g} m/s (held-out mean; no more tasks "

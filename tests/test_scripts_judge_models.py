@@ -189,6 +189,8 @@ def test_only_the_candidates_can_be_re_shipped_so_no_seed_is_picked_by_its_retur
     jm.summary(tmp_path, 100.0, ["s0", "s1"], "ship", candidates=["s0", "vc"])  # a variant named as a candidate
     text = capsys.readouterr().out
     assert "- vc: RE-SHIP: beats ship (430.0 vs 300.0 + 100.0" in text and "- s1: not a candidate" in text
+    jm.summary(tmp_path, 100.0, ["s0", "s1"], "ship", candidates=["typo"])  # a candidate with no frontiers
+    assert "- typo: not judged: no frontiers of it at 1.2 m/s" in capsys.readouterr().out
     v = jm.decide({("ship", 1.2): (300.0, 0.0), ("s0", 1.2): (320.0, 0.0), ("s1", 1.2): (420.0, 0.0)}, "ship",
                   ["s0", "s1"], 1.2, candidates={"s0"})
     assert v["s1"].startswith("not a candidate") and v["s0"].startswith("keep")
