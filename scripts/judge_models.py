@@ -177,8 +177,7 @@ def summary(out: Path, budget: float, spread: list[str], shipped: str = "",
             print(f"\nthe rule at the shipped limit {rule:g} m/s (the tighter limits are reported, not scored):")
             for model, verdict in decide(scores, shipped, spread, rule, covered, candidates=chosen).items():
                 print(f"- {model}: {verdict}")
-            for model in sorted(chosen - {m for m, lim in scores if lim == rule}):
-                print(f"- {model}: not judged: no frontiers of it at {rule:g} m/s in {out}")
+            _absent(chosen, scores, rule, f"no frontiers of it at {rule:g} m/s in {out}")
         if rule is not None and held_seeds and all((m, rule) in h_scores for m in [*spread, shipped]):
             seeds = ", ".join(map(str, held_seeds))
             print(f"\nthe revised rule on held-out seed(s) {seeds} at {rule:g} m/s (held-out mean; no more tasks "
@@ -186,7 +185,15 @@ def summary(out: Path, budget: float, spread: list[str], shipped: str = "",
             whole = {key: covered[key] for key in h_scores}
             for model, verdict in decide(h_scores, shipped, spread, rule, whole, over, chosen).items():
                 print(f"- {model}: {verdict}")
+            _absent(chosen, h_scores, rule, f"not every task's member run on held-out seed(s) {seeds}")
     return scores
+
+
+def _absent(candidates: set[str], scores: dict[tuple[str, float], tuple[float, float]], limit: float,
+            why: str) -> None:
+    """Say which named candidates a verdict list leaves out, and why (a typo or a run not judged yet)."""
+    for model in sorted(candidates - {m for m, lim in scores if lim == limit}):
+        print(f"- {model}: not judged: {why}")
 
 
 def _held(out: Path, seeds: list[int] | None) -> dict[tuple[str, str, float], dict]:

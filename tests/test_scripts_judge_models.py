@@ -191,6 +191,11 @@ def test_only_the_candidates_can_be_re_shipped_so_no_seed_is_picked_by_its_retur
     assert "- vc: RE-SHIP: beats ship (430.0 vs 300.0 + 100.0" in text and "- s1: not a candidate" in text
     jm.summary(tmp_path, 100.0, ["s0", "s1"], "ship", candidates=["typo"])  # a candidate with no frontiers
     assert "- typo: not judged: no frontiers of it at 1.2 m/s" in capsys.readouterr().out
+    for model in ("ship", "s0", "s1"):  # held-out draws for all but the candidate vc
+        _draw(tmp_path, model, "walker_stand", 2, 300.0, 50.0)
+    jm.summary(tmp_path, 100.0, ["s0", "s1"], "ship", [2], candidates=["vc"])
+    held = capsys.readouterr().out.split("the revised rule on held-out seed(s) 2")[1]
+    assert "- vc: not judged: not every task's member run on held-out seed(s) 2" in held
     v = jm.decide({("ship", 1.2): (300.0, 0.0), ("s0", 1.2): (320.0, 0.0), ("s1", 1.2): (420.0, 0.0)}, "ship",
                   ["s0", "s1"], 1.2, candidates={"s0"})
     assert v["s1"].startswith("not a candidate") and v["s0"].startswith("keep")
